@@ -1,0 +1,47 @@
+"""jaxdmp: Dynamic Movement Primitives in JAX.
+
+Pure functions over small parameter pytrees, jitted and batched:
+
+>>> import jaxdmp, jax.numpy as jnp
+>>> dmp = jaxdmp.DiscreteDMP(n_basis=20, formulation="pastor2009")
+>>> t = jnp.linspace(0.0, 1.0, 200)
+>>> y = jnp.stack([jnp.sin(jnp.pi * t), t**2], axis=-1)        # (200, 2)
+>>> params = jaxdmp.fit(dmp, t, y)                              # DiscreteParams
+>>> traj = jaxdmp.rollout(dmp, params, n_steps=1000, dt=1e-3)   # traj.y: (1001, 2)
+"""
+
+from jaxdmp.dmp import (
+    DMP,
+    DiscreteDMP,
+    DiscreteParams,
+    DMPState,
+    RhythmicDMP,
+    RhythmicParams,
+    discrete_params,
+    forcing,
+    initial_state,
+    rhythmic_params,
+)
+from jaxdmp.fit import finite_difference, fit, resample
+from jaxdmp.integrate import Trajectory, rollout, step
+
+__all__ = [
+    "DMP",
+    "DMPState",
+    "DiscreteDMP",
+    "DiscreteParams",
+    "RhythmicDMP",
+    "RhythmicParams",
+    "Trajectory",
+    "discrete_params",
+    "finite_difference",
+    "fit",
+    "forcing",
+    "initial_state",
+    "resample",
+    "rhythmic_params",
+    "rollout",
+    "step",
+]
+
+__version__ = "0.1.0"

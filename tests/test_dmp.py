@@ -1,0 +1,187 @@
+"""Properties of the DMP dynamics: attractor, invariances, limit cycle."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxdmp
+
+DT = 2e-3
+FORMS = ["ijspeert2013", "pastor2009"]
+
+
+def random_discrete(key, dmp, n_dofs=3, scale=200.0):
+    k1, k2, k3 = jax.random.split(key, 3)
+    return jaxdmp.discrete_params(
+        weights=scale * jax.random.normal(k1, (n_dofs, dmp.n_basis)),
+        start=jax.random.uniform(k2, (n_dofs,), minval=-1, maxval=1),
+        goal=jax.random.uniform(k3, (n_dofs,), minval=1, maxval=2),
+        tau=1.0,
+    )
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_discrete_converges_to_goal(form):
+    dmp = jaxdmp.DiscreteDMP(n_basis=10, formulation=form)
+    params = random_discrete(jax.random.key(0), dmp)
+    traj = jaxdmp.rollout(dmp, params, n_steps=1500, dt=DT, method="rk4")  # 3 tau
+    np.testing.assert_allclose(traj.y[-1], params.goal, atol=1e-3)
+    np.testing.assert_allclose(traj.yd[-1], 0.0, atol=1e-2)
+    assert np.abs(traj.y - params.goal).max() > 0.5  # it did move
+
+
+def test_ijspeert_self_similar_under_new_start_and_goal():
+    """Same weights, new (y0, g): the movement is the old one mapped affinely."""
+    dmp = jaxdmp.DiscreteDMP(n_basis=10, formulation="ijspeert2013")
+    p = random_discrete(jax.random.key(1), dmp)
+    q = p._replace(start=p.start - 0.7, goal=3.0 * p.goal)
+    a, b = (jaxdmp.rollout(dmp, x, n_steps=500, dt=DT, method="rk4") for x in (p, q))
+    ratio = (q.goal - q.start) / (p.goal - p.start)
+    np.testing.assert_allclose(b.y, q.start + ratio * (a.y - p.start), atol=2e-4)
+
+
+def test_pastor_invariant_under_translation():
+    dmp = jaxdmp.DiscreteDMP(n_basis=10, formulation="pastor2009")
+    p = random_discrete(jax.random.key(2), dmp, scale=2.0)
+    q = p._replace(start=p.start + 5.0, goal=p.goal + 5.0)
+    a, b = (jaxdmp.rollout(dmp, x, n_steps=500, dt=DT, method="rk4") for x in (p, q))
+    np.testing.assert_allclose(b.y, a.y + 5.0, atol=1e-4)
+
+
+def test_pastor_reaches_a_goal_equal_to_start():
+    """Where Ijspeert's forcing vanishes (g = y0), Pastor's still shapes the path."""
+    dmp = jaxdmp.DiscreteDMP(n_basis=10, formulation="pastor2009")
+    p = random_discrete(jax.random.key(3), dmp, scale=2.0)._replace(goal=jnp.zeros(3),
+                                                                    start=jnp.zeros(3))
+    traj = jaxdmp.rollout(dmp, p, n_steps=1500, dt=DT, method="rk4")
+    assert np.abs(traj.y).max() > 0.05
+    np.testing.assert_allclose(traj.y[-1], 0.0, atol=1e-3)
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_time_scaling_stretches_the_rollout(form):
+    """tau -> 2 tau with the same weights gives y'(2t) = y(t) and yd'(2t) = yd(t)/2."""
+    dmp = jaxdmp.DiscreteDMP(n_basis=10, formulation=form)
+    p = random_discrete(jax.random.key(4), dmp)
+    a = jaxdmp.rollout(dmp, p, n_steps=500, dt=DT, method="rk4")
+    b = jaxdmp.rollout(dmp, p._replace(tau=2.0 * p.tau), n_steps=1000, dt=DT, method="rk4")
+    np.testing.assert_allclose(b.y[::2], a.y, atol=1e-4)
+    np.testing.assert_allclose(b.yd[::2], a.yd / 2, atol=1e-3)
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_recovers_from_a_push(form):
+    dmp = jaxdmp.DiscreteDMP(n_basis=10, formulation=form)
+    p = random_discrete(jax.random.key(5), dmp)
+    push = jnp.zeros((1500, 3)).at[250].set(jnp.array([0.5, -0.5, 0.3]))
+    free = jaxdmp.rollout(dmp, p, n_steps=1500, dt=DT, method="rk4")
+    pushed = jaxdmp.rollout(dmp, p, n_steps=1500, dt=DT, method="rk4", perturbation=push)
+    gap = np.abs(np.asarray(pushed.y - free.y)).max(axis=-1)
+    assert gap[252] > 0.25  # the push moved it
+    assert gap[-1] < 1e-3 * gap[252]  # and the attractor pulled it back
+    np.testing.assert_allclose(pushed.y[-1], p.goal, atol=1e-3)
+
+
+def rhythmic_setup(n_dofs=2, tau=0.2):
+    dmp = jaxdmp.RhythmicDMP(n_basis=8, alpha_z=10.0)
+    w = 30.0 * jax.random.normal(jax.random.key(6), (n_dofs, 8))
+    return dmp, jaxdmp.rhythmic_params(w, goal=jnp.arange(n_dofs) * 1.0, tau=tau)
+
+
+def test_rhythmic_is_periodic_with_period_2pi_tau():
+    dmp, p = rhythmic_setup()
+    period_steps = round(2 * np.pi * 0.2 / 1e-3)
+    dt = 2 * np.pi * 0.2 / period_steps
+    traj = jaxdmp.rollout(dmp, p, n_steps=6 * period_steps, dt=dt, method="rk4")
+    last, before = traj.y[-period_steps:], traj.y[-2 * period_steps:-period_steps]
+    np.testing.assert_allclose(last, before, atol=1e-4)
+    assert np.ptp(np.asarray(last), axis=0).min() > 0.05  # it oscillates
+
+
+def test_rhythmic_returns_to_its_limit_cycle_after_a_push():
+    dmp, p = rhythmic_setup()
+    n = 5000
+    push = jnp.zeros((n, 2)).at[1500].set(jnp.array([1.0, -1.0]))
+    free = jaxdmp.rollout(dmp, p, n_steps=n, dt=1e-3, method="rk4")
+    pushed = jaxdmp.rollout(dmp, p, n_steps=n, dt=1e-3, method="rk4", perturbation=push)
+    gap = np.abs(np.asarray(pushed.y - free.y)).max(axis=-1)
+    assert gap[1502] > 0.5
+    assert gap[-500:].max() < 1e-3
+
+
+def test_phase_offset_shifts_a_dof_along_the_cycle():
+    """Two DoFs with equal weights, offsets 0 and pi: on the limit cycle the second
+    is the first delayed by half a period."""
+    dmp = jaxdmp.RhythmicDMP(n_basis=8, alpha_z=10.0)
+    w = jnp.tile(30.0 * jax.random.normal(jax.random.key(7), (1, 8)), (2, 1))
+    p = jaxdmp.rhythmic_params(w, goal=jnp.zeros(2), tau=0.2, phase_offset=jnp.array([0, np.pi]))
+    half = 400
+    dt = np.pi * 0.2 / half
+    y = jaxdmp.rollout(dmp, p, n_steps=10 * half, dt=dt, method="rk4").y
+    np.testing.assert_allclose(y[-half:, 1], y[-2 * half:-half, 0], atol=1e-4)
+
+
+def test_batched_rollout_equals_a_loop_of_single_rollouts():
+    dmp = jaxdmp.DiscreteDMP(n_basis=10)
+    keys = jax.random.split(jax.random.key(8), 4)
+    singles = [random_discrete(k, dmp) for k in keys]
+    singles = [s._replace(tau=jnp.asarray(0.5 + 0.25 * i)) for i, s in enumerate(singles)]
+    batch = jax.tree.map(lambda *a: jnp.stack(a), *singles)
+    traj = jaxdmp.rollout(dmp, batch, n_steps=300, dt=DT)
+    assert traj.y.shape == (4, 301, 3)
+    for i, s in enumerate(singles):
+        np.testing.assert_allclose(traj.y[i], jaxdmp.rollout(dmp, s, n_steps=300, dt=DT).y,
+                                   rtol=1e-5, atol=1e-5)
+    # vmap gives the same as leading dimensions
+    vm = jax.vmap(lambda q: jaxdmp.rollout(dmp, q, n_steps=300, dt=DT).y)(batch)
+    np.testing.assert_allclose(vm, traj.y, rtol=1e-5, atol=1e-5)
+
+
+def test_broadcasting_one_weight_set_over_many_goals():
+    dmp = jaxdmp.DiscreteDMP(n_basis=10)
+    p = random_discrete(jax.random.key(9), dmp)
+    goals = jnp.linspace(1.0, 2.0, 5)[:, None] * jnp.ones(3)
+    traj = jaxdmp.rollout(dmp, p._replace(goal=goals), n_steps=1500, dt=DT, method="rk4")
+    assert traj.y.shape == (5, 1501, 3)
+    np.testing.assert_allclose(traj.y[:, -1], goals, atol=1e-3)
+
+
+def test_step_matches_rollout():
+    dmp = jaxdmp.DiscreteDMP(n_basis=10)
+    p = random_discrete(jax.random.key(10), dmp)
+    traj = jaxdmp.rollout(dmp, p, n_steps=3, dt=DT, method="rk4")
+    s = jaxdmp.initial_state(dmp, p)
+    for k in range(3):
+        s = jaxdmp.step(dmp, p, s, DT, method="rk4")
+        np.testing.assert_allclose(s.y, traj.y[k + 1], rtol=1e-6)
+        np.testing.assert_allclose(s.z / p.tau, traj.yd[k + 1], rtol=1e-5, atol=1e-5)
+
+
+def test_gradient_through_rollout_matches_finite_differences(x64):
+    dmp = jaxdmp.DiscreteDMP(n_basis=6)
+    p = random_discrete(jax.random.key(11), dmp, n_dofs=2)
+
+    def loss(w, tau):
+        traj = jaxdmp.rollout(dmp, p._replace(weights=w, tau=tau), n_steps=200, dt=5e-3,
+                              method="rk4")
+        return jnp.sum(jnp.sin(traj.y) ** 2) * 5e-3
+
+    gw, gt = jax.grad(loss, argnums=(0, 1))(p.weights, jnp.asarray(1.0))
+    assert np.all(np.isfinite(gw)) and np.isfinite(gt)
+    eps = 1e-6
+    for idx in [(0, 0), (1, 3), (0, 5)]:
+        e = jnp.zeros_like(p.weights).at[idx].set(eps)
+        fd = (loss(p.weights + e, 1.0) - loss(p.weights - e, 1.0)) / (2 * eps)
+        np.testing.assert_allclose(gw[idx], fd, rtol=1e-5, atol=1e-9)
+    fd_tau = (loss(p.weights, 1.0 + eps) - loss(p.weights, 1.0 - eps)) / (2 * eps)
+    np.testing.assert_allclose(gt, fd_tau, rtol=1e-5)
+
+
+def test_euler_converges_to_rk4_at_first_order(x64):
+    dmp = jaxdmp.DiscreteDMP(n_basis=10)
+    p = random_discrete(jax.random.key(12), dmp)
+    ref = jaxdmp.rollout(dmp, p, n_steps=1000, dt=2.5e-4, method="rk4").y[-1]  # t = 0.25 s
+    errs = [np.abs(jaxdmp.rollout(dmp, p, n_steps=n // 4, dt=1.0 / n).y[-1] - ref).max()
+            for n in (1000, 2000)]
+    assert 1.8 < errs[0] / errs[1] < 2.2  # halving dt halves the error
