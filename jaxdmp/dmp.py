@@ -286,15 +286,19 @@ def forcing(dmp: DMP, params: Params, phase: Array) -> Array:
     """The forcing term ``f = s * sum_i w_i psi_i / sum_i psi_i``, shape (..., n_dofs).
 
     ``s`` is :func:`forcing_scale`. In the Pastor form the dynamics multiply f by K.
+    ``phase`` broadcasts against the parameters' batch shape.
     """
     psi = basis.normalise(activations(dmp, params, phase))
     return forcing_scale(dmp, params, phase) * jnp.sum(psi * params.weights, axis=-1)
 
 
-def scaled_acceleration(dmp: DMP, params: Params, state: DMPState) -> Array:
-    """``tau * dz/dt`` (= ``tau^2 d^2y/dt^2``) of the transformation system, (..., n_dofs)."""
+def scaled_acceleration(dmp: DMP, params: Params, state: DMPState, f=None) -> Array:
+    """``tau * dz/dt`` (= ``tau^2 d^2y/dt^2``) of the transformation system, (..., n_dofs).
+
+    ``f`` is the forcing term at ``state.phase`` when the caller has it already.
+    """
     y, z, g = state.y, state.z, params.goal
-    f = forcing(dmp, params, state.phase)
+    f = forcing(dmp, params, state.phase) if f is None else f
     if dmp.kind == "discrete" and dmp.formulation == "pastor2009":
         k, d = dmp.alpha_z * dmp.beta_z, dmp.alpha_z
         return k * (g - y) - d * z - k * (g - params.start) * state.phase[..., None] + k * f
@@ -318,13 +322,16 @@ def forcing_target(dmp: DMP, params: Params, state: DMPState, ydd: Array) -> Arr
     return tau**2 * ydd - dmp.alpha_z * (dmp.beta_z * (g - y) - z)
 
 
-def derivatives(dmp: DMP, params: Params, state: DMPState) -> DMPState:
+def derivatives(dmp: DMP, params: Params, state: DMPState, f=None) -> DMPState:
     """Time derivatives ``(dy/dt, dz/dt, dphase/dt)`` of the whole DMP (units/s)."""
     tau = jnp.asarray(params.tau, state.y.dtype)
-    dz = scaled_acceleration(dmp, params, state) / tau[..., None]
+    dz = scaled_acceleration(dmp, params, state, f) / tau[..., None]
     dy = state.z / tau[..., None]
+    return DMPState(y=dy, z=dz, phase=phase_rate(dmp, tau, state.phase))
+
+
+def phase_rate(dmp: DMP, tau: Array, phase: Array) -> Array:
+    """Canonical system: ``-alpha_x x / tau`` (discrete) or ``1 / tau`` (rhythmic)."""
     if dmp.kind == "discrete":
-        dphase = -dmp.alpha_x * state.phase / tau
-    else:
-        dphase = jnp.broadcast_to(1.0 / tau, state.phase.shape)
-    return DMPState(y=dy, z=dz, phase=dphase)
+        return -dmp.alpha_x * phase / tau
+    return jnp.broadcast_to(1.0 / tau, jnp.broadcast_shapes(jnp.shape(tau), jnp.shape(phase)))

@@ -94,14 +94,21 @@ def _lwr(psi, s, target):
 
 
 def _ridge(psi, s, target, ridge):
+    """Per-DoF ridge regression by Cholesky on the normal equations, plus one step of
+    iterative refinement on the residual (recovers most of the accuracy that forming
+    ``A^T A`` costs in float32)."""
     a = jnp.moveaxis(s[..., None] * basis.normalise(psi), 0, 1)  # (D, T, K)
     f = jnp.moveaxis(target, 0, 1)  # (D, T)
-    k = a.shape[-1]
-    lam = ridge * jnp.mean(jnp.sum(a**2, axis=1), axis=-1)  # relative to mean diag(A^T A)
-    eye = jnp.sqrt(lam)[:, None, None] * jnp.eye(k, dtype=a.dtype)
-    q, r = jnp.linalg.qr(jnp.concatenate([a, eye], axis=1))
-    rhs = jnp.einsum("dtk,dt->dk", q[:, : f.shape[1]], f)
-    return jax.vmap(lambda r_, b: jax.scipy.linalg.solve_triangular(r_, b))(r, rhs)
+    gram = jnp.einsum("dtk,dtj->dkj", a, a)
+    lam = ridge * jnp.mean(jnp.diagonal(gram, axis1=-2, axis2=-1), axis=-1)
+    factor = jax.scipy.linalg.cho_factor(gram + lam[:, None, None] * jnp.eye(a.shape[-1]))
+
+    def solve(rhs):
+        return jax.scipy.linalg.cho_solve(factor, rhs[..., None])[..., 0]
+
+    w = solve(jnp.einsum("dtk,dt->dk", a, f))
+    residual = f - jnp.einsum("dtk,dk->dt", a, w)
+    return w + solve(jnp.einsum("dtk,dt->dk", a, residual) - lam[:, None] * w)
 
 
 def _fit_one(dmp, method, n_samples, steps, integrator, t, y, yd, ydd, params, ridge, lr):
@@ -163,7 +170,7 @@ def fit(
     amplitude=None,
     phase_offset=None,
     n_samples: int | None = None,
-    ridge: float = 1e-8,
+    ridge: float = 1e-6,
     steps: int = 200,
     learning_rate: float = 1e-2,
     integrator: str = "rk4",

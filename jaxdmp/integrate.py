@@ -14,7 +14,17 @@ import jax
 import jax.numpy as jnp
 
 from jaxdmp import checks
-from jaxdmp.dmp import DMP, DMPState, Params, derivatives, initial_state, scaled_acceleration
+from jaxdmp import basis
+from jaxdmp.dmp import (
+    DMP,
+    DMPState,
+    Params,
+    batch_shape,
+    derivatives,
+    forcing,
+    forcing_scale,
+    initial_state,
+)
 
 Array = jnp.ndarray
 Method = Literal["euler", "rk4"]
@@ -92,30 +102,115 @@ def step(dmp: DMP, params: Params, state: DMPState, dt: float, method: Method = 
     return _step_jit(dmp, params, state, dt, method)
 
 
+def _phase_path(dmp: DMP, tau, phase0, dt, n_steps: int, method: str):
+    """The canonical phase of an open-loop rollout, in closed form.
+
+    Euler and RK4 applied to the linear phase ODE multiply x by a constant each step
+    (discrete) or add ``dt / tau`` (rhythmic), so the whole path is known up front.
+    Shapes follow ``tau`` and ``phase0`` only, not the full batch: a batch of weights
+    that shares one tau shares one phase path.
+
+    Returns
+    -------
+    phases : array, shape (n_steps + 1, *pb)
+    stages : array, shape (n_steps, 3, *pb), the phases of RK4's stages 2-4, or None.
+    """
+    pb = jnp.broadcast_shapes(jnp.shape(tau), jnp.shape(phase0))
+    k = jnp.arange(n_steps + 1, dtype=jnp.result_type(tau, float)).reshape((-1,) + (1,) * len(pb))
+    if dmp.kind == "discrete":
+        h = dmp.alpha_x * dt / tau
+        r = 1 - h if method == "euler" else 1 - h + h**2 / 2 - h**3 / 6 + h**4 / 24
+        phases = phase0 * r**k
+        if method == "euler":
+            return phases, None
+        factors = jnp.stack(jnp.broadcast_arrays(1 - h / 2, 1 - h / 2 + h**2 / 4,
+                                                 1 - h + h**2 / 2 - h**3 / 4))
+        return phases, phases[:-1, None] * factors
+    step = dt / tau
+    phases = jnp.mod(phase0 + k * step, TWO_PI)
+    if method == "euler":
+        return phases, None
+    offsets = jnp.stack(jnp.broadcast_arrays(step / 2, step / 2, step))
+    return phases, jnp.mod(phases[:-1, None] + offsets, TWO_PI)
+
+
+def _forcing_path(dmp: DMP, params: Params, phases) -> Array:
+    """Forcing term along a phase path: phases (T, *pb) -> (T, *batch, n_dofs).
+
+    For discrete DMPs the basis expansion is one contraction over all steps at once:
+    a single (T, K) x (K, batch * n_dofs) matmul when the batch shares its phase path.
+    """
+    n_batch = len(batch_shape(params))
+    pb = phases.shape[1:]
+    phases = phases.reshape(phases.shape[:1] + (1,) * (n_batch - len(pb)) + pb)
+    if dmp.kind == "rhythmic":
+        return forcing(dmp, params, phases)  # per-DoF phase offsets: elementwise
+    psi = basis.normalise(basis.gaussian(phases, dmp.centres, dmp.widths))  # (T, *pb, K)
+    if all(d == 1 for d in psi.shape[1:-1]):
+        w = params.weights
+        expansion = jnp.einsum("tk,...dk->t...d", psi.reshape(psi.shape[0], -1), w)
+        expansion = expansion.reshape(expansion.shape[:1] + (1,) * (n_batch - w.ndim + 2)
+                                      + expansion.shape[1:])
+    else:  # a phase path per rollout: contract batch-major, then go time-major
+        expansion = jnp.einsum("...tk,...dk->...td", jnp.moveaxis(psi, 0, -2), params.weights)
+        expansion = jnp.moveaxis(expansion, -2, 0)
+    return forcing_scale(dmp, params, phases) * expansion
+
+
 @functools.partial(jax.jit, static_argnames=("dmp", "n_steps", "method"))
-def _rollout(dmp, params, state0, dt, n_steps, method, perturbation):
-    tau = jnp.asarray(params.tau)[..., None]
+def _rollout(dmp, params, state0, dt, n_steps, method, perturbation, phase0=None):
+    """Open-loop rollout: forcing precomputed along the phase path, then a scan of the
+    (linear) transformation system. Same result as ``n_steps`` calls of :func:`step`."""
+    dtype = state0.y.dtype
+    tau = jnp.asarray(params.tau, dtype)
+    phase0 = state0.phase if phase0 is None else jnp.asarray(phase0, dtype)
+    phases, stages = _phase_path(dmp, tau, phase0, dt, n_steps, method)
+    f_path = _forcing_path(dmp, params, phases)
+    if stages is None:
+        f_stages = None
+    else:
+        flat = stages.reshape((-1,) + stages.shape[2:])
+        f_stages = _forcing_path(dmp, params, flat)
+        f_stages = f_stages.reshape((n_steps, 3) + f_stages.shape[1:])
 
-    def body(state, push):
-        rate = derivatives(dmp, params, state)
-        new = _step(dmp, params, state, dt, method, rate=rate)
+    def rate(y, z, phase, f):
+        d = derivatives(dmp, params, DMPState(y, z, phase), f)
+        return d.y, d.z
+
+    def body(carry, xs):
+        y, z = carry
+        phase, f, stage_phase, stage_f, push = xs
+        dy1, dz1 = rate(y, z, phase, f)
+        if method == "euler":
+            y_new, z_new = y + dt * dy1, z + dt * dz1
+        else:
+            dy2, dz2 = rate(y + dt / 2 * dy1, z + dt / 2 * dz1, stage_phase[0], stage_f[0])
+            dy3, dz3 = rate(y + dt / 2 * dy2, z + dt / 2 * dz2, stage_phase[1], stage_f[1])
+            dy4, dz4 = rate(y + dt * dy3, z + dt * dz3, stage_phase[2], stage_f[2])
+            y_new = y + dt / 6 * (dy1 + 2 * dy2 + 2 * dy3 + dy4)
+            z_new = z + dt / 6 * (dz1 + 2 * dz2 + 2 * dz3 + dz4)
         if push is not None:
-            new = new._replace(y=new.y + push)
-        return new, (state, rate.z)
+            y_new = y_new + push
+        return (y_new, z_new), (y, z, dz1)
 
-    final, (states, dz) = jax.lax.scan(body, state0, perturbation, length=n_steps)
-    dz_final = scaled_acceleration(dmp, params, final) / tau
-    y = jnp.concatenate([states.y, final.y[None]], axis=0)
-    z = jnp.concatenate([states.z, final.z[None]], axis=0)
-    dz = jnp.concatenate([dz, dz_final[None]], axis=0)
-    phase = jnp.concatenate([states.phase, final.phase[None]], axis=0)
-    tau_t = tau[None]
+    xs = (phases[:-1], f_path[:-1], stages, f_stages, perturbation)
+    (y_end, z_end), (ys, zs, dzs) = jax.lax.scan(body, (state0.y, state0.z), xs)
+    dz_end = rate(y_end, z_end, phases[-1], f_path[-1])[1]
+    shape = ys.shape[1:]
+    tau_d = jnp.broadcast_to(tau[..., None], shape)
+
+    def series(seq, last):
+        return jnp.moveaxis(jnp.concatenate([seq, last[None]], axis=0), 0, -2)
+
+    pad = (1,) * (len(shape) - phases.ndim)  # phases (T, *pb) -> (T, *batch)
+    phase_out = jnp.broadcast_to(phases.reshape(phases.shape[:1] + pad + phases.shape[1:]),
+                                 (n_steps + 1,) + shape[:-1])
     return Trajectory(
-        t=jnp.arange(n_steps + 1, dtype=y.dtype) * dt,
-        y=jnp.moveaxis(y, 0, -2),
-        yd=jnp.moveaxis(z / tau_t, 0, -2),
-        ydd=jnp.moveaxis(dz / tau_t, 0, -2),
-        phase=jnp.moveaxis(phase, 0, -1),
+        t=jnp.arange(n_steps + 1, dtype=dtype) * dt,
+        y=series(ys, y_end),
+        yd=series(zs, z_end) / tau_d[..., None, :],
+        ydd=series(dzs, dz_end) / tau_d[..., None, :],
+        phase=jnp.moveaxis(phase_out, 0, -1),
     )
 
 
@@ -156,8 +251,10 @@ def rollout(
     checks.check_positive("dt", dt)
     if not (isinstance(n_steps, int) and n_steps >= 1):
         raise ValueError(f"n_steps must be a positive int; got {n_steps!r}")
+    phase0 = None
     if state0 is None:
         state0 = initial_state(dmp, params)
+        phase0 = 1.0 if dmp.kind == "discrete" else 0.0  # shared by the whole batch
     if perturbation is not None:
         perturbation = jnp.asarray(perturbation)
         if perturbation.shape[:1] != (n_steps,) or perturbation.shape[-1] != params.goal.shape[-1]:
@@ -165,4 +262,4 @@ def rollout(
                 "perturbation must have shape (n_steps, ..., n_dofs) = "
                 f"({n_steps}, ..., {params.goal.shape[-1]}); got {perturbation.shape}"
             )
-    return _rollout(dmp, params, state0, dt, n_steps, method, perturbation)
+    return _rollout(dmp, params, state0, dt, n_steps, method, perturbation, phase0)

@@ -185,3 +185,31 @@ def test_euler_converges_to_rk4_at_first_order(x64):
     errs = [np.abs(jaxdmp.rollout(dmp, p, n_steps=n // 4, dt=1.0 / n).y[-1] - ref).max()
             for n in (1000, 2000)]
     assert 1.8 < errs[0] / errs[1] < 2.2  # halving dt halves the error
+
+
+KINDS = [jaxdmp.DiscreteDMP(n_basis=6, formulation="ijspeert2013"),
+         jaxdmp.DiscreteDMP(n_basis=6, formulation="pastor2009"),
+         jaxdmp.RhythmicDMP(n_basis=6)]
+
+
+@pytest.mark.parametrize("method", ["euler", "rk4"])
+@pytest.mark.parametrize("dmp", KINDS, ids=["ijspeert", "pastor", "rhythmic"])
+@pytest.mark.parametrize("tau", [jnp.asarray(0.7), jnp.array([0.5, 0.9, 1.3])],
+                         ids=["shared-tau", "tau-per-rollout"])
+def test_open_loop_rollout_equals_a_loop_of_steps(x64, method, dmp, tau):
+    """The rollout precomputes the forcing along the closed-form phase path; the
+    reference is the generic closed-loop step function, called step after step."""
+    w = 40.0 * jax.random.normal(jax.random.key(13), (3, 2, 6))
+    if dmp.kind == "discrete":
+        p = jaxdmp.discrete_params(w, start=jnp.zeros(2), goal=jnp.array([1.0, -0.5]), tau=tau)
+    else:
+        p = jaxdmp.rhythmic_params(w, goal=jnp.ones(2), tau=tau, phase_offset=[0.0, 2.0])
+    push = jnp.zeros((40, 3, 2)).at[20].set(0.1)
+    traj = jaxdmp.rollout(dmp, p, n_steps=40, dt=0.01, method=method, perturbation=push)
+    s = jaxdmp.initial_state(dmp, p)
+    for k in range(40):
+        np.testing.assert_allclose(traj.y[:, k], s.y, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(traj.phase[:, k], s.phase, rtol=1e-10, atol=1e-12)
+        s = jaxdmp.step(dmp, p, s, 0.01, method=method)
+        s = s._replace(y=s.y + push[k])
+    np.testing.assert_allclose(traj.y[:, -1], s.y, rtol=1e-10, atol=1e-10)
