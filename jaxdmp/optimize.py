@@ -1,0 +1,237 @@
+"""CMA-ES over DMP parameters, with evosax's ``CMA_ES``.
+
+One generation = ask -> evaluate the whole population in one vmapped call -> tell,
+as one jitted function; a whole run can also be one ``lax.scan``. Generation ``g``
+draws its randomness from ``jax.random.fold_in(key, g)``, so a run resumed from a
+checkpoint ends exactly where the uninterrupted run with the same key ends.
+
+Strategy constants: evosax's defaults are the tutorial's (Hansen 2016). At large
+populations its step-size adaptation (``c_std = (mu_eff + 2) / (n + mu_eff + 5)``,
+``d_std = 1 + 2 max(0, sqrt((mu_eff - 1) / (n + 1)) - 1) + c_std``) needs more
+evaluations than pycma. ``constants="pycma"`` sets evosax's Params
+to pycma 4.x's values, computed here from its formulas (no pycma import):
+
+* ``c_std = min(1/2, (mu_eff + 2) / (n + mu_eff + 3))``
+* ``d_std = 1 + 2 max(0, a sqrt((mu_eff - 1) / (n + 1)) - 1) + c_std``,
+  ``a = max(1, 3 (1 - 2^(-n / 9)))``
+* ``c_mu = min(1 - c_1, 2 (1/4 + mu_eff + 1/mu_eff - 2) / ((n + 2)^2 + mu_eff))``,
+  and the negative recombination weights rescaled for that ``c_mu``.
+
+``constants="purecma"`` (the default) uses Hansen's purecma damping ``d_std = 2 mu_eff / lambda
++ 0.3 + c_std`` on evosax's other constants; ``constants="evosax"`` keeps evosax's.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable
+from typing import Any, Literal, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from evosax.algorithms import CMA_ES
+
+Constants = Literal["pycma", "purecma", "evosax"]
+CONSTANTS = ("pycma", "purecma", "evosax")
+
+
+class Generation(NamedTuple):
+    """Per-generation metrics; in a history every field has a leading (generations,) axis.
+
+    Attributes
+    ----------
+    best_cost : best (lowest) finite cost of this generation's population
+    mean_cost : mean of this generation's finite costs
+    sigma : step size after the update
+    best_so_far : best cost of the whole run so far
+    n_failed : how many candidates had a NaN or inf cost
+    """
+
+    best_cost: jax.Array
+    mean_cost: jax.Array
+    sigma: jax.Array
+    best_so_far: jax.Array
+    n_failed: jax.Array
+
+
+class CMAESResult(NamedTuple):
+    """What :func:`minimize` returns.
+
+    Attributes
+    ----------
+    best_params : pytree like ``x0``, the best candidate evaluated
+    best_cost : scalar
+    mean : pytree like ``x0``, the final mean of the search distribution
+    history : Generation, fields of shape (generations,)
+    state : the evosax CMA-ES state (to continue or checkpoint)
+    """
+
+    best_params: Any
+    best_cost: jax.Array
+    mean: Any
+    history: Generation
+    state: Any
+
+
+def default_popsize(n_params: int) -> int:
+    """pycma's default population size ``4 + floor(3 ln n)``."""
+    return 4 + int(math.floor(3 * math.log(max(n_params, 1))))
+
+
+class Optimizer(NamedTuple):
+    """A configured CMA-ES: the evosax strategy (static) and its traced Params."""
+
+    es: CMA_ES
+    params: Any
+
+
+def cma_es(x0, *, sigma: float, popsize: int | None = None,
+           constants: Constants = "pycma") -> Optimizer:
+    """Build evosax's CMA-ES for a parameter template ``x0`` (any pytree of arrays)."""
+    n = sum(int(jnp.size(leaf)) for leaf in jax.tree.leaves(x0))
+    popsize = default_popsize(n) if popsize is None else popsize
+    if not (isinstance(popsize, int) and popsize >= 2):
+        raise ValueError(f"popsize must be an int >= 2; got {popsize!r}")
+    if not sigma > 0:
+        raise ValueError(f"sigma must be > 0; got {sigma}")
+    if constants not in CONSTANTS:
+        raise ValueError(f"constants must be one of {CONSTANTS}; got {constants!r}")
+    es = CMA_ES(population_size=popsize, solution=x0)
+    params = es.default_params
+    if constants == "purecma":
+        params = params.replace(d_std=2.0 * params.mu_eff / popsize + 0.3 + params.c_std)
+    elif constants == "pycma":
+        params = _pycma_constants(params, es.num_dims)
+    return Optimizer(es, params.replace(std_init=jnp.asarray(sigma, params.c_std.dtype)))
+
+
+def _pycma_constants(params, n: int):
+    mu_eff, c_1 = params.mu_eff, params.c_1
+    c_std = jnp.minimum(0.5, (mu_eff + 2) / (n + mu_eff + 3))
+    a = max(1.0, 3.0 * (1 - 0.5 ** (n / 9)))
+    d_std = 1 + 2 * jnp.maximum(0.0, a * jnp.sqrt((mu_eff - 1) / (n + 1)) - 1) + c_std
+    c_mu = jnp.minimum(1 - c_1, 2 * (0.25 + mu_eff + 1 / mu_eff - 2) / ((n + 2) ** 2 + mu_eff))
+    w = params.weights
+    neg = w < 0
+    w_neg = jnp.where(neg, w, 0.0)
+    mu_eff_minus = jnp.sum(w_neg) ** 2 / jnp.maximum(jnp.sum(w_neg**2), 1e-30)
+    alpha = jnp.minimum(jnp.minimum(1 + c_1 / c_mu, 1 + 2 * mu_eff_minus / (mu_eff + 2)),
+                        (1 - c_1 - c_mu) / (n * c_mu))
+    w = jnp.where(neg, alpha * w_neg / jnp.maximum(-jnp.sum(w_neg), 1e-30), w)
+    return params.replace(c_std=c_std, d_std=d_std, c_mu=c_mu, weights=w)
+
+
+def init(opt: Optimizer, x0, key) -> Any:
+    """Initial CMA-ES state with mean ``x0`` and step size ``sigma``."""
+    return opt.es.init(jax.random.fold_in(key, 2**31 - 1), x0, opt.params)  # not a generation
+
+
+def make_step(opt: Optimizer, cost_fn: Callable, key) -> Callable:
+    """Jitted ``step(state, g) -> (state, Generation)`` for generation index ``g``."""
+    return jax.jit(lambda state, g: generation(opt, cost_fn, state, jax.random.fold_in(key, g)))
+
+
+def run(opt: Optimizer, cost_fn: Callable, x0, key, *, generations: int, sigma=None,
+        state=None, start_generation: int = 0) -> tuple[Any, Generation]:
+    """A whole run as one ``lax.scan``; pure, so it can be jitted and vmapped over
+    ``x0``, ``key`` and ``sigma`` (many independent runs in one call).
+
+    Returns the final state and the history (fields of shape (generations,)).
+    """
+    if sigma is not None:
+        opt = Optimizer(opt.es, opt.params.replace(std_init=jnp.asarray(sigma, opt.params.c_std.dtype)))
+    if state is None:
+        state = init(opt, x0, key)
+
+    def body(s, g):
+        return generation(opt, cost_fn, s, jax.random.fold_in(key, g))
+
+    return jax.lax.scan(body, state, jnp.arange(start_generation, start_generation + generations))
+
+
+def generation(opt: Optimizer, cost_fn: Callable, state, key) -> tuple[Any, Generation]:
+    """One generation: sample, evaluate all candidates in one vmapped call, update.
+
+    ``cost_fn(x) -> scalar`` takes one candidate (a pytree like ``x0``). Non-finite
+    costs (a diverged rollout) rank as worst; they never enter the state update.
+    """
+    k_ask, k_tell = jax.random.split(key)
+    population, state = opt.es.ask(k_ask, state, opt.params)
+    costs = jax.vmap(cost_fn)(population)
+    finite = jnp.isfinite(costs)
+    costs = jnp.where(finite, costs, jnp.nan)  # evosax ranks NaN last (and -inf is no win)
+    state, _ = opt.es.tell(k_tell, population, costs, state, opt.params)
+    metrics = Generation(
+        best_cost=jnp.nanmin(jnp.where(finite, costs, jnp.inf)),
+        mean_cost=jnp.sum(jnp.where(finite, costs, 0.0)) / jnp.maximum(jnp.sum(finite), 1),
+        sigma=state.std,
+        best_so_far=state.best_fitness,
+        n_failed=jnp.sum(~finite),
+    )
+    return state, metrics
+
+
+def minimize(
+    cost_fn: Callable,
+    x0,
+    *,
+    sigma: float,
+    generations: int,
+    key: jax.Array,
+    popsize: int | None = None,
+    constants: Constants = "purecma",
+    progress_fn: Callable[[int, Generation], None] | None = None,
+    scan: bool = False,
+    state=None,
+    start_generation: int = 0,
+) -> CMAESResult:
+    """Minimise ``cost_fn`` over DMP parameters with CMA-ES (brax-style entry point).
+
+    Parameters
+    ----------
+    cost_fn : callable, ``cost_fn(x) -> scalar`` for one candidate ``x`` shaped like x0
+        Traced under ``vmap`` and ``jit``: pure JAX.
+    x0 : pytree of arrays, the initial mean (e.g. a weight array (n_dofs, n_basis))
+    sigma : initial step size (the report's "exploration rate")
+    generations : number of generations to run (from ``start_generation``)
+    key : ``jax.random`` key; same key, same result
+    popsize : population size lambda; default pycma's ``4 + floor(3 ln n)``
+    constants : "purecma" (default), "pycma" or "evosax", see the module docstring
+    progress_fn : called as ``progress_fn(generation, metrics)`` after each generation
+        (with ``scan=True``: once per generation after the scan ends)
+    scan : run all generations as one ``lax.scan`` (one jitted call)
+    state, start_generation : continue a run from its CMA-ES state
+
+    Returns
+    -------
+    CMAESResult
+    """
+    if not (isinstance(generations, int) and generations >= 1):
+        raise ValueError(f"generations must be an int >= 1; got {generations!r}")
+    opt = cma_es(x0, sigma=sigma, popsize=popsize, constants=constants)
+    if scan:
+        state, history = jax.jit(functools.partial(
+            run, opt, cost_fn, generations=generations, start_generation=start_generation))(
+            x0, key, state=state)
+        if progress_fn is not None:
+            for i in range(generations):
+                progress_fn(start_generation + i, jax.tree.map(lambda a, i=i: a[i], history))
+    else:
+        if state is None:
+            state = init(opt, x0, key)
+        step = make_step(opt, cost_fn, key)
+        rows = []
+        for g in range(start_generation, start_generation + generations):
+            state, metrics = step(state, g)
+            rows.append(metrics)
+            if progress_fn is not None:
+                progress_fn(g, metrics)
+        history = jax.tree.map(lambda *a: jnp.stack(a), *rows)
+    return CMAESResult(
+        best_params=opt.es._unravel_solution(state.best_solution),
+        best_cost=state.best_fitness,
+        mean=opt.es.get_mean(state),
+        history=history,
+        state=state,
+    )

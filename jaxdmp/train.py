@@ -1,0 +1,195 @@
+"""``jaxdmp-train``: CMA-ES training of a registered task, with checkpoints.
+
+    jaxdmp-train --env toy --popsize 8 --generations 20 --out runs/toy
+
+Writes to ``--out``: ``result.json``, ``history.csv`` (one row per generation),
+``best_params.npz``, ``learning_curve.png``, any task-specific outputs, and
+``checkpoint.npz`` every ``--checkpoint-every`` generations, at the end and on
+Ctrl-C. ``--resume`` continues from the checkpoint and ends exactly where the
+uninterrupted run with the same seed ends (generation g always uses the key
+``fold_in(seed_key, g)``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+CHECKPOINT = "checkpoint.npz"
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    from jaxdmp import tasks
+
+    ap = argparse.ArgumentParser(prog="jaxdmp-train", description=__doc__.splitlines()[0])
+    ap.add_argument("--env", default="toy", help=f"task name ({', '.join(tasks.names())})")
+    ap.add_argument("--popsize", type=int, default=None,
+                    help="population size lambda (default: pycma's 4 + floor(3 ln n))")
+    ap.add_argument("--generations", type=int, default=50, help="total generations")
+    ap.add_argument("--sigma", type=float, default=None,
+                    help="initial step size / exploration rate (default: the task's)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=None, help="output folder (default runs/ENV-seedSEED)")
+    ap.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
+    ap.add_argument("--checkpoint-every", type=int, default=5, metavar="N")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = ap.parse_args(argv)
+    if args.env not in tasks.names():
+        ap.error(f"unknown env {args.env!r}; known: {', '.join(tasks.names())}")
+    if args.popsize is not None and args.popsize < 2:
+        ap.error(f"--popsize must be >= 2; got {args.popsize}")
+    if args.sigma is not None and not args.sigma > 0:
+        ap.error(f"--sigma must be > 0; got {args.sigma}")
+    if args.generations < 1:
+        ap.error(f"--generations must be >= 1; got {args.generations}")
+    if args.checkpoint_every < 1:
+        ap.error("--checkpoint-every must be >= 1")
+    args.out = args.out or os.path.join("runs", f"{args.env}-seed{args.seed}")
+    if args.resume and not os.path.exists(os.path.join(args.out, CHECKPOINT)):
+        ap.error(f"--resume: no checkpoint at {os.path.join(args.out, CHECKPOINT)}")
+    return args
+
+
+def _save_checkpoint(path, state, generation, history_rows, config, wall_s):
+    import jax
+
+    leaves = jax.tree.leaves(state)
+    arrays = {f"leaf_{i}": np.asarray(x) for i, x in enumerate(leaves)}
+    arrays["history"] = np.asarray(history_rows, dtype=np.float64).reshape(-1, 5)
+    tmp = path + ".tmp.npz"
+    np.savez(tmp, generation=generation, wall_s=wall_s, config=json.dumps(config), **arrays)
+    os.replace(tmp, path)  # atomic: an interrupted write never leaves a broken checkpoint
+
+
+def _load_checkpoint(path, state_template):
+    import jax
+    import jax.numpy as jnp
+
+    with np.load(path) as ck:
+        treedef = jax.tree.structure(state_template)
+        leaves = [jnp.asarray(ck[f"leaf_{i}"]) for i in range(treedef.num_leaves)]
+        return (jax.tree.unflatten(treedef, leaves), int(ck["generation"]),
+                [list(r) for r in ck["history"]], json.loads(str(ck["config"])),
+                float(ck["wall_s"]))
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)  # every flag is checked before anything is compiled
+    from jaxdmp.cache import enable_compilation_cache
+
+    enable_compilation_cache()
+    import jax
+
+    from jaxdmp import optimize, tasks
+
+    task = tasks.make(args.env)
+    sigma = task.sigma if args.sigma is None else args.sigma
+    n_params = sum(int(np.size(x)) for x in jax.tree.leaves(task.x0))
+    popsize = args.popsize or optimize.default_popsize(n_params)
+    config = dict(env=args.env, popsize=popsize, sigma=sigma, seed=args.seed, n_params=n_params)
+    os.makedirs(args.out, exist_ok=True)
+    ck_path = os.path.join(args.out, CHECKPOINT)
+
+    opt = optimize.cma_es(task.x0, sigma=sigma, popsize=popsize)
+    key = jax.random.key(args.seed)
+    state = optimize.init(opt, task.x0, key)
+    start, rows, wall_before = 0, [], 0.0
+    if args.resume:
+        state, start, rows, saved, wall_before = _load_checkpoint(ck_path, state)
+        if saved != config:
+            print(f"jaxdmp-train: checkpoint was made with {saved}, not {config}", file=sys.stderr)
+            return 2
+    step = optimize.make_step(opt, task.cost, key)
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=args.generations, initial=start, disable=args.no_progress, unit="gen",
+               dynamic_ncols=True)
+    t0, g = time.perf_counter(), start
+    interrupted = False
+    try:
+        while g < args.generations:
+            tg = time.perf_counter()
+            state, m = step(state, g)
+            m = jax.device_get(m)
+            rows.append([float(m.best_cost), float(m.mean_cost), float(m.sigma),
+                         float(m.best_so_far), float(m.n_failed)])
+            g += 1
+            bar.update(1)
+            bar.set_postfix(best=f"{float(m.best_so_far):.4g}", sigma=f"{float(m.sigma):.3g}",
+                            rollouts_s=f"{popsize / (time.perf_counter() - tg):.0f}")
+            if g % args.checkpoint_every == 0:
+                _save_checkpoint(ck_path, state, g, rows, config,
+                                 wall_before + time.perf_counter() - t0)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        bar.close()
+    wall = wall_before + time.perf_counter() - t0
+    _save_checkpoint(ck_path, state, g, rows, config, wall)
+    if interrupted:
+        print(f"interrupted at generation {g}; checkpoint written to {ck_path} "
+              f"(continue with --resume)", file=sys.stderr)
+        return 130
+    write_outputs(args.out, task, opt, state, rows, config, g, wall)
+    return 0
+
+
+def write_outputs(out, task, opt, state, rows, config, generations, wall):
+    import jax
+
+    best = opt.es._unravel_solution(state.best_solution)
+    metrics = {k: float(v) for k, v in jax.device_get(jax.jit(task.metrics)(best)).items()}
+    result = dict(config, generations=generations, rollouts=generations * config["popsize"],
+                  best_cost=float(state.best_fitness), wall_s=wall, metrics=metrics,
+                  describe=task.describe)
+    with open(os.path.join(out, "result.json"), "w") as f:
+        json.dump(result, f, indent=2)
+    with open(os.path.join(out, "history.csv"), "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["generation", "rollouts", "best_cost", "mean_cost", "sigma", "best_so_far",
+                    "n_failed"])
+        for i, r in enumerate(rows):
+            w.writerow([i + 1, (i + 1) * config["popsize"], *r])
+    leaves = jax.tree_util.tree_flatten_with_path(best)[0]
+    np.savez(os.path.join(out, "best_params.npz"),
+             **{(jax.tree_util.keystr(p) or "params").strip("[]'.") or "params": np.asarray(x)
+                for p, x in leaves})
+    plot_learning_curve(rows, config["popsize"], os.path.join(out, "learning_curve.png"),
+                        title=f"{config['env']}: CMA-ES, lambda = {config['popsize']}")
+    if task.save_outputs is not None:
+        task.save_outputs(best, out)
+    print(f"best cost {result['best_cost']:.6g} after {result['rollouts']} rollouts, "
+          f"{wall:.1f} s; wrote {out}/result.json")
+
+
+def plot_learning_curve(rows, popsize, path, title=""):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    h = np.asarray(rows)
+    x = popsize * np.arange(1, len(h) + 1)
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    ax.plot(x, h[:, 3], label="best so far")
+    ax.plot(x, h[:, 0], ".", ms=3, alpha=0.6, label="generation best")
+    ax.set_xlabel("rollouts")
+    ax.set_ylabel("cost")
+    if np.all(h[:, [0, 3]] > 0):
+        ax.set_yscale("log")
+    ax.set_title(title)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

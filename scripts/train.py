@@ -1,0 +1,8 @@
+"""Training script; the same as the installed ``jaxdmp-train`` command."""
+
+import sys
+
+from jaxdmp.train import main
+
+if __name__ == "__main__":
+    sys.exit(main())

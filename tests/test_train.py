@@ -1,0 +1,89 @@
+"""The training command: outputs, resume == uninterrupted, bad flags, Ctrl-C."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from jaxdmp import tasks, train
+
+ARGS = ["--env", "toy", "--popsize", "6", "--seed", "3", "--no-progress", "--checkpoint-every", "2"]
+
+
+def run(out, *extra):
+    return train.main([*ARGS, "--out", str(out), *extra])
+
+
+def test_writes_every_output(tmp_path):
+    assert run(tmp_path, "--generations", "6") == 0
+    result = json.loads((tmp_path / "result.json").read_text())
+    for k in ("env", "popsize", "generations", "rollouts", "best_cost", "wall_s", "metrics"):
+        assert k in result
+    assert result["rollouts"] == 36 and result["env"] == "toy"
+    assert set(result["metrics"]) >= {"cost", "rmse_y", "rmse_yd"}
+    np.testing.assert_allclose(result["metrics"]["cost"], result["best_cost"], rtol=1e-5)
+    rows = list(csv.DictReader((tmp_path / "history.csv").open()))
+    assert len(rows) == 6 and float(rows[-1]["best_so_far"]) == pytest.approx(result["best_cost"])
+    assert np.load(tmp_path / "best_params.npz")["params"].shape == (1, 20)
+    assert (tmp_path / "learning_curve.png").stat().st_size > 0
+    assert (tmp_path / "checkpoint.npz").exists()
+
+
+def test_resume_ends_where_the_uninterrupted_run_ends(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert run(a, "--generations", "8") == 0
+    assert run(b, "--generations", "4") == 0
+    assert run(b, "--generations", "8", "--resume") == 0
+    ra, rb = (json.loads((d / "result.json").read_text()) for d in (a, b))
+    assert ra["best_cost"] == rb["best_cost"] and rb["generations"] == 8
+    np.testing.assert_array_equal(np.load(a / "best_params.npz")["params"],
+                                  np.load(b / "best_params.npz")["params"])
+    assert (a / "history.csv").read_text() == (b / "history.csv").read_text()
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--env", "moon"], "unknown env 'moon'"),
+    (["--popsize", "1"], "--popsize must be >= 2"),
+    (["--sigma", "0"], "--sigma must be > 0"),
+    (["--sigma", "-1"], "--sigma must be > 0"),
+    (["--generations", "0"], "--generations must be >= 1"),
+    (["--resume", "--out", "/nonexistent/x"], "no checkpoint"),
+])
+def test_bad_flags_exit_with_a_message(capsys, flags, message):
+    with pytest.raises(SystemExit) as e:
+        train.parse_args(flags)
+    assert e.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_unknown_task_in_the_library():
+    with pytest.raises(ValueError, match="unknown env 'moon'; known: toy"):
+        tasks.make("moon")
+
+
+@pytest.mark.slow
+def test_ctrl_c_writes_a_checkpoint_and_exits_cleanly(tmp_path):
+    cmd = [sys.executable, "-m", "jaxdmp.train", *ARGS, "--generations", "100000",
+           "--out", str(tmp_path)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ck = tmp_path / "checkpoint.npz"
+    deadline = time.time() + 120
+    while not ck.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    assert ck.exists(), proc.stderr.read() if proc.poll() is not None else "no checkpoint"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "checkpoint written" in err
+    with np.load(ck) as saved:
+        assert int(saved["generation"]) >= 2
+        assert saved["history"].shape == (int(saved["generation"]), 5)
+    # and it resumes from there
+    assert run(tmp_path, "--generations", str(int(np.load(ck)["generation"]) + 2), "--resume") == 0
+    assert os.path.exists(tmp_path / "result.json")
