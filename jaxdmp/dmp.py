@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Literal, NamedTuple, Union
+from typing import Literal, NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
@@ -138,7 +138,7 @@ class RhythmicDMP:
         return basis.von_mises_width(self.n_basis, self.overlap)
 
 
-DMP = Union[DiscreteDMP, RhythmicDMP]
+DMP = DiscreteDMP | RhythmicDMP
 
 
 def _check_settings(n_basis, alpha_z, beta_z, overlap):
@@ -192,7 +192,7 @@ class RhythmicParams(NamedTuple):
     phase_offset: Array
 
 
-Params = Union[DiscreteParams, RhythmicParams]
+Params = DiscreteParams | RhythmicParams
 
 
 class DMPState(NamedTuple):

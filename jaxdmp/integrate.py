@@ -13,8 +13,7 @@ from typing import Literal, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxdmp import checks
-from jaxdmp import basis
+from jaxdmp import basis, checks
 from jaxdmp.dmp import (
     DMP,
     DMPState,

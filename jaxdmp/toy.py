@@ -24,8 +24,9 @@ def toy_signal(t):
     y = yd = ydd = jnp.zeros_like(t)
     for a, w, p, kind in _TERMS:
         phase = w * t + p
+        s, c = jnp.sin(phase), jnp.cos(phase)
         if kind == "sin":
-            y, yd, ydd = y + a * jnp.sin(phase), yd + a * w * jnp.cos(phase), ydd - a * w**2 * jnp.sin(phase)
+            y, yd, ydd = y + a * s, yd + a * w * c, ydd - a * w**2 * s
         else:
-            y, yd, ydd = y + a * jnp.cos(phase), yd - a * w * jnp.sin(phase), ydd - a * w**2 * jnp.cos(phase)
+            y, yd, ydd = y + a * c, yd - a * w * s, ydd - a * w**2 * c
     return y, yd, ydd

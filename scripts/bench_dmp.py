@@ -63,7 +63,8 @@ def bench_ours(batches, methods):
                     traj = jaxdmp.rollout(dmp, p, n_steps=N_STEPS, dt=DT, method=method)
                     return jax.block_until_ready(traj)
                 sec, first = timeit(run)
-                rows.append(dict(impl="jaxdmp", kind="rollout" + (" (tau/rollout)" if per_rollout else ""),
+                kind = "rollout" + (" (tau/rollout)" if per_rollout else "")
+                rows.append(dict(impl="jaxdmp", kind=kind,
                                  method=method, batch=b, seconds_per_call=sec,
                                  per_second=b / sec, first_call_s=first))
     t = jnp.linspace(0.0, 1.0, N_STEPS + 1)
@@ -112,16 +113,19 @@ def main(argv=None):
     rows = bench_ours(args.batches, methods) + bench_reference(methods)
 
     def rate(impl, kind, method, batch):
-        return next((r["per_second"] for r in rows if (r["impl"], r["kind"], r["method"],
-                                                       r["batch"]) == (impl, kind, method, batch)), None)
+        want = (impl, kind, method, batch)
+        return next((r["per_second"] for r in rows
+                     if (r["impl"], r["kind"], r["method"], r["batch"]) == want), None)
 
     ref_euler = rate("movement_primitives", "rollout", "euler", 1)
     ours_1024 = rate("jaxdmp", "rollout", "euler", 1024)
     speedup = ours_1024 / ref_euler if ref_euler and ours_1024 else None
-    print(f"{'impl':<20} {'kind':<22} {'method':<6} {'batch':>6} {'ms/call':>10} {'per s':>12} {'1st call s':>10}")
+    print(f"{'impl':<20} {'kind':<22} {'method':<6} {'batch':>6} {'ms/call':>10} {'per s':>12} "
+          f"{'1st call s':>10}")
     for r in rows:
         print(f"{r['impl']:<20} {r['kind']:<22} {r['method']:<6} {r['batch']:>6} "
-              f"{1e3 * r['seconds_per_call']:>10.3f} {r['per_second']:>12.1f} {r['first_call_s']:>10.2f}")
+              f"{1e3 * r['seconds_per_call']:>10.3f} {r['per_second']:>12.1f} "
+              f"{r['first_call_s']:>10.2f}")
     single = {m: (rate("jaxdmp", "rollout", m, 1), rate("movement_primitives", "rollout", m, 1))
               for m in methods}
     for m, (a, b) in single.items():

@@ -80,7 +80,8 @@ def plot(traj, path):
     keep = t <= 3.0
     y, yd, _ = (np.asarray(a) for a in toy_signal(traj.t))
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.2))
-    for ax, target, dmp, name in ((axes[0], y, traj.y[:, 0], "y"), (axes[1], yd, traj.yd[:, 0], "dy/dt")):
+    panels = ((axes[0], y, traj.y[:, 0], "y"), (axes[1], yd, traj.yd[:, 0], "dy/dt"))
+    for ax, target, dmp, name in panels:
         ax.plot(t[keep], target[keep], "k--", lw=1.5, label="target y*")
         ax.plot(t[keep], np.asarray(dmp)[keep], "C0", lw=1.2, label="rhythmic DMP (from y = 0)")
         ax.set_xlabel("t [s]")

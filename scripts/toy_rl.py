@@ -37,7 +37,7 @@ def main(argv=None):
     inits, x0s, sigmas, keys = [], [], [], []
     for init in ("imitation", "random"):
         for sigma in args.sigmas:
-            for r in range(args.runs):
+            for _ in range(args.runs):
                 k = jax.random.fold_in(key, len(keys))
                 task = base if init == "imitation" else tasks.make("toy", init="random", key=k)
                 inits.append(init)
