@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxdmp import checks
+from jaxdmp import basis, checks
 from jaxdmp.dmp import (
     DMP,
     DiscreteParams,
@@ -35,7 +35,6 @@ from jaxdmp.dmp import (
     Params,
     RhythmicParams,
     activations,
-    basis,
     forcing_scale,
     forcing_target,
 )

@@ -72,7 +72,7 @@ def main(argv=None):
     print(f"{'function':<11} {'lambda':>6} {'purecma (default)':>18} {'pycma constants':>16} "
           f"{'evosax':>8} {'pycma 4.x':>10}   (mean evaluations over {args.seeds} seeds)")
     for r in rows:
-        # the row key "pycma" is pycma itself; our pycma-constants setting is stored first
+        # "pycma" is pycma itself; "pycma_constants" is jaxdmp with constants="pycma"
         print(f"{r['function']:<11} {r['popsize']:>6} {r['purecma']:>18.0f} "
               f"{r['pycma_constants']:>16.0f} {r['evosax']:>8.0f} {r['pycma']:>10.0f}")
     with open(args.out, "w") as f:
