@@ -55,9 +55,9 @@ def _advance(state: DMPState, rate: DMPState, dt) -> DMPState:
     return jax.tree.map(lambda s, r: s + dt * r, state, rate)
 
 
-def _step(dmp: DMP, params: Params, state: DMPState, dt, method: str, rate=None) -> DMPState:
+def _step(dmp: DMP, params: Params, state: DMPState, dt, method: str) -> DMPState:
     f = functools.partial(derivatives, dmp, params)
-    k1 = f(state) if rate is None else rate
+    k1 = f(state)
     if method == "euler":
         new = _advance(state, k1, dt)
     else:

@@ -159,7 +159,7 @@ def write_outputs(out, task, opt, state, rows, config, generations, wall):
             w.writerow([i + 1, (i + 1) * config["popsize"], *r])
     leaves = jax.tree_util.tree_flatten_with_path(best)[0]
     np.savez(os.path.join(out, "best_params.npz"),
-             **{(jax.tree_util.keystr(p) or "params").strip("[]'.") or "params": np.asarray(x)
+             **{jax.tree_util.keystr(p).strip("[]'.") or "params": np.asarray(x)
                 for p, x in leaves})
     plot_learning_curve(rows, config["popsize"], os.path.join(out, "learning_curve.png"),
                         title=f"{config['env']}: CMA-ES, lambda = {config['popsize']}")
