@@ -150,15 +150,44 @@ def run(opt: Optimizer, cost_fn: Callable, x0, key, *, generations: int, sigma=N
     return jax.lax.scan(body, state, jnp.arange(start_generation, start_generation + generations))
 
 
+class StochasticCost:
+    """A cost ``fn(x, key) -> scalar`` whose episodes are randomised (perturbed starts).
+
+    Each generation draws one key and evaluates every candidate with it (common random
+    numbers), so candidates are ranked on the same perturbation and a new one is drawn
+    for the next generation. Wrap a function with :func:`stochastic`.
+    """
+
+    def __init__(self, fn: Callable):
+        self.fn = fn
+
+    def __call__(self, x, key):
+        return self.fn(x, key)
+
+
+def stochastic(fn: Callable) -> StochasticCost:
+    """Mark ``fn(x, key)`` as a stochastic cost for :func:`generation`."""
+    return StochasticCost(fn)
+
+
+def evaluate(cost_fn: Callable, population, key) -> jax.Array:
+    """Costs of a population (leading axis) in one vmapped call; ``key`` is used only by
+    a :class:`StochasticCost`, shared by the whole population."""
+    if isinstance(cost_fn, StochasticCost):
+        return jax.vmap(cost_fn, in_axes=(0, None))(population, key)
+    return jax.vmap(cost_fn)(population)
+
+
 def generation(opt: Optimizer, cost_fn: Callable, state, key) -> tuple[Any, Generation]:
     """One generation: sample, evaluate all candidates in one vmapped call, update.
 
-    ``cost_fn(x) -> scalar`` takes one candidate (a pytree like ``x0``). Non-finite
-    costs (a diverged rollout) rank as worst; they never enter the state update.
+    ``cost_fn(x) -> scalar`` takes one candidate (a pytree like ``x0``), or is a
+    :class:`StochasticCost`. Non-finite costs (a diverged rollout) rank as worst; they
+    never enter the state update.
     """
     k_ask, k_tell = jax.random.split(key)
     population, state = opt.es.ask(k_ask, state, opt.params)
-    costs = jax.vmap(cost_fn)(population)
+    costs = evaluate(cost_fn, population, jax.random.fold_in(key, 0x5EED))
     finite = jnp.isfinite(costs)
     costs = jnp.where(finite, costs, jnp.nan)  # evosax ranks NaN last (and -inf is no win)
     state, _ = opt.es.tell(k_tell, population, costs, state, opt.params)

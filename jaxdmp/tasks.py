@@ -28,12 +28,18 @@ class Task:
     ----------
     name : registry name
     x0 : pytree of arrays, the initial parameters (the mean CMA-ES starts from)
-    cost : ``cost(x) -> scalar``, lower is better; pure JAX (vmapped, jitted)
+    cost : ``cost(x) -> scalar``, lower is better; pure JAX (vmapped, jitted); or an
+        :class:`jaxdmp.optimize.StochasticCost` ``cost(x, key)``
     metrics : ``metrics(x) -> dict[str, scalar]``, reported for the best parameters
     sigma : default initial step size (exploration rate)
     describe : one line for logs and result.json
     save_outputs : optional ``save_outputs(x, out_dir) -> list[str]`` for extra files
         (trajectory plots, videos) written at the end of training
+    criterion : optional ``criterion(metrics) -> bool``, the task's success test; the
+        training command records the first rollout count at which the best parameters
+        so far pass it
+    final : which parameters the run reports and saves: "best" (the best candidate
+        evaluated) or "mean" (the CMA-ES mean, the robust choice for stochastic costs)
     """
 
     name: str
@@ -43,6 +49,8 @@ class Task:
     sigma: float
     describe: str = ""
     save_outputs: Callable | None = None
+    criterion: Callable | None = None
+    final: str = "best"
 
 
 # --- the report's toy task (section IV.A.2) -----------------------------------------
@@ -96,7 +104,10 @@ def toy_task(horizon: float = 2.0, dt: float = 5e-3, init: str = "imitation",
                 describe=f"toy rhythmic fit by RL, {n_steps} RK4 steps of {dt} s, init={init}")
 
 
-_REGISTRY: dict[str, Callable[..., Task] | str] = {"toy": toy_task}
+_REGISTRY: dict[str, Callable[..., Task] | str] = {
+    "toy": toy_task,
+    "walker": "jaxdmp_envs.walker:make_task",
+}
 
 
 def register(name: str, factory: Callable[..., Task] | str) -> None:

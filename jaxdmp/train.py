@@ -22,6 +22,8 @@ import time
 import numpy as np
 
 CHECKPOINT = "checkpoint.npz"
+# history rows: best_cost, mean_cost, sigma, best_so_far, n_failed, criterion_met, wall_s
+HISTORY_COLUMNS = 7
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -35,6 +37,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--sigma", type=float, default=None,
                     help="initial step size / exploration rate (default: the task's)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--init", default=None,
+                    help="initial parameters, task-specific (toy: imitation|random; "
+                         "walker: hand|imitation)")
     ap.add_argument("--out", default=None, help="output folder (default runs/ENV-seedSEED)")
     ap.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
     ap.add_argument("--checkpoint-every", type=int, default=5, metavar="N")
@@ -61,7 +66,7 @@ def _save_checkpoint(path, state, generation, history_rows, config, wall_s):
 
     leaves = jax.tree.leaves(state)
     arrays = {f"leaf_{i}": np.asarray(x) for i, x in enumerate(leaves)}
-    arrays["history"] = np.asarray(history_rows, dtype=np.float64).reshape(-1, 5)
+    arrays["history"] = np.asarray(history_rows, dtype=np.float64).reshape(-1, HISTORY_COLUMNS)
     tmp = path + ".tmp.npz"
     np.savez(tmp, generation=generation, wall_s=wall_s, config=json.dumps(config), **arrays)
     os.replace(tmp, path)  # atomic: an interrupted write never leaves a broken checkpoint
@@ -81,6 +86,7 @@ def _load_checkpoint(path, state_template):
 
 def main(argv=None) -> int:
     args = parse_args(argv)  # every flag is checked before anything is compiled
+    os.environ.setdefault("MUJOCO_GL", "egl")  # videos render offscreen
     from jaxdmp.cache import enable_compilation_cache
 
     enable_compilation_cache()
@@ -88,11 +94,16 @@ def main(argv=None) -> int:
 
     from jaxdmp import optimize, tasks
 
-    task = tasks.make(args.env)
+    try:
+        task = tasks.make(args.env, **({} if args.init is None else {"init": args.init}))
+    except ValueError as exc:
+        print(f"jaxdmp-train: {exc}", file=sys.stderr)
+        return 2
     sigma = task.sigma if args.sigma is None else args.sigma
     n_params = sum(int(np.size(x)) for x in jax.tree.leaves(task.x0))
     popsize = args.popsize or optimize.default_popsize(n_params)
-    config = dict(env=args.env, popsize=popsize, sigma=sigma, seed=args.seed, n_params=n_params)
+    config = dict(env=args.env, popsize=popsize, sigma=sigma, seed=args.seed, n_params=n_params,
+                  init=args.init)
     os.makedirs(args.out, exist_ok=True)
     ck_path = os.path.join(args.out, CHECKPOINT)
 
@@ -106,6 +117,7 @@ def main(argv=None) -> int:
             print(f"jaxdmp-train: checkpoint was made with {saved}, not {config}", file=sys.stderr)
             return 2
     step = optimize.make_step(opt, task.cost, key)
+    check = _criterion_check(task, opt)
 
     from tqdm import tqdm
 
@@ -118,8 +130,16 @@ def main(argv=None) -> int:
             tg = time.perf_counter()
             state, m = step(state, g)
             m = jax.device_get(m)
+            improved = not rows or float(m.best_so_far) < rows[-1][3]
+            success = rows[-1][5] if rows else 0.0
+            if check is not None and not success and (improved or task.final == "mean"):
+                success = float(bool(check(_final_flat(task, state))))
+                if success:  # keep the first parameters that pass
+                    np.save(os.path.join(args.out, "criterion_params.npy"),
+                            np.asarray(_final_flat(task, state)))
             rows.append([float(m.best_cost), float(m.mean_cost), float(m.sigma),
-                         float(m.best_so_far), float(m.n_failed)])
+                         float(m.best_so_far), float(m.n_failed), success,
+                         wall_before + time.perf_counter() - t0])
             g += 1
             bar.update(1)
             bar.set_postfix(best=f"{float(m.best_so_far):.4g}", sigma=f"{float(m.sigma):.3g}",
@@ -141,20 +161,42 @@ def main(argv=None) -> int:
     return 0
 
 
+def _final_flat(task, state):
+    """The flat parameter vector a run reports: the best candidate or the CMA-ES mean."""
+    return state.mean if task.final == "mean" else state.best_solution
+
+
+def _criterion_check(task, opt):
+    """``check(flat_best) -> bool`` for tasks with a success criterion, else None."""
+    if task.criterion is None:
+        return None
+    import jax
+
+    @jax.jit
+    def check(flat):
+        return task.criterion(task.metrics(opt.es._unravel_solution(flat)))
+
+    return check
+
+
 def write_outputs(out, task, opt, state, rows, config, generations, wall):
     import jax
 
-    best = opt.es._unravel_solution(state.best_solution)
+    best = opt.es._unravel_solution(_final_flat(task, state))
     metrics = {k: float(v) for k, v in jax.device_get(jax.jit(task.metrics)(best)).items()}
     result = dict(config, generations=generations, rollouts=generations * config["popsize"],
                   best_cost=float(state.best_fitness), wall_s=wall, metrics=metrics,
-                  describe=task.describe)
+                  describe=task.describe, reported_params=task.final)
+    if task.criterion is not None:
+        hits = [i for i, r in enumerate(rows) if r[5]]
+        result["criterion_rollouts"] = (hits[0] + 1) * config["popsize"] if hits else None
+        result["criterion_wall_s"] = rows[hits[0]][6] if hits else None
     with open(os.path.join(out, "result.json"), "w") as f:
         json.dump(result, f, indent=2)
     with open(os.path.join(out, "history.csv"), "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["generation", "rollouts", "best_cost", "mean_cost", "sigma", "best_so_far",
-                    "n_failed"])
+                    "n_failed", "criterion_met", "wall_s"])
         for i, r in enumerate(rows):
             w.writerow([i + 1, (i + 1) * config["popsize"], *r])
     leaves = jax.tree_util.tree_flatten_with_path(best)[0]

@@ -1,5 +1,7 @@
 import os
 
+os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering without a display
+
 # One compile cache for the whole test session (and across runs).
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/jaxdmp/jax"))
 

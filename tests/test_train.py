@@ -44,7 +44,12 @@ def test_resume_ends_where_the_uninterrupted_run_ends(tmp_path):
     assert ra["best_cost"] == rb["best_cost"] and rb["generations"] == 8
     np.testing.assert_array_equal(np.load(a / "best_params.npz")["params"],
                                   np.load(b / "best_params.npz")["params"])
-    assert (a / "history.csv").read_text() == (b / "history.csv").read_text()
+
+    def history(d):  # every column but the wall clock
+        return [{k: v for k, v in r.items() if k != "wall_s"}
+                for r in csv.DictReader((d / "history.csv").open())]
+
+    assert history(a) == history(b)
 
 
 @pytest.mark.parametrize("flags, message", [
@@ -83,7 +88,7 @@ def test_ctrl_c_writes_a_checkpoint_and_exits_cleanly(tmp_path):
     assert "checkpoint written" in err
     with np.load(ck) as saved:
         assert int(saved["generation"]) >= 2
-        assert saved["history"].shape == (int(saved["generation"]), 5)
+        assert saved["history"].shape == (int(saved["generation"]), 7)
     # and it resumes from there
     assert run(tmp_path, "--generations", str(int(np.load(ck)["generation"]) + 2), "--resume") == 0
     assert os.path.exists(tmp_path / "result.json")
