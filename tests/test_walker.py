@@ -82,11 +82,12 @@ def test_tuned_mjx_tracks_c_mujoco_reference(env):
     """1 s of the hand-tuned gait: MJX with the tuned solver against C MuJoCo with its
     default solver (100 Newton iterations, 50 line-search steps, float64).
 
-    Tolerance: 2 cm in the root position and 0.05 rad in every angle after 1 s. That is
-    small against the gait (steps of about 0.2 m, joint swings of 0.4 rad) and about
-    twice the gap we measured between C MuJoCo runs whose solver settings differ this
-    way; the solver with 1 iteration instead misses by about 10 cm and changes whether
-    gaits fall (see README).
+    Measured (README): MJX tuned vs the reference differ by 0.3 mm in the root position
+    and 0.012 rad in the angles after 1 s. C MuJoCo with the same tuned settings agrees
+    with MJX to 1e-7, so the whole gap comes from the solver settings. The tolerance is
+    5 mm and 0.03 rad: small against the gait (steps of about 0.2 m, joint swings of
+    0.4 rad), and it catches the common "1 iteration, 4 line-search steps" setting,
+    which misses by 21 mm and changes whether gaits fall.
     """
     cfg = SHORT
     w = jnp.asarray(walker.hand_tuned_weights())
@@ -101,8 +102,8 @@ def test_tuned_mjx_tracks_c_mujoco_reference(env):
         for _ in range(2):
             mujoco.mj_step(m, d)
     mjx_q = np.asarray(rec.qpos[-1])
-    np.testing.assert_allclose(mjx_q[:2], d.qpos[:2], atol=0.02)
-    np.testing.assert_allclose(mjx_q[2:], d.qpos[2:], atol=0.05)
+    np.testing.assert_allclose(mjx_q[:2], d.qpos[:2], atol=0.005)
+    np.testing.assert_allclose(mjx_q[2:], d.qpos[2:], atol=0.03)
 
 
 def test_gait_targets_are_a_limit_cycle_of_the_right_period():
