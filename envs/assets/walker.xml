@@ -10,8 +10,9 @@
   Feet: the shank ends in an arc foot, a sphere of radius 0.2 m whose lowest point is the
   shank tip (leg length 0.8 m), so that the contact point rolls forward as the shank
   turns, as in McGeer's passive walkers and like the human foot's roll-over shape
-  (radius about 0.3 of leg length). Point feet make every open-loop gait we tried fall
-  within 2-5 s; with arc feet CMA-ES finds stable gaits (see README).
+  (radius about 0.3 of leg length). In our first search (CMA-ES, 1,200 rollouts per
+  setting) no point-foot gait walked forward for 10 s; arc feet of 0.2 m did, and 0.1 m
+  and 0.3 m did worse.
   Planar: the root has x, z slides and a pitch hinge; all hinges turn about -y, so a
   positive angle swings a limb forward (hip flexion), and a knee bends at negative
   angles. Only the two point feet (spheres at the shank tips) touch the floor, through
