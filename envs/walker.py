@@ -227,6 +227,7 @@ def gait_targets(weights: jax.Array, n_steps: int, dt: float) -> jax.Array:
 
 # --- episode, metrics and cost ----------------------------------------------------------
 
+EVAL_BATCH = 32  # populations are evaluated in vmapped chunks of this many episodes
 PUSH = 0.15  # m/s; training starts get a forward velocity uniform in [-PUSH, PUSH]
 COST_WEIGHTS = (0.6, 0.2, 0.1)  # step length, time not stable, distance (the report's)
 DIVERGED_COST = 0.2 * 10.0 + 1.0  # worse than falling at t = 0
@@ -322,7 +323,8 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True) -> Ta
     def save_outputs(w, out_dir):
         return save_gait_outputs(env, w, cfg, out_dir)
 
-    return Task(name="walker", x0=jnp.asarray(x0), cost=optimize.stochastic(cost),
+    return Task(name="walker", x0=jnp.asarray(x0),
+                cost=optimize.stochastic(cost, batch_size=EVAL_BATCH),
                 metrics=task_metrics, sigma=0.2, final="mean",
                 describe=f"five-link MJX walker, {N_PARAMS} DMP weights, {t_max} s episodes, "
                          f"init={init}",

@@ -156,24 +156,32 @@ class StochasticCost:
     Each generation draws one key and evaluates every candidate with it (common random
     numbers), so candidates are ranked on the same perturbation and a new one is drawn
     for the next generation. Wrap a function with :func:`stochastic`.
+
+    ``batch_size``: evaluate the population in vmapped chunks of this many candidates
+    (``lax.map``). Physics episodes run faster in chunks that fit the CPU's caches:
+    the walker does 81k steps/s in chunks of 32 against 45k as one vmap of 256.
     """
 
-    def __init__(self, fn: Callable):
+    def __init__(self, fn: Callable, batch_size: int | None = None):
         self.fn = fn
+        self.batch_size = batch_size
 
     def __call__(self, x, key):
         return self.fn(x, key)
 
 
-def stochastic(fn: Callable) -> StochasticCost:
+def stochastic(fn: Callable, batch_size: int | None = None) -> StochasticCost:
     """Mark ``fn(x, key)`` as a stochastic cost for :func:`generation`."""
-    return StochasticCost(fn)
+    return StochasticCost(fn, batch_size)
 
 
 def evaluate(cost_fn: Callable, population, key) -> jax.Array:
     """Costs of a population (leading axis) in one vmapped call; ``key`` is used only by
     a :class:`StochasticCost`, shared by the whole population."""
     if isinstance(cost_fn, StochasticCost):
+        if cost_fn.batch_size is not None:
+            return jax.lax.map(lambda x: cost_fn(x, key), population,
+                               batch_size=cost_fn.batch_size)
         return jax.vmap(cost_fn, in_axes=(0, None))(population, key)
     return jax.vmap(cost_fn)(population)
 

@@ -6,8 +6,9 @@ For the walker and each population size, the same DMP control sequences (the
 hand-tuned gait plus noise, held for the environment's 2 physics steps per control
 step) from the same initial states run through
 
-- ours: ``jaxdmp_envs.common.run_episode`` under ``jit(vmap(...))`` (MJX, tuned solver),
-  timed after a warm-up call (compile time is reported separately), and
+- ours: ``jaxdmp_envs.common.run_episode`` under ``jit`` and vmapped in chunks of
+  ``walker.EVAL_BATCH`` (``lax.map``), as training evaluates a population (MJX, tuned
+  solver), timed after a warm-up call (compile time is reported separately), and
 - native: ``mujoco.rollout.rollout`` with one thread per core, on the same tuned model.
 
 It prints a table and writes JSON with the rows and ``ratio_vs_native`` (ours over
@@ -55,7 +56,7 @@ def bench_walker(pops, seconds, repeats, threads):
         rec = common.run_episode(env, state, env.action_from_targets(q[1:]), env.observe)
         return rec.qpos[-1], q, state.pipeline_state.qpos
 
-    ours = jax.jit(jax.vmap(episode))
+    ours = jax.jit(lambda w: jax.lax.map(episode, w, batch_size=walker.EVAL_BATCH))
     for pop in pops:
         w = jnp.asarray(walker.hand_tuned_weights()) + 0.05 * jax.random.normal(
             jax.random.key(pop), (pop, 4, walker.GAIT_DMP.n_basis))

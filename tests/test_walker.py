@@ -140,6 +140,11 @@ def test_population_of_episodes_in_one_jitted_call(env):
     f = jax.jit(jax.vmap(lambda w: walker.metrics(walker.episode(env, w, SHORT)[0], SHORT)))
     m = f(pop)
     assert m["distance_m"].shape == (4,) and np.all(np.isfinite(np.asarray(m["distance_m"])))
+    # chunked evaluation (as training does it) gives the same physics
+    chunked = jax.jit(lambda p: jax.lax.map(
+        lambda w: walker.metrics(walker.episode(env, w, SHORT)[0], SHORT)["distance_m"], p,
+        batch_size=2))(pop)
+    np.testing.assert_allclose(chunked, m["distance_m"], atol=1e-3)
     # the batched call equals single calls (same physics per candidate)
     single = jax.jit(lambda w: walker.metrics(walker.episode(env, w, SHORT)[0], SHORT))(pop[1])
     assert float(single["distance_m"]) == pytest.approx(float(m["distance_m"][1]), abs=1e-3)
