@@ -86,7 +86,6 @@ def _load_checkpoint(path, state_template):
 
 def main(argv=None) -> int:
     args = parse_args(argv)  # every flag is checked before anything is compiled
-    os.environ.setdefault("MUJOCO_GL", "egl")  # videos render offscreen
     from jaxdmp.cache import enable_compilation_cache
 
     enable_compilation_cache()
@@ -130,13 +129,13 @@ def main(argv=None) -> int:
             tg = time.perf_counter()
             state, m = step(state, g)
             m = jax.device_get(m)
-            improved = not rows or float(m.best_so_far) < rows[-1][3]
             success = rows[-1][5] if rows else 0.0
+            improved = not rows or float(m.best_so_far) < rows[-1][3]
             if check is not None and not success and (improved or task.final == "mean"):
-                success = float(bool(check(_final_flat(task, state))))
+                flat = _final_flat(task, state)
+                success = float(bool(check(flat)))
                 if success:  # keep the first parameters that pass
-                    np.save(os.path.join(args.out, "criterion_params.npy"),
-                            np.asarray(_final_flat(task, state)))
+                    np.save(os.path.join(args.out, "criterion_params.npy"), np.asarray(flat))
             rows.append([float(m.best_cost), float(m.mean_cost), float(m.sigma),
                          float(m.best_so_far), float(m.n_failed), success,
                          wall_before + time.perf_counter() - t0])

@@ -50,11 +50,9 @@ def bench_walker(pops, seconds, repeats, threads):
     datas = [mujoco.MjData(mj) for _ in range(threads)]
     rows = []
 
-    def episode(w):
-        q = walker.gait_targets(w, cfg.n_steps, cfg.dt)
-        state = env.reset_to(q[0])
-        rec = common.run_episode(env, state, env.action_from_targets(q[1:]), env.observe)
-        return rec.qpos[-1], q, state.pipeline_state.qpos
+    def episode(w):  # final state, targets, initial state
+        rec, q = walker.episode(env, w, cfg)
+        return rec.qpos[-1], q, rec.qpos[0]
 
     ours = jax.jit(lambda w: jax.lax.map(episode, w, batch_size=walker.EVAL_BATCH))
     for pop in pops:
