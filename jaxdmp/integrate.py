@@ -167,10 +167,8 @@ def _rollout(dmp, params, state0, dt, n_steps, method, perturbation, phase0=None
     f_path = _forcing_path(dmp, params, phases)
     if stages is None:
         f_stages = None
-    else:
-        flat = stages.reshape((-1,) + stages.shape[2:])
-        f_stages = _forcing_path(dmp, params, flat)
-        f_stages = f_stages.reshape((n_steps, 3) + f_stages.shape[1:])
+    else:  # one path per RK4 stage (no reshape across the batch: see _rollout's note)
+        f_stages = jnp.stack([_forcing_path(dmp, params, stages[:, j]) for j in range(3)], axis=1)
 
     def rate(y, z, phase, f):
         d = derivatives(dmp, params, DMPState(y, z, phase), f)

@@ -138,6 +138,32 @@ def test_batched_rollout_equals_a_loop_of_single_rollouts():
     np.testing.assert_allclose(vm, traj.y, rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.parametrize("method", ["euler", "rk4"])
+@pytest.mark.parametrize("kind", ["discrete", "rhythmic"])
+def test_vmap_over_weights_equals_single_rollouts(kind, method):
+    """jax.vmap over weights alone (tau, goal and phase shared), as a population of
+    gaits is evaluated. Before the fix, RK4's stage forcing, computed as one reshaped
+    (3 n_steps) path, came out of vmap mixed up between batch elements for long
+    rollouts (1200 steps: element 2 got element 1's forcing; 200 steps were fine)."""
+    if kind == "discrete":
+        dmp = jaxdmp.DiscreteDMP(n_basis=8)
+        base = random_discrete(jax.random.key(3), dmp)
+    else:
+        dmp = jaxdmp.RhythmicDMP(n_basis=8, alpha_z=25.0)
+        base = jaxdmp.rhythmic_params(jnp.zeros((3, 8)), jnp.zeros(3), 0.3, 150.0,
+                                      jnp.array([0.0, 1.0, 3.0]))
+    scale = 0.1 if kind == "rhythmic" else 1.0
+    w = base.weights + scale * jax.random.normal(jax.random.key(4), (5,) + base.weights.shape)
+
+    def y(weights):
+        return jaxdmp.rollout(dmp, base._replace(weights=weights), n_steps=1200, dt=0.01,
+                              method=method).y
+
+    vm = jax.jit(jax.vmap(y))(w)
+    for i in range(5):
+        np.testing.assert_allclose(vm[i], y(w[i]), rtol=1e-5, atol=1e-5)
+
+
 def test_broadcasting_one_weight_set_over_many_goals():
     dmp = jaxdmp.DiscreteDMP(n_basis=10)
     p = random_discrete(jax.random.key(9), dmp)
