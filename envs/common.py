@@ -53,6 +53,8 @@ class EpisodeRecord(NamedTuple):
     foot_h : (..., n + 1, n_feet) height of each foot's lowest point above the floor, m
     fallen : (..., n + 1) bool, the fall condition holds (or the state is not finite)
     finite : (..., n + 1) bool, the physics state is finite
+    com_h : (..., n + 1) height of the robot's centre of mass (the subtree of body 1,
+        the root body), m
     """
 
     qpos: jax.Array
@@ -60,6 +62,7 @@ class EpisodeRecord(NamedTuple):
     foot_h: jax.Array
     fallen: jax.Array
     finite: jax.Array
+    com_h: jax.Array
 
 
 def run_episode(env, state, actions: jax.Array, observe) -> EpisodeRecord:
@@ -73,7 +76,8 @@ def run_episode(env, state, actions: jax.Array, observe) -> EpisodeRecord:
     def record(ps):
         foot_x, foot_h, fallen = observe(ps)
         finite = jnp.all(jnp.isfinite(ps.qpos)) & jnp.all(jnp.isfinite(ps.qvel))
-        return EpisodeRecord(ps.qpos, foot_x, foot_h, fallen | ~finite, finite)
+        return EpisodeRecord(ps.qpos, foot_x, foot_h, fallen | ~finite, finite,
+                             ps.subtree_com[1, 2])
 
     def body(s, a):
         s = env.step(s, a)

@@ -118,6 +118,11 @@ class Walker(PipelineEnv):
         return state.replace(pipeline_state=ps, obs=self._obs(ps), reward=reward,
                              done=fallen.astype(jnp.float32))
 
+    @property
+    def observation_size(self) -> int:
+        """qpos without root x, then qvel (Brax's default would run an un-jitted reset to find out)."""
+        return self.sys.nq - 1 + self.sys.nv
+
     def _obs(self, ps) -> jax.Array:
         return jnp.concatenate([ps.qpos[1:], ps.qvel])
 

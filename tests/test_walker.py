@@ -61,7 +61,7 @@ def test_brax_registry_and_interface(env):
     state = jax.jit(e.reset)(jax.random.key(0))
     assert state.obs.shape == (13,) and e.observation_size == 13
     step = jax.jit(jax.vmap(e.step))
-    states = jax.vmap(e.reset)(jax.random.split(jax.random.key(1), 3))
+    states = jax.jit(jax.vmap(e.reset))(jax.random.split(jax.random.key(1), 3))
     states = step(states, jnp.zeros((3, 4)))
     assert states.obs.shape == (3, 13) and states.reward.shape == (3,)
     assert np.all(np.asarray(states.done) == 0.0)  # standing, not fallen after one step
@@ -174,7 +174,9 @@ def _record(x, fallen_at=None, n=100, nan_at=None):
         qpos[nan_at:] = np.nan
         finite[nan_at:] = False
         fallen[nan_at:] = True
-    return common.EpisodeRecord(*(jnp.asarray(a) for a in (qpos, foot_x, foot_h, fallen, finite)))
+    com_h = np.full(n + 1, 0.9)
+    return common.EpisodeRecord(*(jnp.asarray(a) for a in (qpos, foot_x, foot_h, fallen, finite,
+                                                           com_h)))
 
 
 def test_gait_metrics_on_a_known_trajectory():

@@ -1,0 +1,436 @@
+"""The cat-sized quadruped (Oncilla-like) in MJX: Brax environment, rhythmic-DMP trot,
+the report's cost (section IV.C), tasks.
+
+Joints, in actuator order: legs LF, RF, LH, RH (left/right, fore/hind), each with
+``abad`` (hip ab/adduction, about +x), ``hip`` (pro/retraction, about -y: positive
+swings the leg forward) and ``knee`` (about -y, bends at negative angles). The MJCF
+(``assets/quadruped.xml``) documents the masses, lengths and servo gains.
+
+Two gait modes share one canonical system (a rhythmic DMP with K = 8 von Mises basis
+functions per DoF, period :data:`PERIOD`):
+
+* ``trot`` (the report's): ab/adduction held at 0, so 8 joints are driven; the DMP
+  has 4 DoFs, the left-fore and right-fore hips and knees, and the hind legs copy
+  the diagonal fore leg (report eqs. 10-11: LF = RH, LH = RF). The right-fore DoFs
+  have a phase offset of pi (the fore legs half a period apart). 4 x 8 = 32 weights.
+* ``full``: all 12 joints have their own DMP (12 x 8 = 96 weights); the phase
+  offsets start as the trot's (LF, RH at 0; RF, LH at pi).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from brax.envs.base import PipelineEnv, State
+from brax.io import mjcf
+from jaxdmp_envs import common
+from mujoco import mjx
+
+import jaxdmp
+from jaxdmp import optimize
+from jaxdmp.tasks import Task
+
+XML = common.ASSETS / "quadruped.xml"
+LEGS = ("LF", "RF", "LH", "RH")
+JOINTS = tuple(f"{leg}_{j}" for leg in LEGS for j in ("abad", "hip", "knee"))
+KP = 40.0  # N m / rad, every servo
+KV = 0.8  # N m s / rad
+FOOT_RADIUS = 0.012  # m
+STAND = np.tile([0.0, 0.5, -1.0], 4)  # rad, the reset pose (trunk at 0.24 m)
+MIN_TRUNK_HEIGHT = 0.12  # m; the trunk stands at about 0.24 m
+MAX_TILT = 0.8  # rad; fallen when the trunk's up axis tilts further from vertical
+
+
+class Quadruped(PipelineEnv):
+    """Brax ``PipelineEnv`` (mjx backend) of the 12-joint quadruped.
+
+    Actions are in [-1, 1]^12 and map linearly onto the joint ranges (the servos'
+    targets); :meth:`action_from_targets` converts joint targets in rad. Observation:
+    qpos without the root's x and y, then qvel (35 values). Reward (for Brax's own RL
+    algorithms): forward velocity + 1 while standing - 1e-3 |a|^2. ``done`` when it
+    falls: trunk below :data:`MIN_TRUNK_HEIGHT` or tilted by more than
+    :data:`MAX_TILT`.
+
+    Parameters
+    ----------
+    tuned : use the fast solver settings (:data:`jaxdmp_envs.common.TUNED_OPTIONS`)
+    n_frames : physics steps (5 ms each) per environment step; 2 gives 100 Hz control
+    reset_noise_scale : uniform noise on the reset pose, rad
+    """
+
+    def __init__(self, tuned: bool = True, n_frames: int = 2, reset_noise_scale: float = 5e-3,
+                 **kwargs):
+        self.mj_model = common.load_mj_model(XML, tuned=tuned)
+        sys = mjcf.load_model(self.mj_model)
+        super().__init__(sys=sys, backend="mjx", n_frames=n_frames, **kwargs)
+        self._noise = reset_noise_scale
+        m = self.mj_model
+        self._feet = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{leg}_foot")
+                               for leg in LEGS])
+        self._trunk = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "trunk")
+        self.joint_qpos = np.asarray(m.jnt_qposadr[m.actuator_trnid[:, 0]])
+        self._qpos0 = jnp.asarray(m.qpos0, jnp.float32)
+        self._low = jnp.asarray(m.actuator_ctrlrange[:, 0])
+        self._high = jnp.asarray(m.actuator_ctrlrange[:, 1])
+
+    # -- actions ---------------------------------------------------------------------
+    def action_from_targets(self, q: jax.Array) -> jax.Array:
+        """Joint targets (..., 12) in rad -> actions in [-1, 1] (clipped)."""
+        a = 2.0 * (q - self._low) / (self._high - self._low) - 1.0
+        return jnp.clip(a, -1.0, 1.0)
+
+    def targets_from_action(self, a: jax.Array) -> jax.Array:
+        return self._low + 0.5 * (jnp.clip(a, -1.0, 1.0) + 1.0) * (self._high - self._low)
+
+    # -- reset -----------------------------------------------------------------------
+    def reset(self, rng: jax.Array) -> State:
+        q = jnp.asarray(STAND, jnp.float32) + jax.random.uniform(
+            rng, (12,), minval=-self._noise, maxval=self._noise)
+        return self.reset_to(q)
+
+    def reset_to(self, q_joints: jax.Array, root_vx: float = 0.0) -> State:
+        """Deterministic reset: joints at ``q_joints`` (12,) rad, trunk level, the lowest
+        foot on the floor, at rest except for a forward velocity ``root_vx`` m/s."""
+        q_joints = jnp.asarray(q_joints, jnp.float32)
+        qpos = self._qpos0.at[self.joint_qpos].set(q_joints)
+        data = mjx.kinematics(self.sys, mjx.make_data(self.sys).replace(qpos=qpos))
+        lowest = jnp.min(data.geom_xpos[self._feet, 2]) - FOOT_RADIUS
+        qpos = qpos.at[2].add(-lowest)
+        qvel = jnp.zeros(self.sys.nv).at[0].set(root_vx)
+        ps = self.pipeline_init(qpos, qvel, ctrl=q_joints)
+        zero = jnp.zeros(())
+        return State(ps, self._obs(ps), zero, zero, {"forward_velocity": zero})
+
+    # -- step ------------------------------------------------------------------------
+    def step(self, state: State, action: jax.Array) -> State:
+        ps0 = state.pipeline_state
+        ps = self.pipeline_step(ps0, self.targets_from_action(action))
+        vx = (ps.qpos[0] - ps0.qpos[0]) / self.dt
+        fallen = self.fallen(ps)
+        reward = vx + (1.0 - fallen) - 1e-3 * jnp.sum(action**2)
+        state.metrics.update(forward_velocity=vx)
+        return state.replace(pipeline_state=ps, obs=self._obs(ps), reward=reward,
+                             done=fallen.astype(jnp.float32))
+
+    @property
+    def observation_size(self) -> int:
+        """qpos without root x and y, then qvel (Brax's default would run an un-jitted reset to find out)."""
+        return self.sys.nq - 2 + self.sys.nv
+
+    def _obs(self, ps) -> jax.Array:
+        return jnp.concatenate([ps.qpos[2:], ps.qvel])
+
+    def fallen(self, ps) -> jax.Array:
+        """Trunk below :data:`MIN_TRUNK_HEIGHT` m or tilted more than :data:`MAX_TILT`."""
+        up_z = ps.xmat[self._trunk, 2, 2]
+        return ((ps.qpos[2] < MIN_TRUNK_HEIGHT) | (up_z < math.cos(MAX_TILT))).astype(jnp.float32)
+
+    def observe(self, ps):
+        """(foot_x, foot_h, fallen) for :func:`jaxdmp_envs.common.run_episode`."""
+        feet = ps.geom_xpos[self._feet]
+        return feet[:, 0], feet[:, 2] - FOOT_RADIUS, self.fallen(ps) > 0
+
+
+# --- the DMP gait ---------------------------------------------------------------------
+
+GAIT_DMP = jaxdmp.RhythmicDMP(n_basis=8, alpha_z=25.0)  # beta_z = 6.25
+PERIOD = 2.0  # s: one gait cycle, a 0.5 Hz step frequency (the report's)
+TAU = PERIOD / (2.0 * math.pi)
+# A = alpha_z beta_z makes y ~ g + sum psi w / sum psi: a weight is (to within the
+# filter's lag) the joint's offset from g in rad at its basis centre.
+AMPLITUDE = GAIT_DMP.alpha_z * GAIT_DMP.beta_z
+START_PHASE = 0.0  # episodes start here: hips at g, LF/RH knees flexed
+# the initial oscillators: hip = g + HIP_SWING sin(phi), knee = g - KNEE_SWING cos(phi)
+HIP_SWING, KNEE_SWING = 0.3, 0.15
+LEG_PHASE = np.array([0.0, math.pi, math.pi, 0.0])  # LF, RF, LH, RH: a trot
+MODES = ("trot", "full")
+
+
+@dataclasses.dataclass(frozen=True)
+class Gait:
+    """Static description of a gait mode: which DMP DoFs there are and how they map
+    onto the 12 joints.
+
+    Attributes
+    ----------
+    mode : "trot" or "full"
+    dofs : names of the DMP's DoFs
+    goal : (n_dofs,) rad, centre of each DoF's oscillation
+    phase_offset : (n_dofs,) rad
+    joint_dof : (12,) index of the DoF that drives each joint, -1 for a joint held at 0
+    """
+
+    mode: str
+    dofs: tuple
+    goal: np.ndarray
+    phase_offset: np.ndarray
+    joint_dof: np.ndarray
+
+    @property
+    def n_dofs(self) -> int:
+        return len(self.dofs)
+
+    @property
+    def n_params(self) -> int:
+        return self.n_dofs * GAIT_DMP.n_basis
+
+
+def gait(mode: str = "trot") -> Gait:
+    """The :class:`Gait` of ``mode`` ("trot": 32 weights, "full": 96)."""
+    if mode == "trot":
+        dofs = ("LF_hip", "LF_knee", "RF_hip", "RF_knee")
+        goal = np.array([STAND[1], STAND[2]] * 2)
+        offset = np.array([0.0, 0.0, math.pi, math.pi])
+        # LF, RF drive themselves; LH copies RF and RH copies LF (report eqs. 10-11)
+        leg_source = {"LF": 0, "RF": 2, "LH": 2, "RH": 0}
+        joint_dof = np.array([d for leg in LEGS for d in (-1, leg_source[leg], leg_source[leg] + 1)])
+    elif mode == "full":
+        dofs = JOINTS
+        goal = STAND.copy()
+        offset = np.repeat(LEG_PHASE, 3)
+        joint_dof = np.arange(12)
+    else:
+        raise ValueError(f"quadruped mode must be one of {MODES}; got {mode!r}")
+    return Gait(mode, dofs, goal, offset, joint_dof)
+
+
+@dataclasses.dataclass(frozen=True)
+class GaitConfig:
+    """Static episode settings: episode length (s) and control step (s)."""
+
+    t_max: float = 10.0
+    dt: float = 0.01
+
+    @property
+    def n_steps(self) -> int:
+        return round(self.t_max / self.dt)
+
+
+def oscillator_targets(g: Gait, t) -> np.ndarray:
+    """The simple sinusoidal oscillators the report starts from, (len(t), n_dofs) rad:
+    each hip ``g + HIP_SWING sin(phi)``, each knee ``g - KNEE_SWING cos(phi)`` (it flexes
+    while the leg swings forward), ab/adduction at 0; ``phi = 2 pi t / PERIOD - offset``."""
+    phi = 2 * math.pi * np.asarray(t)[:, None] / PERIOD - g.phase_offset
+    kind = np.array([name.split("_")[1] for name in g.dofs])
+    swing = np.where(kind == "hip", HIP_SWING * np.sin(phi),
+                     np.where(kind == "knee", -KNEE_SWING * np.cos(phi), 0.0))
+    return g.goal + swing
+
+
+def oscillator_weights(g: Gait) -> np.ndarray:
+    """DMP weights (n_dofs, 8) that reproduce :func:`oscillator_targets`: a global least
+    squares fit (``method="ridge"``) of two cycles of the oscillators."""
+    t = np.arange(0.0, 2 * PERIOD, 0.01)
+    p = jaxdmp.fit(GAIT_DMP, jnp.asarray(t), jnp.asarray(oscillator_targets(g, t)),
+                   method="ridge", tau=TAU, goal=jnp.asarray(g.goal), amplitude=AMPLITUDE,
+                   phase_offset=jnp.asarray(g.phase_offset))
+    return np.asarray(p.weights, np.float32)
+
+
+def check_weights(g: Gait, weights) -> None:
+    shape = tuple(np.shape(weights))
+    if shape[-2:] != (g.n_dofs, GAIT_DMP.n_basis):
+        raise ValueError(f"quadruped {g.mode} weights must have shape (..., {g.n_dofs}, "
+                         f"{GAIT_DMP.n_basis}) ({g.n_params} parameters: {g.n_dofs} DoFs x "
+                         f"K = {GAIT_DMP.n_basis}); got {shape}")
+
+
+def gait_targets(g: Gait, weights: jax.Array, n_steps: int, dt: float) -> jax.Array:
+    """Joint targets (..., n_steps + 1, 12) rad from weights (..., n_dofs, 8).
+
+    The DMP starts at g and runs one cycle plus :data:`START_PHASE` first (discarded),
+    so that the targets start on its limit cycle.
+    """
+    check_weights(g, weights)
+    batch = weights.shape[:-2]
+    params = jaxdmp.rhythmic_params(
+        weights, jnp.broadcast_to(jnp.asarray(g.goal, weights.dtype), batch + (g.n_dofs,)),
+        jnp.full(batch, TAU, weights.dtype), AMPLITUDE, jnp.asarray(g.phase_offset, weights.dtype))
+    warm = round((1.0 + START_PHASE / (2.0 * math.pi)) * PERIOD / dt)
+    y = jaxdmp.rollout(GAIT_DMP, params, n_steps=warm + n_steps, dt=dt, method="rk4").y
+    y = y[..., warm:, :]
+    held = jnp.zeros_like(y[..., :1])
+    return jnp.concatenate([y, held], axis=-1)[..., jnp.asarray(np.where(g.joint_dof < 0, g.n_dofs,
+                                                                          g.joint_dof))]
+
+
+# --- episode, metrics and cost ----------------------------------------------------------
+
+EVAL_BATCH = 32  # populations are evaluated in vmapped chunks of this many episodes
+COST_WEIGHTS = (-0.25e-4, 0.4, 1e-3)  # the report's alpha_0, alpha_1, alpha_2 as printed
+DIVERGED_COST = 100.0  # worse than any episode that stays finite
+
+
+def episode(env: Quadruped, g: Gait, weights: jax.Array, cfg: GaitConfig = GaitConfig(),
+            root_vx: jax.Array | float = 0.0):
+    """One DMP-driven episode from the pose ``targets[0]`` with forward velocity
+    ``root_vx`` (m/s): returns (EpisodeRecord, targets (n + 1, 12))."""
+    q = gait_targets(g, weights, cfg.n_steps, cfg.dt)
+    state = env.reset_to(q[0], root_vx)
+    rec = common.run_episode(env, state, env.action_from_targets(q[1:]), env.observe)
+    return rec, q
+
+
+def desired_height(env: Quadruped) -> float:
+    """The CoM height (m) of the robot standing at rest in :data:`STAND`."""
+    ps = env.reset_to(jnp.asarray(STAND, jnp.float32)).pipeline_state
+    return float(ps.subtree_com[env._trunk, 2])
+
+
+def stride_frequency(foot_h: jax.Array, alive: jax.Array, dt: float) -> jax.Array:
+    """The gait's step (stride) frequency in Hz: the peak of the power spectrum of the
+    feet's heights (n + 1, n_feet), summed over the feet, over the instants before a
+    fall (``alive``; the mean is removed and later instants are zero).
+
+    Each foot lifts once per gait cycle, so the spectrum peaks at the cycle frequency,
+    even when a foot bounces or scuffs and touches down twice in a cycle (which a count
+    of touchdowns would take for a faster gait). Resolution: 1 / (episode length).
+    """
+    w = alive[:, None].astype(foot_h.dtype)
+    mean = jnp.sum(foot_h * w, axis=0) / jnp.maximum(jnp.sum(w), 1.0)
+    x = (foot_h - mean) * w
+    power = jnp.sum(jnp.abs(jnp.fft.rfft(x, axis=0)) ** 2, axis=-1)
+    freqs = jnp.fft.rfftfreq(foot_h.shape[0], dt)
+    return freqs[1 + jnp.argmax(power[1:])]
+
+
+def metrics(rec: common.EpisodeRecord, h_des: float, cfg: GaitConfig = GaitConfig()) -> dict:
+    """:func:`jaxdmp_envs.common.gait_metrics` plus the quadruped's measures.
+
+    step_frequency_hz : gait cycles per second, the spectral peak of the feet's
+        heights (:func:`stride_frequency`)
+    touchdown_rate_hz : touchdowns per foot per second while standing (the walker's
+        ``step_frequency_hz``); above the step frequency when feet bounce or scuff
+    height_error_sum : ``sum_n (h_n - h_des)^2`` (m^2) over the ``N = t_max / dt``
+        control instants after t = 0, where h is the CoM height; an instant after a
+        fall counts as a CoM on the floor (error ``h_des``): the episode stops at a
+        fall, and a shorter episode must not collect a smaller sum
+    com_height_rmse_m : root mean square of h - h_des while standing
+    """
+    m = common.gait_metrics(rec, cfg.dt, cfg.t_max)
+    m.pop("_touchdown")
+    m["touchdown_rate_hz"] = m["step_frequency_hz"]
+    m["step_frequency_hz"] = stride_frequency(rec.foot_h, common.alive_mask(rec.fallen), cfg.dt)
+    alive = common.alive_mask(rec.fallen)[1:]
+    err = jnp.where(alive, rec.com_h[1:] - h_des, h_des)
+    m["height_error_sum"] = jnp.sum(err**2)
+    m["com_height_rmse_m"] = jnp.sqrt(jnp.sum(jnp.where(alive, err**2, 0.0))
+                                      / jnp.maximum(jnp.sum(alive), 1))
+    return m
+
+
+def cost_from_metrics(m: dict) -> jax.Array:
+    """The report's cost with its weights as printed and the signs fixed:
+
+    ``J = -0.25e-4 T + 0.4 sum_n (h_n - h_des)^2 - 1e-3 X``
+
+    with T the time before a fall in ms, h the CoM height in m (:func:`metrics`'s
+    ``height_error_sum``) and X the forward distance in mm. The report gives no units;
+    read this way (the simulator's ms and mm) standing 10 s is worth -0.25, a 0.02 m
+    height error +0.16 and 1.8 m forward -1.8. Staying up and walking forward lower
+    J; the report's +1e-3 on distance would reward walking backwards. A diverged
+    simulation gets :data:`DIVERGED_COST`.
+    """
+    a0, a1, a2 = COST_WEIGHTS
+    j = (a0 * 1e3 * m["stable_time_s"] + a1 * m["height_error_sum"]
+         - a2 * 1e3 * m["distance_m"])
+    return common.finite_or(j, ~m["diverged"], DIVERGED_COST)
+
+
+def trots(m: dict, speed: float = 0.18, freq: tuple[float, float] = (0.4, 0.6)) -> jax.Array:
+    """No fall, at least ``speed`` m/s forward and a step frequency within ``freq`` Hz
+    (near the report's 0.5 Hz)."""
+    f = m["step_frequency_hz"]
+    return (~m["fell"]) & (m["speed_mps"] >= speed) & (f >= freq[0]) & (f <= freq[1])
+
+
+def criterion(task_metrics: dict) -> jax.Array:
+    """The learning criterion: the gait trots (:func:`trots`) from the nominal start."""
+    return task_metrics["trots"] > 0
+
+
+def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
+              tuned: bool = True) -> Task:
+    """The ``quadruped`` (trot, 32 weights) or ``quadruped_full`` (96) training task.
+
+    ``init``: "sinusoid", the DMP fit of :func:`oscillator_targets` (the report's
+    initial solution).
+    """
+    g = gait(mode)
+    if init != "sinusoid":
+        raise ValueError(f"quadruped init must be 'sinusoid'; got {init!r}")
+    env = Quadruped(tuned=tuned)
+    cfg = GaitConfig(t_max=t_max)
+    h_des = desired_height(env)
+    x0 = oscillator_weights(g)
+
+    def evaluate(w, root_vx=0.0):
+        rec, _ = episode(env, g, w, cfg, root_vx)
+        m = metrics(rec, h_des, cfg)
+        return cost_from_metrics(m), m
+
+    def cost(w):
+        return evaluate(w)[0]
+
+    def task_metrics(w):
+        j, m = evaluate(w)
+        out = {k: m[k] for k in ("distance_m", "speed_mps", "fell", "stable_time_s",
+                                 "step_frequency_hz", "touchdown_rate_hz", "com_height_rmse_m",
+                                 "diverged")}
+        out["cost"] = j
+        out["trots"] = trots(m)
+        return out
+
+    def save_outputs(w, out_dir):
+        return save_gait_outputs(env, g, w, cfg, out_dir)
+
+    name = "quadruped" if mode == "trot" else "quadruped_full"
+    # deterministic (the key is unused), evaluated in chunks of EVAL_BATCH like the walker
+    chunked = optimize.stochastic(lambda w, key: cost(w), batch_size=EVAL_BATCH)
+    return Task(name=name, x0=jnp.asarray(x0), cost=chunked,
+                metrics=task_metrics, sigma=0.05, final="best",
+                describe=f"MJX quadruped, {mode} mode, {g.n_params} DMP weights, {t_max} s "
+                         f"episodes, init={init}",
+                save_outputs=save_outputs, criterion=criterion)
+
+
+def make_full_task(init: str = "sinusoid", t_max: float = 10.0, tuned: bool = True) -> Task:
+    """:func:`make_task` in ``full`` mode (96 weights)."""
+    return make_task("full", init=init, t_max=t_max, tuned=tuned)
+
+
+def save_gait_outputs(env: Quadruped, g: Gait, weights, cfg: GaitConfig, out_dir) -> list[str]:
+    """Fore legs' joint trajectories (npz + plot, the report's Fig. 10) and a video."""
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    rec, q = jax.jit(lambda w: episode(env, g, w, cfg))(jnp.asarray(weights))
+    rec, q = jax.device_get((rec, q))
+    t = np.arange(q.shape[0]) * cfg.dt
+    paths = [str(out / "trajectories.npz")]
+    np.savez(paths[0], t=t, qpos=rec.qpos, targets=q, joints=np.array(JOINTS))
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for leg, ax in zip(("LF", "RF"), axes, strict=True):
+        for j in ("hip", "knee"):
+            i = JOINTS.index(f"{leg}_{j}")
+            line, = ax.plot(t, rec.qpos[:, env.joint_qpos[i]], label=f"{leg} {j}")
+            ax.plot(t, q[:, i], "--", color=line.get_color(), lw=0.8)
+        ax.set_ylabel(f"{'left' if leg == 'LF' else 'right'} fore leg (rad)")
+        ax.legend(loc="upper right", fontsize=8, ncol=2)
+    axes[1].set_xlabel("time (s)")
+    axes[0].set_title("quadruped fore legs: joint angles (solid) and DMP targets (dashed)")
+    fig.tight_layout()
+    paths.append(str(out / "joint_trajectories.png"))
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+    try:
+        paths.append(common.render_video(env.mj_model, rec.qpos, cfg.dt, out / "gait.gif"))
+    except Exception as exc:  # no OpenGL context: keep the other outputs
+        print(f"video skipped ({type(exc).__name__}: {exc}); set MUJOCO_GL=egl or osmesa")
+    return paths
