@@ -30,7 +30,10 @@ from typing import Any, Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from evosax.algorithms import CMA_ES
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 
 Constants = Literal["pycma", "purecma", "evosax"]
 CONSTANTS = ("pycma", "purecma", "evosax")
@@ -127,9 +130,11 @@ def init(opt: Optimizer, x0, key) -> Any:
     return opt.es.init(jax.random.fold_in(key, 2**31 - 1), x0, opt.params)  # not a generation
 
 
-def make_step(opt: Optimizer, cost_fn: Callable, key) -> Callable:
-    """Jitted ``step(state, g) -> (state, Generation)`` for generation index ``g``."""
-    return jax.jit(lambda state, g: generation(opt, cost_fn, state, jax.random.fold_in(key, g)))
+def make_step(opt: Optimizer, cost_fn: Callable, key, mesh: Mesh | None = None) -> Callable:
+    """Jitted ``step(state, g) -> (state, Generation)`` for generation index ``g``;
+    ``mesh`` splits each population over devices (:func:`evaluate`)."""
+    return jax.jit(lambda state, g: generation(opt, cost_fn, state, jax.random.fold_in(key, g),
+                                               mesh))
 
 
 def run(opt: Optimizer, cost_fn: Callable, x0, key, *, generations: int, sigma=None,
@@ -175,9 +180,36 @@ def stochastic(fn: Callable, batch_size: int | None = None) -> StochasticCost:
     return StochasticCost(fn, batch_size)
 
 
-def evaluate(cost_fn: Callable, population, key) -> jax.Array:
-    """Costs of a population (leading axis) in one vmapped call; ``key`` is used only by
-    a :class:`StochasticCost`, shared by the whole population."""
+POP_AXIS = "pop"
+
+
+def population_mesh(devices=None) -> Mesh:
+    """A 1-D mesh (axis ``"pop"``) over ``devices`` (default: every device of every
+    process) along which :func:`evaluate` splits a population."""
+    devices = jax.devices() if devices is None else list(devices)
+    return Mesh(np.asarray(devices), (POP_AXIS,))
+
+
+def replicate(tree, mesh: Mesh):
+    """Host-local arrays (the same values in every process) -> global arrays replicated
+    over ``mesh``: what a jitted generation takes when the mesh spans several
+    processes (``jax.distributed``)."""
+    sharding = NamedSharding(mesh, P())
+
+    def put(x):
+        x = np.asarray(x)
+        return jax.make_array_from_callback(x.shape, sharding, lambda idx: x[idx])
+
+    return jax.tree.map(put, tree)
+
+
+def local(tree):
+    """Arrays (replicated global ones too) -> numpy, from this process's first shard."""
+    return jax.tree.map(lambda x: np.asarray(x.addressable_data(0))
+                        if isinstance(x, jax.Array) else x, tree)
+
+
+def _evaluate_local(cost_fn: Callable, population, key) -> jax.Array:
     if isinstance(cost_fn, StochasticCost):
         if cost_fn.batch_size is not None:
             return jax.lax.map(lambda x: cost_fn(x, key), population,
@@ -186,16 +218,39 @@ def evaluate(cost_fn: Callable, population, key) -> jax.Array:
     return jax.vmap(cost_fn)(population)
 
 
-def generation(opt: Optimizer, cost_fn: Callable, state, key) -> tuple[Any, Generation]:
+def evaluate(cost_fn: Callable, population, key, mesh: Mesh | None = None) -> jax.Array:
+    """Costs of a population (leading axis) in one vmapped call; ``key`` is used only by
+    a :class:`StochasticCost`, shared by the whole population.
+
+    ``mesh`` (:func:`population_mesh`): split the population over the mesh's devices
+    with ``shard_map``, each device evaluating its share (in chunks of the cost's
+    ``batch_size``); a population that does not divide evenly is padded with copies of
+    its first candidates, whose costs are dropped. The costs are the same as without a
+    mesh, up to float rounding.
+    """
+    if mesh is None or mesh.size == 1:
+        return _evaluate_local(cost_fn, population, key)
+    n = jax.tree.leaves(population)[0].shape[0]
+    pad = (-n) % mesh.size
+    if pad:
+        population = jax.tree.map(lambda a: jnp.concatenate([a, a[:pad]]), population)
+    sharded = jax.shard_map(functools.partial(_evaluate_local, cost_fn), mesh=mesh,
+                            in_specs=(P(POP_AXIS), P()), out_specs=P(POP_AXIS), check_vma=False)
+    return sharded(population, key)[:n]
+
+
+def generation(opt: Optimizer, cost_fn: Callable, state, key,
+               mesh: Mesh | None = None) -> tuple[Any, Generation]:
     """One generation: sample, evaluate all candidates in one vmapped call, update.
 
     ``cost_fn(x) -> scalar`` takes one candidate (a pytree like ``x0``), or is a
     :class:`StochasticCost`. Non-finite costs (a diverged rollout) rank as worst; they
-    never enter the state update.
+    never enter the state update. ``mesh``: split the population over devices
+    (:func:`evaluate`).
     """
     k_ask, k_tell = jax.random.split(key)
     population, state = opt.es.ask(k_ask, state, opt.params)
-    costs = evaluate(cost_fn, population, jax.random.fold_in(key, 0x5EED))
+    costs = evaluate(cost_fn, population, jax.random.fold_in(key, 0x5EED), mesh)
     finite = jnp.isfinite(costs)
     costs = jnp.where(finite, costs, jnp.nan)  # evosax ranks NaN last (and -inf is no win)
     state, _ = opt.es.tell(k_tell, population, costs, state, opt.params)

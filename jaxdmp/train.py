@@ -44,7 +44,20 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
     ap.add_argument("--checkpoint-every", type=int, default=5, metavar="N")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ap.add_argument("--no-shard", action="store_true",
+                    help="evaluate each population on one device (default: split it over "
+                         "every device; on the CPU, one device per core)")
+    ap.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                    help="jax.distributed coordinator (process 0's address), for one run "
+                         "over several processes")
+    ap.add_argument("--num-processes", type=int, default=1, metavar="N")
+    ap.add_argument("--process-id", type=int, default=0, metavar="I")
     args = ap.parse_args(argv)
+    if args.num_processes < 1 or not 0 <= args.process_id < args.num_processes:
+        ap.error(f"need --num-processes >= 1 and 0 <= --process-id < it; got "
+                 f"{args.num_processes}, {args.process_id}")
+    if args.num_processes > 1 and not args.coordinator:
+        ap.error("--num-processes > 1 needs --coordinator HOST:PORT")
     if args.env not in tasks.names():
         ap.error(f"unknown env {args.env!r}; known: {', '.join(tasks.names())}")
     if args.popsize is not None and args.popsize < 2:
@@ -84,14 +97,33 @@ def _load_checkpoint(path, state_template):
                 float(ck["wall_s"]))
 
 
+def cpu_devices_flag(argv) -> None:
+    """Ask XLA for one CPU device per core (``XLA_FLAGS``), unless ``--no-shard`` is
+    given or the user set a device count. Must run before JAX starts its backends."""
+    argv = sys.argv[1:] if argv is None else argv
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "--no-shard" in argv or "xla_force_host_platform_device_count" in flags:
+        return
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    if cores and cores > 1:
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={cores}".strip()
+
+
 def main(argv=None) -> int:
+    t_start = time.perf_counter()
+    cpu_devices_flag(argv)
     args = parse_args(argv)  # every flag is checked before anything is compiled
     from jaxdmp.cache import enable_compilation_cache
 
     enable_compilation_cache()
     import jax
 
+    if args.num_processes > 1:  # before anything starts the backends (evosax's import does)
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
+        jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+
     from jaxdmp import optimize, tasks
+    lead = jax.process_index() == 0  # the process that writes files
 
     try:
         task = tasks.make(args.env, **({} if args.init is None else {"init": args.init}))
@@ -115,48 +147,60 @@ def main(argv=None) -> int:
         if saved != config:
             print(f"jaxdmp-train: checkpoint was made with {saved}, not {config}", file=sys.stderr)
             return 2
-    step = optimize.make_step(opt, task.cost, key)
+    mesh = None if args.no_shard or jax.device_count() == 1 else optimize.population_mesh()
+    step = optimize.make_step(opt, task.cost, key, mesh)
+    if jax.process_count() > 1:  # the state lives on every device of every process
+        state = optimize.replicate(state, mesh)
     check = _criterion_check(task, opt)
 
     from tqdm import tqdm
 
-    bar = tqdm(total=args.generations, initial=start, disable=args.no_progress, unit="gen",
+    bar = tqdm(total=args.generations, initial=start, disable=args.no_progress or not lead,
+               unit="gen",
                dynamic_ncols=True)
     t0, g = time.perf_counter(), start
-    interrupted = False
+    interrupted, startup = False, None
     try:
         while g < args.generations:
             tg = time.perf_counter()
             state, m = step(state, g)
-            m = jax.device_get(m)
+            m = optimize.local(m)
             success = rows[-1][5] if rows else 0.0
             improved = not rows or float(m.best_so_far) < rows[-1][3]
             if check is not None and not success and (improved or task.final == "mean"):
-                flat = _final_flat(task, state)
+                flat = optimize.local(_final_flat(task, state))
                 success = float(bool(check(flat)))
-                if success:  # keep the first parameters that pass
+                if success and lead:  # keep the first parameters that pass
                     np.save(os.path.join(args.out, "criterion_params.npy"), np.asarray(flat))
             rows.append([float(m.best_cost), float(m.mean_cost), float(m.sigma),
                          float(m.best_so_far), float(m.n_failed), success,
                          wall_before + time.perf_counter() - t0])
+            if g == start:  # start-up: from main() to the end of the first generation
+                startup = dict(first_generation_s=time.perf_counter() - t_start,
+                               first_generation_end_unix=time.time())
             g += 1
             bar.update(1)
             bar.set_postfix(best=f"{float(m.best_so_far):.4g}", sigma=f"{float(m.sigma):.3g}",
                             rollouts_s=f"{popsize / (time.perf_counter() - tg):.0f}")
-            if g % args.checkpoint_every == 0:
-                _save_checkpoint(ck_path, state, g, rows, config,
+            if g % args.checkpoint_every == 0 and lead:
+                _save_checkpoint(ck_path, optimize.local(state), g, rows, config,
                                  wall_before + time.perf_counter() - t0)
     except KeyboardInterrupt:
         interrupted = True
     finally:
         bar.close()
     wall = wall_before + time.perf_counter() - t0
+    state = optimize.local(state)
+    if not lead:
+        return 130 if interrupted else 0
     _save_checkpoint(ck_path, state, g, rows, config, wall)
     if interrupted:
         print(f"interrupted at generation {g}; checkpoint written to {ck_path} "
               f"(continue with --resume)", file=sys.stderr)
         return 130
-    write_outputs(args.out, task, opt, state, rows, config, g, wall)
+    write_outputs(args.out, task, opt, state, rows, config, g, wall,
+                  devices=1 if mesh is None else mesh.size, startup=startup,
+                  processes=jax.process_count())
     return 0
 
 
@@ -178,14 +222,16 @@ def _criterion_check(task, opt):
     return check
 
 
-def write_outputs(out, task, opt, state, rows, config, generations, wall):
+def write_outputs(out, task, opt, state, rows, config, generations, wall, devices=1,
+                  startup=None, processes=1):
     import jax
 
     best = opt.es._unravel_solution(_final_flat(task, state))
     metrics = {k: float(v) for k, v in jax.device_get(jax.jit(task.metrics)(best)).items()}
     result = dict(config, generations=generations, rollouts=generations * config["popsize"],
                   best_cost=float(state.best_fitness), wall_s=wall, metrics=metrics,
-                  describe=task.describe, reported_params=task.final)
+                  describe=task.describe, reported_params=task.final, devices=devices,
+                  processes=processes, startup=startup)
     if task.criterion is not None:
         hits = [i for i, r in enumerate(rows) if r[5]]
         result["criterion_rollouts"] = (hits[0] + 1) * config["popsize"] if hits else None

@@ -1,33 +1,50 @@
 """Population rollouts: the project's batched MJX episodes against C MuJoCo's rollout.
 
-    python scripts/bench_rollouts.py --out bench_rollouts.json
+    python scripts/bench_rollouts.py --out bench_rollouts.json [--startup]
 
-For the walker and each population size, the same DMP control sequences (the
-hand-tuned gait plus noise, held for the environment's 2 physics steps per control
-step) from the same initial states run through
+For the walker and the quadruped (trot) and each population size, the same DMP control
+sequences (the initial gait plus noise, held for the environment's 2 physics steps per
+control step) from the same initial states run through
 
-- ours: ``jaxdmp_envs.common.run_episode`` under ``jit`` and vmapped in chunks of
-  ``walker.EVAL_BATCH`` (``lax.map``), as training evaluates a population (MJX, tuned
-  solver), timed after a warm-up call (compile time is reported separately), and
+- ours: the episodes under ``jit``, through :func:`jaxdmp.optimize.evaluate` exactly as
+  training evaluates a population: split over every device (one CPU device per core,
+  as ``jaxdmp-train`` sets up; ``--no-shard`` for one device) and vmapped in chunks of
+  32 (``lax.map``) on each; timed after a warm-up call (compile time is reported
+  separately), and
 - native: ``mujoco.rollout.rollout`` with one thread per core, on the same tuned model.
 
 It prints a table and writes JSON with the rows and ``ratio_vs_native`` (ours over
-native steps/s, walker, population 256).
+native steps/s, walker, population 256). ``--startup`` also times ``jaxdmp-train``
+from its launch to the end of its first generation, with a cold and then a warm
+compilation cache.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
-import time
+import sys
 
-import jax
-import jax.numpy as jnp
-import mujoco
-import mujoco.rollout
-import numpy as np
-from jaxdmp_envs import common, walker
+if __name__ == "__main__":  # one CPU device per core, before JAX starts (as training does)
+    from jaxdmp.train import cpu_devices_flag
+
+    cpu_devices_flag(sys.argv[1:])
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import subprocess  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import mujoco  # noqa: E402
+import mujoco.rollout  # noqa: E402
+import numpy as np  # noqa: E402
+from jaxdmp_envs import common, quadruped, walker  # noqa: E402
+
+from jaxdmp import optimize  # noqa: E402
+
+EVAL_BATCH = 32
 
 
 def _best_of(repeats, fn, *args, **kwargs):
@@ -40,26 +57,36 @@ def _best_of(repeats, fn, *args, **kwargs):
     return min(times)
 
 
-def bench_walker(pops, seconds, repeats, threads):
-    env = walker.Walker()
-    cfg = walker.GaitConfig(t_max=seconds)
+def _setups(seconds):
+    """(name, env, episode(w) -> (EpisodeRecord, targets), initial weights)."""
+    w_env = walker.Walker()
+    w_cfg = walker.GaitConfig(t_max=seconds)
+    q_env = quadruped.Quadruped()
+    q_cfg = quadruped.GaitConfig(t_max=seconds)
+    trot = quadruped.gait("trot")
+    return [
+        ("walker", w_env, lambda w: walker.episode(w_env, w, w_cfg),
+         jnp.asarray(walker.hand_tuned_weights()), w_cfg),
+        ("quadruped", q_env, lambda w: quadruped.episode(q_env, trot, w, q_cfg),
+         jnp.asarray(quadruped.oscillator_weights(trot)), q_cfg),
+    ]
+
+
+def bench_env(name, env, episode, w0, cfg, pops, repeats, threads, mesh):
     n_phys = cfg.n_steps * env._n_frames
     mj = env.mj_model
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     nstate = mujoco.mj_stateSize(mj, spec)
     datas = [mujoco.MjData(mj) for _ in range(threads)]
+    final = optimize.stochastic(lambda w, key: episode(w)[0].qpos[-1], batch_size=EVAL_BATCH)
+    ours = jax.jit(lambda w: optimize.evaluate(final, w, jax.random.key(0), mesh))
+    setup = jax.jit(jax.vmap(lambda w: (lambda r, q: (q, r.qpos[0]))(*episode(w))))
     rows = []
-
-    def episode(w):  # final state, targets, initial state
-        rec, q = walker.episode(env, w, cfg)
-        return rec.qpos[-1], q, rec.qpos[0]
-
-    ours = jax.jit(lambda w: jax.lax.map(episode, w, batch_size=walker.EVAL_BATCH))
     for pop in pops:
-        w = jnp.asarray(walker.hand_tuned_weights()) + 0.05 * jax.random.normal(
-            jax.random.key(pop), (pop, 4, walker.GAIT_DMP.n_basis))
+        w = w0 + 0.02 * jax.random.normal(jax.random.key(pop), (pop,) + w0.shape)
+        q, qpos0 = jax.device_get(setup(w))
         t0 = time.perf_counter()
-        _, q, qpos0 = jax.block_until_ready(ours(w))
+        jax.block_until_ready(ours(w))
         compile_s = time.perf_counter() - t0
         t_ours = _best_of(repeats, ours, w)
         # native: same initial states and the same targets, each held for n_frames steps
@@ -76,35 +103,67 @@ def bench_walker(pops, seconds, repeats, threads):
         state_out = np.empty((pop, n_phys, nstate))
         mujoco.rollout.rollout(mj, datas, s0, ctrl, state=state_out)  # warm-up
         t_nat = _best_of(repeats, mujoco.rollout.rollout, mj, datas, s0, ctrl, state=state_out)
-        rows.append(dict(env="walker", popsize=pop, physics_steps=n_phys,
+        rows.append(dict(env=name, popsize=pop, physics_steps=n_phys,
                          ours_steps_per_s=pop * n_phys / t_ours,
                          ours_episodes_per_s=pop / t_ours * (cfg.t_max / 10.0),
                          native_steps_per_s=pop * n_phys / t_nat,
                          native_episodes_per_s=pop / t_nat * (cfg.t_max / 10.0),
                          ratio=t_nat / t_ours, ours_compile_s=compile_s))
         r = rows[-1]
-        print(f"walker {pop:5d} | ours {r['ours_steps_per_s']:10.0f} steps/s "
-              f"({r['ours_episodes_per_s']:7.1f} 10-s episodes/s) | native "
-              f"{r['native_steps_per_s']:10.0f} steps/s | ratio {r['ratio']:.2f} | "
+        print(f"{name:9s} {pop:5d} | ours {r['ours_steps_per_s']:9.0f} steps/s "
+              f"({r['ours_episodes_per_s']:6.1f} 10-s episodes/s) | native "
+              f"{r['native_steps_per_s']:9.0f} steps/s | ratio {r['ratio']:.2f} | "
               f"compile {compile_s:.1f} s", flush=True)
     return rows
+
+
+def startup_times(env="walker", popsize=16) -> dict:
+    """Seconds from launching ``jaxdmp-train`` to the end of its first generation, with
+    a fresh (cold) compilation cache and then the same cache again (warm)."""
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for label in ("cold", "warm"):
+            run = os.path.join(tmp, label)
+            cmd = [sys.executable, "-m", "jaxdmp.train", "--env", env, "--popsize", str(popsize),
+                   "--generations", "1", "--no-progress", "--out", run]
+            launch = time.time()
+            subprocess.run(cmd, check=True, capture_output=True,
+                           env=dict(os.environ, JAXDMP_CACHE_DIR=os.path.join(tmp, "cache")))
+            with open(os.path.join(run, "result.json")) as f:
+                s = json.load(f)["startup"]
+            out[f"{label}_s"] = s["first_generation_end_unix"] - launch
+            out[f"{label}_in_main_s"] = s["first_generation_s"]
+            print(f"start-up ({env}, {label} cache): {out[f'{label}_s']:.1f} s from launch to the "
+                  f"end of generation 1 ({s['first_generation_s']:.1f} s of it in main())",
+                  flush=True)
+    return out
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="bench_rollouts.json")
     ap.add_argument("--pops", type=int, nargs="+", default=[16, 64, 256, 1024])
+    ap.add_argument("--envs", nargs="+", default=["walker", "quadruped"])
     ap.add_argument("--seconds", type=float, default=2.0, help="simulated seconds per episode")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--no-shard", action="store_true", help="evaluate on one device")
+    ap.add_argument("--startup", action="store_true", help="also time jaxdmp-train's start-up")
     args = ap.parse_args(argv)
     threads = os.cpu_count() or 1
-    print(f"{jax.devices()[0].platform} x{jax.device_count()}, {threads} native threads, "
-          f"{args.seconds} s episodes (5 ms physics steps)")
-    rows = bench_walker(args.pops, args.seconds, args.repeats, threads)
-    at256 = [r["ratio"] for r in rows if r["popsize"] == 256]
-    out = dict(rows=rows, threads=threads, devices=jax.device_count(),
+    mesh = None if args.no_shard or jax.device_count() == 1 else optimize.population_mesh()
+    devices = 1 if mesh is None else mesh.size
+    print(f"{jax.devices()[0].platform}: population over {devices} device(s), {threads} native "
+          f"threads, {args.seconds} s episodes (5 ms physics steps)")
+    rows = []
+    for name, env, episode, w0, cfg in _setups(args.seconds):
+        if name in args.envs:
+            rows += bench_env(name, env, episode, w0, cfg, args.pops, args.repeats, threads, mesh)
+    at256 = [r["ratio"] for r in rows if r["popsize"] == 256 and r["env"] == "walker"]
+    out = dict(rows=rows, threads=threads, devices=devices, platform=jax.devices()[0].platform,
                solver=common.TUNED_OPTIONS, episode_seconds=args.seconds,
                ratio_vs_native=at256[0] if at256 else None)
+    if args.startup:
+        out["startup"] = startup_times()
     with open(args.out, "w") as f:
         json.dump(out, f, indent=2)
     print(f"ratio_vs_native (walker, population 256): {out['ratio_vs_native']}; wrote {args.out}")

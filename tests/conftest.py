@@ -2,6 +2,12 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering without a display
 
+# Two CPU devices, as jaxdmp-train sets up on a 2-core machine, so that the sharded
+# population path is what the tests run (set before JAX starts its backends).
+if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                               + " --xla_force_host_platform_device_count=2").strip()
+
 # One compile cache for the whole test session (and across runs).
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/jaxdmp/jax"))
 

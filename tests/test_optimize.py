@@ -121,3 +121,24 @@ def test_bad_settings():
         optimize.cma_es(jnp.zeros(3), sigma=1.0, popsize=1)
     with pytest.raises(ValueError, match="sigma must be > 0"):
         optimize.cma_es(jnp.zeros(3), sigma=0.0)
+
+
+@pytest.mark.parametrize("popsize", [7, 8])  # 7 does not divide over 2 devices: padded
+def test_sharded_evaluation_equals_one_device(popsize):
+    """The population split over the CPU devices (conftest sets up two) gives the same
+    costs, in the same order, and the same CMA-ES generation as one device."""
+    assert jax.device_count() >= 2
+    mesh = optimize.population_mesh()
+    pop = jax.random.normal(jax.random.key(0), (popsize, 5))
+    for cost in (rosenbrock, optimize.stochastic(lambda x, k: sphere(x) + jax.random.uniform(k),
+                                                 batch_size=2)):
+        key = jax.random.key(1)
+        one = jax.jit(lambda p, c=cost, k=key: optimize.evaluate(c, p, k))(pop)
+        many = jax.jit(lambda p, c=cost, k=key: optimize.evaluate(c, p, k, mesh))(pop)
+        np.testing.assert_allclose(many, one, rtol=1e-6)
+    opt = optimize.cma_es(jnp.zeros(5), sigma=0.5, popsize=popsize)
+    state = optimize.init(opt, jnp.zeros(5), jax.random.key(2))
+    a, ga = optimize.make_step(opt, rosenbrock, jax.random.key(3))(state, 0)
+    b, gb = optimize.make_step(opt, rosenbrock, jax.random.key(3), mesh)(state, 0)
+    np.testing.assert_allclose(b.mean, a.mean, rtol=1e-6)
+    assert float(gb.best_cost) == pytest.approx(float(ga.best_cost), rel=1e-6)

@@ -1,0 +1,52 @@
+"""One training run over two processes (jax.distributed, CPU collectives on localhost)
+equals the same run in one process with the same number of devices.
+
+The reference has two CPU devices too: the population is split the same way, so the
+compiled generation is the same. (Against one device the costs agree to float
+rounding, but CMA-ES's eigendecomposition of its nearly isotropic early covariance
+turns rounding into different eigenvectors and a different, equally valid, path.)"""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+CMD = [sys.executable, "-m", "jaxdmp.train", "--env", "toy", "--popsize", "8",
+       "--generations", "4", "--seed", "3", "--no-progress"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_two_processes_give_the_one_process_result(tmp_path):
+    # one CPU device per process: the population of 8 is split 4 + 4 over the processes
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=1")
+    port = _free_port()
+    procs = [subprocess.Popen(CMD + ["--coordinator", f"localhost:{port}", "--num-processes",
+                                     "2", "--process-id", str(i), "--out", str(tmp_path / f"p{i}")],
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for i in range(2)]
+    outs = [p.communicate(timeout=300)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outs
+    one_env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    one = subprocess.run(CMD + ["--out", str(tmp_path / "one")], env=one_env,
+                         capture_output=True, text=True, timeout=300)
+    assert one.returncode == 0, one.stderr
+    two = json.loads((tmp_path / "p0" / "result.json").read_text())
+    ref = json.loads((tmp_path / "one" / "result.json").read_text())
+    assert two["processes"] == 2 and two["devices"] == 2
+    assert ref["processes"] == 1 and ref["devices"] == 2
+    assert not (tmp_path / "p1" / "result.json").exists()  # only process 0 writes
+    assert two["best_cost"] == pytest.approx(ref["best_cost"], rel=1e-5)
+    a = np.load(tmp_path / "p0" / "best_params.npz")
+    b = np.load(tmp_path / "one" / "best_params.npz")
+    for k in b.files:
+        np.testing.assert_allclose(a[k], b[k], rtol=1e-5, atol=1e-6)
