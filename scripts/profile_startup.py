@@ -1,0 +1,70 @@
+"""Where ``jaxdmp-train``'s start-up goes: imports, task, tracing, loading, running.
+
+    python scripts/profile_startup.py --env walker --popsize 16
+
+Repeats what the training command does before its first generation ends, timing each
+stage: imports, making the task, tracing the jitted generation (population split over
+one CPU device per core) and compiling it (a load from the persistent cache when it is
+warm), running it, then the same for the criterion check. Run it twice: the first run
+fills the cache.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+T0 = time.perf_counter()
+if __name__ == "__main__":
+    from jaxdmp.train import cpu_devices_flag
+
+    cpu_devices_flag([])
+
+import argparse  # noqa: E402
+
+import jax  # noqa: E402
+
+from jaxdmp import optimize, tasks  # noqa: E402
+from jaxdmp.cache import enable_compilation_cache  # noqa: E402
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--env", default="walker")
+    ap.add_argument("--popsize", type=int, default=16)
+    args = ap.parse_args(argv)
+    enable_compilation_cache()
+    import jaxdmp_envs  # noqa: F401
+
+    marks = [("imports", time.perf_counter())]
+    task = tasks.make(args.env)
+    marks.append(("make the task", time.perf_counter()))
+    opt = optimize.cma_es(task.x0, sigma=task.sigma, popsize=args.popsize)
+    key = jax.random.key(0)
+    state = optimize.init(opt, task.x0, key)
+    mesh = optimize.population_mesh() if jax.device_count() > 1 else None
+    lowered = optimize.make_step(opt, task.cost, key, mesh).lower(state, 0)
+    marks.append(("trace the generation", time.perf_counter()))
+    step = lowered.compile()
+    marks.append(("compile or load the generation", time.perf_counter()))
+    state, m = step(state, 0)
+    jax.block_until_ready(m)
+    marks.append(("run the generation", time.perf_counter()))
+    if task.criterion is not None:
+        check = jax.jit(lambda f: task.criterion(task.metrics(opt.es._unravel_solution(f))))
+        lowered = check.lower(state.mean)
+        marks.append(("trace the criterion check", time.perf_counter()))
+        check = lowered.compile()
+        marks.append(("compile or load the check", time.perf_counter()))
+        jax.block_until_ready(check(state.mean))
+        marks.append(("run the check", time.perf_counter()))
+    prev = T0
+    for name, t in marks:
+        print(f"{name:32s} {t - prev:6.2f} s")
+        prev = t
+    print(f"{'total':32s} {prev - T0:6.2f} s ({jax.device_count()} devices)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
