@@ -9,6 +9,7 @@ functions are pure and vmap over a population of target sequences.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import NamedTuple
 
@@ -16,6 +17,9 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+from brax.envs.base import PipelineEnv, State
+from brax.io import mjcf
+from mujoco import mjx
 
 ASSETS = Path(__file__).resolve().parent / "assets"
 
@@ -41,6 +45,105 @@ def tune(model: mujoco.MjModel) -> mujoco.MjModel:
     model.opt.ls_iterations = TUNED_OPTIONS["ls_iterations"]
     model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
     return model
+
+
+@dataclasses.dataclass(frozen=True)
+class GaitConfig:
+    """Static episode settings: episode length (s) and control step (s)."""
+
+    t_max: float = 10.0
+    dt: float = 0.01
+
+    @property
+    def n_steps(self) -> int:
+        return round(self.t_max / self.dt)
+
+
+class GaitEnv(PipelineEnv):
+    """What the walker and the quadruped share: a Brax ``PipelineEnv`` (mjx backend)
+    of a legged robot under PD position servos, with foot observations for gait
+    metrics. Subclasses set :attr:`stand` (the reset pose), :attr:`foot_radius` and
+    :attr:`height_qpos`, and define :meth:`fallen`.
+
+    Actions are in [-1, 1]^nu and map linearly onto the servos' target ranges.
+    Observation: qpos without its first ``height_qpos`` entries (the root's horizontal
+    position), then qvel. Reward (for Brax's own RL algorithms): forward velocity + 1
+    while standing - 1e-3 |a|^2; ``done`` on a fall.
+    """
+
+    stand: np.ndarray
+    foot_radius: float
+    height_qpos: int  # qpos index of the root's height; the entries before it are x (, y)
+
+    def __init__(self, xml, foot_geoms, tuned: bool = True, n_frames: int = 2,
+                 reset_noise_scale: float = 5e-3, **kwargs):
+        self.mj_model = load_mj_model(xml, tuned=tuned)
+        sys = mjcf.load_model(self.mj_model)
+        super().__init__(sys=sys, backend="mjx", n_frames=n_frames, **kwargs)
+        self._noise = reset_noise_scale
+        m = self.mj_model
+        self._feet = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g)
+                               for g in foot_geoms])
+        # qpos index of each actuated joint, in actuator order
+        self.joint_qpos = np.asarray(m.jnt_qposadr[m.actuator_trnid[:, 0]])
+        self._qpos0 = jnp.asarray(m.qpos0, jnp.float32)
+        self._low = jnp.asarray(m.actuator_ctrlrange[:, 0])
+        self._high = jnp.asarray(m.actuator_ctrlrange[:, 1])
+
+    # -- actions ---------------------------------------------------------------------
+    def action_from_targets(self, q: jax.Array) -> jax.Array:
+        """Joint targets (..., nu) in rad -> actions in [-1, 1] (clipped)."""
+        a = 2.0 * (q - self._low) / (self._high - self._low) - 1.0
+        return jnp.clip(a, -1.0, 1.0)
+
+    def targets_from_action(self, a: jax.Array) -> jax.Array:
+        return self._low + 0.5 * (jnp.clip(a, -1.0, 1.0) + 1.0) * (self._high - self._low)
+
+    # -- reset -----------------------------------------------------------------------
+    def reset(self, rng: jax.Array) -> State:
+        q = jnp.asarray(self.stand, jnp.float32) + jax.random.uniform(
+            rng, self.stand.shape, minval=-self._noise, maxval=self._noise)
+        return self.reset_to(q)
+
+    def reset_to(self, q_joints: jax.Array, root_vx: float = 0.0) -> State:
+        """Deterministic reset: joints at ``q_joints`` (nu,) rad, the root level, the
+        lowest foot on the floor, at rest except for a forward velocity ``root_vx`` m/s."""
+        q_joints = jnp.asarray(q_joints, jnp.float32)
+        qpos = self._qpos0.at[self.joint_qpos].set(q_joints)
+        data = mjx.kinematics(self.sys, mjx.make_data(self.sys).replace(qpos=qpos))
+        lowest = jnp.min(data.geom_xpos[self._feet, 2]) - self.foot_radius
+        qpos = qpos.at[self.height_qpos].add(-lowest)
+        qvel = jnp.zeros(self.sys.nv).at[0].set(root_vx)
+        ps = self.pipeline_init(qpos, qvel, ctrl=q_joints)
+        zero = jnp.zeros(())
+        return State(ps, self._obs(ps), zero, zero, {"forward_velocity": zero})
+
+    # -- step ------------------------------------------------------------------------
+    def step(self, state: State, action: jax.Array) -> State:
+        ps0 = state.pipeline_state
+        ps = self.pipeline_step(ps0, self.targets_from_action(action))
+        vx = (ps.qpos[0] - ps0.qpos[0]) / self.dt
+        fallen = self.fallen(ps)
+        reward = vx + (1.0 - fallen) - 1e-3 * jnp.sum(action**2)
+        state.metrics.update(forward_velocity=vx)
+        return state.replace(pipeline_state=ps, obs=self._obs(ps), reward=reward,
+                             done=fallen.astype(jnp.float32))
+
+    @property
+    def observation_size(self) -> int:
+        """Static (Brax's default would run an un-jitted reset to find out)."""
+        return self.sys.nq - self.height_qpos + self.sys.nv
+
+    def _obs(self, ps) -> jax.Array:
+        return jnp.concatenate([ps.qpos[self.height_qpos:], ps.qvel])
+
+    def fallen(self, ps) -> jax.Array:
+        raise NotImplementedError
+
+    def observe(self, ps):
+        """(foot_x, foot_h, fallen) for :func:`run_episode`."""
+        feet = ps.geom_xpos[self._feet]
+        return feet[:, 0], feet[:, 2] - self.foot_radius, self.fallen(ps) > 0
 
 
 class EpisodeRecord(NamedTuple):
@@ -173,3 +276,14 @@ def render_video(mj_model: mujoco.MjModel, qpos: np.ndarray, dt: float, path: st
     else:
         imageio.mimsave(path, frames, fps=fps)
     return path
+
+
+def try_render_video(mj_model: mujoco.MjModel, qpos: np.ndarray, dt: float,
+                     path: str | Path) -> list[str]:
+    """:func:`render_video`, or nothing (with a message) where there is no OpenGL
+    context, so that a training run keeps its other outputs."""
+    try:
+        return [render_video(mj_model, qpos, dt, path)]
+    except Exception as exc:
+        print(f"video skipped ({type(exc).__name__}: {exc}); set MUJOCO_GL=egl or osmesa")
+        return []

@@ -27,10 +27,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from brax.envs.base import PipelineEnv, State
-from brax.io import mjcf
 from jaxdmp_envs import common
-from mujoco import mjx
 
 import jaxdmp
 from jaxdmp import optimize
@@ -47,15 +44,14 @@ MIN_TRUNK_HEIGHT = 0.12  # m; the trunk stands at about 0.24 m
 MAX_TILT = 0.8  # rad; fallen when the trunk's up axis tilts further from vertical
 
 
-class Quadruped(PipelineEnv):
-    """Brax ``PipelineEnv`` (mjx backend) of the 12-joint quadruped.
+class Quadruped(common.GaitEnv):
+    """Brax ``PipelineEnv`` (mjx backend) of the 12-joint quadruped
+    (:class:`jaxdmp_envs.common.GaitEnv`).
 
     Actions are in [-1, 1]^12 and map linearly onto the joint ranges (the servos'
     targets); :meth:`action_from_targets` converts joint targets in rad. Observation:
-    qpos without the root's x and y, then qvel (35 values). Reward (for Brax's own RL
-    algorithms): forward velocity + 1 while standing - 1e-3 |a|^2. ``done`` when it
-    falls: trunk below :data:`MIN_TRUNK_HEIGHT` or tilted by more than
-    :data:`MAX_TILT`.
+    qpos without the root's x and y, then qvel (35 values). ``done`` when it falls:
+    trunk below :data:`MIN_TRUNK_HEIGHT` or tilted by more than :data:`MAX_TILT`.
 
     Parameters
     ----------
@@ -64,77 +60,20 @@ class Quadruped(PipelineEnv):
     reset_noise_scale : uniform noise on the reset pose, rad
     """
 
+    stand = STAND
+    foot_radius = FOOT_RADIUS
+    height_qpos = 2  # the free joint's z; qpos[:2] is its x, y
+
     def __init__(self, tuned: bool = True, n_frames: int = 2, reset_noise_scale: float = 5e-3,
                  **kwargs):
-        self.mj_model = common.load_mj_model(XML, tuned=tuned)
-        sys = mjcf.load_model(self.mj_model)
-        super().__init__(sys=sys, backend="mjx", n_frames=n_frames, **kwargs)
-        self._noise = reset_noise_scale
-        m = self.mj_model
-        self._feet = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{leg}_foot")
-                               for leg in LEGS])
-        self._trunk = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "trunk")
-        self.joint_qpos = np.asarray(m.jnt_qposadr[m.actuator_trnid[:, 0]])
-        self._qpos0 = jnp.asarray(m.qpos0, jnp.float32)
-        self._low = jnp.asarray(m.actuator_ctrlrange[:, 0])
-        self._high = jnp.asarray(m.actuator_ctrlrange[:, 1])
-
-    # -- actions ---------------------------------------------------------------------
-    def action_from_targets(self, q: jax.Array) -> jax.Array:
-        """Joint targets (..., 12) in rad -> actions in [-1, 1] (clipped)."""
-        a = 2.0 * (q - self._low) / (self._high - self._low) - 1.0
-        return jnp.clip(a, -1.0, 1.0)
-
-    def targets_from_action(self, a: jax.Array) -> jax.Array:
-        return self._low + 0.5 * (jnp.clip(a, -1.0, 1.0) + 1.0) * (self._high - self._low)
-
-    # -- reset -----------------------------------------------------------------------
-    def reset(self, rng: jax.Array) -> State:
-        q = jnp.asarray(STAND, jnp.float32) + jax.random.uniform(
-            rng, (12,), minval=-self._noise, maxval=self._noise)
-        return self.reset_to(q)
-
-    def reset_to(self, q_joints: jax.Array, root_vx: float = 0.0) -> State:
-        """Deterministic reset: joints at ``q_joints`` (12,) rad, trunk level, the lowest
-        foot on the floor, at rest except for a forward velocity ``root_vx`` m/s."""
-        q_joints = jnp.asarray(q_joints, jnp.float32)
-        qpos = self._qpos0.at[self.joint_qpos].set(q_joints)
-        data = mjx.kinematics(self.sys, mjx.make_data(self.sys).replace(qpos=qpos))
-        lowest = jnp.min(data.geom_xpos[self._feet, 2]) - FOOT_RADIUS
-        qpos = qpos.at[2].add(-lowest)
-        qvel = jnp.zeros(self.sys.nv).at[0].set(root_vx)
-        ps = self.pipeline_init(qpos, qvel, ctrl=q_joints)
-        zero = jnp.zeros(())
-        return State(ps, self._obs(ps), zero, zero, {"forward_velocity": zero})
-
-    # -- step ------------------------------------------------------------------------
-    def step(self, state: State, action: jax.Array) -> State:
-        ps0 = state.pipeline_state
-        ps = self.pipeline_step(ps0, self.targets_from_action(action))
-        vx = (ps.qpos[0] - ps0.qpos[0]) / self.dt
-        fallen = self.fallen(ps)
-        reward = vx + (1.0 - fallen) - 1e-3 * jnp.sum(action**2)
-        state.metrics.update(forward_velocity=vx)
-        return state.replace(pipeline_state=ps, obs=self._obs(ps), reward=reward,
-                             done=fallen.astype(jnp.float32))
-
-    @property
-    def observation_size(self) -> int:
-        """qpos without root x and y, then qvel (Brax's default would run an un-jitted reset to find out)."""
-        return self.sys.nq - 2 + self.sys.nv
-
-    def _obs(self, ps) -> jax.Array:
-        return jnp.concatenate([ps.qpos[2:], ps.qvel])
+        super().__init__(XML, tuple(f"{leg}_foot" for leg in LEGS), tuned=tuned,
+                         n_frames=n_frames, reset_noise_scale=reset_noise_scale, **kwargs)
+        self._trunk = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_BODY, "trunk")
 
     def fallen(self, ps) -> jax.Array:
         """Trunk below :data:`MIN_TRUNK_HEIGHT` m or tilted more than :data:`MAX_TILT`."""
         up_z = ps.xmat[self._trunk, 2, 2]
         return ((ps.qpos[2] < MIN_TRUNK_HEIGHT) | (up_z < math.cos(MAX_TILT))).astype(jnp.float32)
-
-    def observe(self, ps):
-        """(foot_x, foot_h, fallen) for :func:`jaxdmp_envs.common.run_episode`."""
-        feet = ps.geom_xpos[self._feet]
-        return feet[:, 0], feet[:, 2] - FOOT_RADIUS, self.fallen(ps) > 0
 
 
 # --- the DMP gait ---------------------------------------------------------------------
@@ -200,16 +139,8 @@ def gait(mode: str = "trot") -> Gait:
     return Gait(mode, dofs, goal, offset, joint_dof)
 
 
-@dataclasses.dataclass(frozen=True)
-class GaitConfig:
-    """Static episode settings: episode length (s) and control step (s)."""
-
-    t_max: float = 10.0
-    dt: float = 0.01
-
-    @property
-    def n_steps(self) -> int:
-        return round(self.t_max / self.dt)
+GaitConfig = common.GaitConfig  # episode length and control step
+DEFAULT_CONFIG = GaitConfig()  # 10 s episodes at 100 Hz
 
 
 def oscillator_targets(g: Gait, t) -> np.ndarray:
@@ -267,7 +198,7 @@ COST_WEIGHTS = (-0.25e-4, 0.4, 1e-3)  # the report's alpha_0, alpha_1, alpha_2 a
 DIVERGED_COST = 100.0  # worse than any episode that stays finite
 
 
-def episode(env: Quadruped, g: Gait, weights: jax.Array, cfg: GaitConfig = GaitConfig(),
+def episode(env: Quadruped, g: Gait, weights: jax.Array, cfg: GaitConfig = DEFAULT_CONFIG,
             root_vx: jax.Array | float = 0.0):
     """One DMP-driven episode from the pose ``targets[0]`` with forward velocity
     ``root_vx`` (m/s): returns (EpisodeRecord, targets (n + 1, 12))."""
@@ -300,7 +231,7 @@ def stride_frequency(foot_h: jax.Array, alive: jax.Array, dt: float) -> jax.Arra
     return freqs[1 + jnp.argmax(power[1:])]
 
 
-def metrics(rec: common.EpisodeRecord, h_des: float, cfg: GaitConfig = GaitConfig()) -> dict:
+def metrics(rec: common.EpisodeRecord, h_des: float, cfg: GaitConfig = DEFAULT_CONFIG) -> dict:
     """:func:`jaxdmp_envs.common.gait_metrics` plus the quadruped's measures.
 
     step_frequency_hz : gait cycles per second, the spectral peak of the feet's
@@ -429,8 +360,5 @@ def save_gait_outputs(env: Quadruped, g: Gait, weights, cfg: GaitConfig, out_dir
     paths.append(str(out / "joint_trajectories.png"))
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
-    try:
-        paths.append(common.render_video(env.mj_model, rec.qpos, cfg.dt, out / "gait.gif"))
-    except Exception as exc:  # no OpenGL context: keep the other outputs
-        print(f"video skipped ({type(exc).__name__}: {exc}); set MUJOCO_GL=egl or osmesa")
+    paths += common.try_render_video(env.mj_model, rec.qpos, cfg.dt, out / "gait.gif")
     return paths

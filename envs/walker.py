@@ -13,18 +13,13 @@ our fall condition on the torso pitch (positive pitch leans the torso back).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
-from brax.envs.base import PipelineEnv, State
-from brax.io import mjcf
 from jaxdmp_envs import common
-from mujoco import mjx
 
 import jaxdmp
 from jaxdmp import optimize
@@ -49,14 +44,14 @@ def from_report(q_report) -> np.ndarray:
     return np.asarray(q_report) - REPORT_OFFSET
 
 
-class Walker(PipelineEnv):
-    """Brax ``PipelineEnv`` (mjx backend) of the five-link biped.
+class Walker(common.GaitEnv):
+    """Brax ``PipelineEnv`` (mjx backend) of the five-link biped
+    (:class:`jaxdmp_envs.common.GaitEnv`).
 
     Actions are in [-1, 1]^4 and map linearly onto the joint ranges (the position
     servos' targets); :meth:`action_from_targets` converts joint targets in rad.
-    Observation: qpos without root x, then qvel (13 values). Reward (for Brax's own RL
-    algorithms): forward velocity + 1 while standing - 1e-3 |a|^2. ``done`` when the
-    walker falls: hip below 0.5 m or torso pitch outside [-1.04, 1.0] rad.
+    Observation: qpos without root x, then qvel (13 values). ``done`` when the walker
+    falls: hip below 0.5 m or torso pitch outside [-1.04, 1.0] rad.
 
     Parameters
     ----------
@@ -65,66 +60,14 @@ class Walker(PipelineEnv):
     reset_noise_scale : uniform noise on the reset pose, rad
     """
 
+    stand = STAND
+    foot_radius = FOOT_RADIUS
+    height_qpos = 1  # root_z; qpos[0] is root_x
+
     def __init__(self, tuned: bool = True, n_frames: int = 2, reset_noise_scale: float = 5e-3,
                  **kwargs):
-        self.mj_model = common.load_mj_model(XML, tuned=tuned)
-        sys = mjcf.load_model(self.mj_model)
-        super().__init__(sys=sys, backend="mjx", n_frames=n_frames, **kwargs)
-        self._noise = reset_noise_scale
-        m = self.mj_model
-        self._feet = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"foot_{s}")
-                               for s in ("left", "right")])
-        # qpos index of each actuated joint, in actuator (Table II) order
-        self.joint_qpos = np.asarray(m.jnt_qposadr[m.actuator_trnid[:, 0]])
-        self._low = jnp.asarray(m.actuator_ctrlrange[:, 0])
-        self._high = jnp.asarray(m.actuator_ctrlrange[:, 1])
-
-    # -- actions ---------------------------------------------------------------------
-    def action_from_targets(self, q: jax.Array) -> jax.Array:
-        """Joint targets (..., 4) in rad -> actions in [-1, 1] (clipped)."""
-        a = 2.0 * (q - self._low) / (self._high - self._low) - 1.0
-        return jnp.clip(a, -1.0, 1.0)
-
-    def targets_from_action(self, a: jax.Array) -> jax.Array:
-        return self._low + 0.5 * (jnp.clip(a, -1.0, 1.0) + 1.0) * (self._high - self._low)
-
-    # -- reset -----------------------------------------------------------------------
-    def reset(self, rng: jax.Array) -> State:
-        q = jnp.asarray(STAND) + jax.random.uniform(rng, (4,), minval=-self._noise,
-                                                    maxval=self._noise)
-        return self.reset_to(q)
-
-    def reset_to(self, q_joints: jax.Array, root_vx: float = 0.0) -> State:
-        """Deterministic reset: joints at ``q_joints`` (4,) rad, torso upright, the lower
-        foot on the floor, at rest except for a forward root velocity ``root_vx`` m/s."""
-        qpos = jnp.zeros(self.sys.nq).at[self.joint_qpos].set(jnp.asarray(q_joints, jnp.float32))
-        data = mjx.kinematics(self.sys, mjx.make_data(self.sys).replace(qpos=qpos))
-        lowest = jnp.min(data.geom_xpos[self._feet, 2]) - FOOT_RADIUS
-        qpos = qpos.at[1].add(-lowest)
-        qvel = jnp.zeros(self.sys.nv).at[0].set(root_vx)
-        ps = self.pipeline_init(qpos, qvel, ctrl=jnp.asarray(q_joints, jnp.float32))
-        zero = jnp.zeros(())
-        metrics = {"forward_velocity": zero}
-        return State(ps, self._obs(ps), zero, zero, metrics)
-
-    # -- step ------------------------------------------------------------------------
-    def step(self, state: State, action: jax.Array) -> State:
-        ps0 = state.pipeline_state
-        ps = self.pipeline_step(ps0, self.targets_from_action(action))
-        vx = (ps.qpos[0] - ps0.qpos[0]) / self.dt
-        fallen = self.fallen(ps)
-        reward = vx + (1.0 - fallen) - 1e-3 * jnp.sum(action**2)
-        state.metrics.update(forward_velocity=vx)
-        return state.replace(pipeline_state=ps, obs=self._obs(ps), reward=reward,
-                             done=fallen.astype(jnp.float32))
-
-    @property
-    def observation_size(self) -> int:
-        """qpos without root x, then qvel (Brax's default would run an un-jitted reset to find out)."""
-        return self.sys.nq - 1 + self.sys.nv
-
-    def _obs(self, ps) -> jax.Array:
-        return jnp.concatenate([ps.qpos[1:], ps.qvel])
+        super().__init__(XML, ("foot_left", "foot_right"), tuned=tuned, n_frames=n_frames,
+                         reset_noise_scale=reset_noise_scale, **kwargs)
 
     def fallen(self, ps) -> jax.Array:
         """Hip below 0.5 m or torso pitch outside the report's torso limits."""
@@ -132,11 +75,6 @@ class Walker(PipelineEnv):
         pitch = ps.qpos[2]
         return ((hip < MIN_HIP_HEIGHT) | (pitch < PITCH_RANGE[0]) | (pitch > PITCH_RANGE[1])
                 ).astype(jnp.float32)
-
-    def observe(self, ps):
-        """(foot_x, foot_h, fallen) for :func:`jaxdmp_envs.common.run_episode`."""
-        feet = ps.geom_xpos[self._feet]
-        return feet[:, 0], feet[:, 2] - FOOT_RADIUS, self.fallen(ps) > 0
 
 
 # --- the DMP gait ---------------------------------------------------------------------
@@ -153,16 +91,8 @@ START_PHASE = math.pi  # episodes start here: legs together, right knee bending
 N_PARAMS = 4 * GAIT_DMP.n_basis
 
 
-@dataclasses.dataclass(frozen=True)
-class GaitConfig:
-    """Static episode settings: episode length (s) and control step (s)."""
-
-    t_max: float = 10.0
-    dt: float = 0.01
-
-    @property
-    def n_steps(self) -> int:
-        return round(self.t_max / self.dt)
+GaitConfig = common.GaitConfig  # episode length and control step
+DEFAULT_CONFIG = GaitConfig()  # 10 s episodes at 100 Hz
 
 
 def hand_tuned_weights(hip: float = 0.2, knee: float = 0.2) -> np.ndarray:
@@ -238,7 +168,7 @@ COST_WEIGHTS = (0.6, 0.2, 0.1)  # step length, time not stable, distance (the re
 DIVERGED_COST = 0.2 * 10.0 + 1.0  # worse than falling at t = 0
 
 
-def episode(env: Walker, weights: jax.Array, cfg: GaitConfig = GaitConfig(),
+def episode(env: Walker, weights: jax.Array, cfg: GaitConfig = DEFAULT_CONFIG,
             root_vx: jax.Array | float = 0.0):
     """One DMP-driven episode from the pose ``targets[0]`` with forward velocity
     ``root_vx`` (m/s): returns (EpisodeRecord, targets (n + 1, 4))."""
@@ -248,7 +178,7 @@ def episode(env: Walker, weights: jax.Array, cfg: GaitConfig = GaitConfig(),
     return rec, q
 
 
-def metrics(rec: common.EpisodeRecord, cfg: GaitConfig = GaitConfig()) -> dict:
+def metrics(rec: common.EpisodeRecord, cfg: GaitConfig = DEFAULT_CONFIG) -> dict:
     """:func:`jaxdmp_envs.common.gait_metrics` plus the step measures.
 
     At each touchdown before a fall, the step is the landing foot's x minus the other
@@ -267,7 +197,7 @@ def metrics(rec: common.EpisodeRecord, cfg: GaitConfig = GaitConfig()) -> dict:
     return m
 
 
-def cost_from_metrics(m: dict, cfg: GaitConfig = GaitConfig()) -> jax.Array:
+def cost_from_metrics(m: dict, cfg: GaitConfig = DEFAULT_CONFIG) -> jax.Array:
     """``J = -0.6 step_progress + 0.2 (t_max - stable_time) - 0.1 distance`` (m, s, m).
 
     Longer steps, standing longer and walking further all lower J; a diverged
@@ -361,8 +291,5 @@ def save_gait_outputs(env: Walker, weights, cfg: GaitConfig, out_dir) -> list[st
     paths.append(str(out / "joint_trajectories.png"))
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
-    try:
-        paths.append(common.render_video(env.mj_model, rec.qpos, cfg.dt, out / "gait.gif"))
-    except Exception as exc:  # no OpenGL context: keep the other outputs
-        print(f"video skipped ({type(exc).__name__}: {exc}); set MUJOCO_GL=egl or osmesa")
+    paths += common.try_render_video(env.mj_model, rec.qpos, cfg.dt, out / "gait.gif")
     return paths
