@@ -69,21 +69,29 @@ class GaitEnv(PipelineEnv):
     Observation: qpos without its first ``height_qpos`` entries (the root's horizontal
     position), then qvel. Reward (for Brax's own RL algorithms): forward velocity + 1
     while standing - 1e-3 |a|^2; ``done`` on a fall.
+
+    Parameters
+    ----------
+    tuned : use the fast solver settings (:data:`TUNED_OPTIONS`)
+    n_frames : physics steps (5 ms each) per environment step; 2 gives 100 Hz control
+    reset_noise_scale : uniform noise on the reset pose, rad
     """
 
+    xml: Path  # the MJCF file
+    foot_geoms: tuple[str, ...]  # names of the foot geoms, in metric order
     stand: np.ndarray
     foot_radius: float
     height_qpos: int  # qpos index of the root's height; the entries before it are x (, y)
 
-    def __init__(self, xml, foot_geoms, tuned: bool = True, n_frames: int = 2,
-                 reset_noise_scale: float = 5e-3, **kwargs):
-        self.mj_model = load_mj_model(xml, tuned=tuned)
+    def __init__(self, tuned: bool = True, n_frames: int = 2, reset_noise_scale: float = 5e-3,
+                 **kwargs):
+        self.mj_model = load_mj_model(self.xml, tuned=tuned)
         sys = mjcf.load_model(self.mj_model)
         super().__init__(sys=sys, backend="mjx", n_frames=n_frames, **kwargs)
         self._noise = reset_noise_scale
         m = self.mj_model
         self._feet = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g)
-                               for g in foot_geoms])
+                               for g in self.foot_geoms])
         # qpos index of each actuated joint, in actuator order
         self.joint_qpos = np.asarray(m.jnt_qposadr[m.actuator_trnid[:, 0]])
         self._qpos0 = jnp.asarray(m.qpos0, jnp.float32)
@@ -189,6 +197,22 @@ def run_episode(env, state, actions: jax.Array, observe) -> EpisodeRecord:
     _, rec = jax.lax.scan(body, state, actions)
     first = record(state.pipeline_state)
     return jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first, rec)
+
+
+def replay_c_mujoco(mj_model: mujoco.MjModel, qpos0, targets, n_frames: int) -> np.ndarray:
+    """Replay an episode's servo targets (n + 1, nu) in C MuJoCo (float64) from ``qpos0``
+    at rest, each target held for ``n_frames`` physics steps as the environment does;
+    returns the final qpos. The reference that MJX episodes are tested against."""
+    d = mujoco.MjData(mj_model)
+    d.qpos[:] = np.asarray(qpos0, np.float64)
+    targets = np.asarray(targets, np.float64)
+    d.ctrl[:] = targets[0]
+    mujoco.mj_forward(mj_model, d)
+    for q in targets[1:]:
+        d.ctrl[:] = q
+        for _ in range(n_frames):
+            mujoco.mj_step(mj_model, d)
+    return d.qpos.copy()
 
 
 def contact_states(foot_h: jax.Array, down: float = 0.002, up: float = 0.006) -> jax.Array:

@@ -53,21 +53,17 @@ class Quadruped(common.GaitEnv):
     qpos without the root's x and y, then qvel (35 values). ``done`` when it falls:
     trunk below :data:`MIN_TRUNK_HEIGHT` or tilted by more than :data:`MAX_TILT`.
 
-    Parameters
-    ----------
-    tuned : use the fast solver settings (:data:`jaxdmp_envs.common.TUNED_OPTIONS`)
-    n_frames : physics steps (5 ms each) per environment step; 2 gives 100 Hz control
-    reset_noise_scale : uniform noise on the reset pose, rad
+    Parameters: see :class:`jaxdmp_envs.common.GaitEnv`.
     """
 
+    xml = XML
+    foot_geoms = tuple(f"{leg}_foot" for leg in LEGS)
     stand = STAND
     foot_radius = FOOT_RADIUS
     height_qpos = 2  # the free joint's z; qpos[:2] is its x, y
 
-    def __init__(self, tuned: bool = True, n_frames: int = 2, reset_noise_scale: float = 5e-3,
-                 **kwargs):
-        super().__init__(XML, tuple(f"{leg}_foot" for leg in LEGS), tuned=tuned,
-                         n_frames=n_frames, reset_noise_scale=reset_noise_scale, **kwargs)
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
         self._trunk = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_BODY, "trunk")
 
     def fallen(self, ps) -> jax.Array:

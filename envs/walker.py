@@ -53,21 +53,14 @@ class Walker(common.GaitEnv):
     Observation: qpos without root x, then qvel (13 values). ``done`` when the walker
     falls: hip below 0.5 m or torso pitch outside [-1.04, 1.0] rad.
 
-    Parameters
-    ----------
-    tuned : use the fast solver settings (:data:`jaxdmp_envs.common.TUNED_OPTIONS`)
-    n_frames : physics steps (5 ms each) per environment step; 2 gives 100 Hz control
-    reset_noise_scale : uniform noise on the reset pose, rad
+    Parameters: see :class:`jaxdmp_envs.common.GaitEnv`.
     """
 
+    xml = XML
+    foot_geoms = ("foot_left", "foot_right")
     stand = STAND
     foot_radius = FOOT_RADIUS
     height_qpos = 1  # root_z; qpos[0] is root_x
-
-    def __init__(self, tuned: bool = True, n_frames: int = 2, reset_noise_scale: float = 5e-3,
-                 **kwargs):
-        super().__init__(XML, ("foot_left", "foot_right"), tuned=tuned, n_frames=n_frames,
-                         reset_noise_scale=reset_noise_scale, **kwargs)
 
     def fallen(self, ps) -> jax.Array:
         """Hip below 0.5 m or torso pitch outside the report's torso limits."""

@@ -107,18 +107,11 @@ def test_tuned_mjx_tracks_c_mujoco_reference(env, short_trot):
     5 mm in the trunk position and 0.03 rad in the joints, small against the gait
     (about 0.1 m per second, hip swings of 0.3 rad)."""
     rec, q = short_trot(jnp.asarray(quad.oscillator_weights(TROT)))
-    m = common.load_mj_model(quad.XML, tuned=False)
-    d = mujoco.MjData(m)
-    d.qpos[:] = np.asarray(rec.qpos[0], np.float64)
-    d.ctrl[:] = np.asarray(q[0])
-    mujoco.mj_forward(m, d)
-    for k in range(1, SHORT.n_steps + 1):
-        d.ctrl[:] = np.asarray(q[k], np.float64)
-        for _ in range(2):
-            mujoco.mj_step(m, d)
+    ref = common.replay_c_mujoco(common.load_mj_model(quad.XML, tuned=False), rec.qpos[0], q,
+                                 env._n_frames)
     mjx_q = np.asarray(rec.qpos[-1])
-    np.testing.assert_allclose(mjx_q[:3], d.qpos[:3], atol=0.005)
-    np.testing.assert_allclose(mjx_q[7:], d.qpos[7:], atol=0.03)
+    np.testing.assert_allclose(mjx_q[:3], ref[:3], atol=0.005)
+    np.testing.assert_allclose(mjx_q[7:], ref[7:], atol=0.03)
 
 
 def test_population_of_full_mode_episodes_in_one_jitted_call(env, h_des):

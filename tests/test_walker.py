@@ -92,18 +92,11 @@ def test_tuned_mjx_tracks_c_mujoco_reference(env):
     cfg = SHORT
     w = jnp.asarray(walker.hand_tuned_weights())
     rec, q = jax.jit(lambda w: walker.episode(env, w, cfg))(w)
-    m = common.load_mj_model(walker.XML, tuned=False)
-    d = mujoco.MjData(m)
-    d.qpos[:] = np.asarray(rec.qpos[0], np.float64)
-    d.ctrl[:] = np.asarray(q[0])
-    mujoco.mj_forward(m, d)
-    for k in range(1, cfg.n_steps + 1):
-        d.ctrl[:] = np.asarray(q[k], np.float64)
-        for _ in range(2):
-            mujoco.mj_step(m, d)
+    ref = common.replay_c_mujoco(common.load_mj_model(walker.XML, tuned=False), rec.qpos[0], q,
+                                 env._n_frames)
     mjx_q = np.asarray(rec.qpos[-1])
-    np.testing.assert_allclose(mjx_q[:2], d.qpos[:2], atol=0.005)
-    np.testing.assert_allclose(mjx_q[2:], d.qpos[2:], atol=0.03)
+    np.testing.assert_allclose(mjx_q[:2], ref[:2], atol=0.005)
+    np.testing.assert_allclose(mjx_q[2:], ref[2:], atol=0.03)
 
 
 def test_gait_targets_are_a_limit_cycle_of_the_right_period():
