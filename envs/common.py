@@ -86,6 +86,9 @@ class GaitEnv(PipelineEnv):
     def __init__(self, tuned: bool = True, n_frames: int = 2, reset_noise_scale: float = 5e-3,
                  **kwargs):
         self.mj_model = load_mj_model(self.xml, tuned=tuned)
+        # what makes one environment's programs differ from another's (jaxdmp.programs)
+        self.cache_key = (type(self).__name__, tuned, n_frames, reset_noise_scale,
+                          sorted(kwargs.items()))
         sys = mjcf.load_model(self.mj_model)
         super().__init__(sys=sys, backend="mjx", n_frames=n_frames, **kwargs)
         self._noise = reset_noise_scale
@@ -277,11 +280,13 @@ def finite_or(value: jax.Array, ok: jax.Array, penalty: float) -> jax.Array:
 # --- outputs -------------------------------------------------------------------------
 
 def render_video(mj_model: mujoco.MjModel, qpos: np.ndarray, dt: float, path: str | Path,
-                 fps: int = 30, size=(480, 640), camera: str = "side") -> str:
+                 fps: int = 20, size=(360, 480), camera: str = "side") -> str:
     """Render ``qpos`` (n, nq), sampled every ``dt`` s, to a GIF or MP4 at ``fps``.
 
     Needs an offscreen OpenGL context: set ``MUJOCO_GL=egl`` (Mesa's EGL works without a
-    GPU) or ``osmesa``. Returns the path written.
+    GPU) or ``osmesa``. Shadows, reflections and the skybox are off: with Mesa's
+    software renderer they took three quarters of each frame's time. Returns the path
+    written.
     """
     import imageio.v2 as imageio
 
@@ -293,6 +298,9 @@ def render_video(mj_model: mujoco.MjModel, qpos: np.ndarray, dt: float, path: st
             data.qpos[:] = q
             mujoco.mj_forward(mj_model, data)
             renderer.update_scene(data, camera=camera)
+            for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
+                         mujoco.mjtRndFlag.mjRND_SKYBOX):
+                renderer.scene.flags[flag] = False
             frames.append(renderer.render())
     path = str(path)
     if path.endswith(".gif"):

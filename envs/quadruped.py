@@ -30,7 +30,7 @@ import numpy as np
 from jaxdmp_envs import common
 
 import jaxdmp
-from jaxdmp import optimize
+from jaxdmp import optimize, programs
 from jaxdmp.tasks import Task
 
 XML = common.ASSETS / "quadruped.xml"
@@ -315,7 +315,7 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
         return out
 
     def save_outputs(w, out_dir):
-        return save_gait_outputs(env, g, w, cfg, out_dir)
+        return save_gait_outputs(env, g, w, cfg, out_dir, cache=True)
 
     name = "quadruped" if mode == "trot" else "quadruped_full"
     # deterministic (the key is unused), evaluated in chunks of EVAL_BATCH like the walker
@@ -332,12 +332,15 @@ def make_full_task(init: str = "sinusoid", t_max: float = 10.0, tuned: bool = Tr
     return make_task("full", init=init, t_max=t_max, tuned=tuned)
 
 
-def save_gait_outputs(env: Quadruped, g: Gait, weights, cfg: GaitConfig, out_dir) -> list[str]:
+def save_gait_outputs(env: Quadruped, g: Gait, weights, cfg: GaitConfig, out_dir,
+                      cache: bool = False) -> list[str]:
     """Fore legs' joint trajectories (npz + plot, the report's Fig. 10) and a video."""
     import matplotlib.pyplot as plt
 
     out = Path(out_dir)
-    rec, q = jax.jit(lambda w: episode(env, g, w, cfg))(jnp.asarray(weights))
+    run = programs.cached_jit(lambda w: episode(env, g, w, cfg), name="quadruped-episode",
+                              key=(env.cache_key, g.mode, cfg) if cache else None)
+    rec, q = run(jnp.asarray(weights))
     rec, q = jax.device_get((rec, q))
     t = np.arange(q.shape[0]) * cfg.dt
     paths = [str(out / "trajectories.npz")]

@@ -22,7 +22,7 @@ import numpy as np
 from jaxdmp_envs import common
 
 import jaxdmp
-from jaxdmp import optimize
+from jaxdmp import optimize, programs
 from jaxdmp.tasks import Task
 
 XML = common.ASSETS / "walker.xml"
@@ -249,7 +249,7 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True) -> Ta
         return out
 
     def save_outputs(w, out_dir):
-        return save_gait_outputs(env, w, cfg, out_dir)
+        return save_gait_outputs(env, w, cfg, out_dir, cache=True)
 
     return Task(name="walker", x0=jnp.asarray(x0),
                 cost=optimize.stochastic(cost, batch_size=EVAL_BATCH),
@@ -259,12 +259,16 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True) -> Ta
                 save_outputs=save_outputs, criterion=criterion)
 
 
-def save_gait_outputs(env: Walker, weights, cfg: GaitConfig, out_dir) -> list[str]:
-    """Joint trajectories (npz + plot, the report's Fig. 7) and a video of the gait."""
+def save_gait_outputs(env: Walker, weights, cfg: GaitConfig, out_dir,
+                      cache: bool = False) -> list[str]:
+    """Joint trajectories (npz + plot, the report's Fig. 7) and a video of the gait.
+    ``cache``: the episode's program through :mod:`jaxdmp.programs`."""
     import matplotlib.pyplot as plt
 
     out = Path(out_dir)
-    rec, q = jax.jit(lambda w: episode(env, w, cfg))(jnp.asarray(weights))
+    run = programs.cached_jit(lambda w: episode(env, w, cfg), name="walker-episode",
+                              key=(env.cache_key, cfg) if cache else None)
+    rec, q = run(jnp.asarray(weights))
     rec, q = jax.device_get((rec, q))
     t = np.arange(q.shape[0]) * cfg.dt
     paths = [str(out / "trajectories.npz")]

@@ -10,6 +10,7 @@ Pure functions over small parameter pytrees, jitted and batched:
 >>> traj = jaxdmp.rollout(dmp, params, n_steps=1000, dt=1e-3)   # traj.y: (1001, 2)
 """
 
+from jaxdmp.devices import request_cpu_devices, shard_batch
 from jaxdmp.dmp import (
     DMP,
     DiscreteDMP,
@@ -39,8 +40,10 @@ __all__ = [
     "forcing",
     "initial_state",
     "resample",
+    "request_cpu_devices",
     "rhythmic_params",
     "rollout",
+    "shard_batch",
     "step",
 ]
 

@@ -2,6 +2,11 @@
 
 Folder: ``$JAXDMP_CACHE_DIR``, else ``$XDG_CACHE_HOME/jaxdmp/jax``, else
 ``~/.cache/jaxdmp/jax``. Set ``JAXDMP_CACHE_DIR=off`` to disable.
+
+Every compile is kept, the small ones too: building a Brax system from MJCF and
+evosax's CMA-ES constants run a few hundred tiny eager ops, each one compile, and
+loading them back saves about 1.5 s of a warm start. The traced programs themselves
+are kept beside it (:mod:`jaxdmp.programs`).
 """
 
 from __future__ import annotations
@@ -28,5 +33,5 @@ def enable_compilation_cache() -> str | None:
         return None
     os.makedirs(path, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", path)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)  # keep all
     return path

@@ -19,11 +19,10 @@ from jaxdmp.dmp import (
     DMPState,
     Params,
     batch_shape,
-    derivatives,
     forcing,
-    forcing_scale,
     initial_state,
 )
+from jaxdmp.dmp import derivatives as dmp_derivatives
 
 Array = jnp.ndarray
 Method = Literal["euler", "rk4"]
@@ -56,7 +55,7 @@ def _advance(state: DMPState, rate: DMPState, dt) -> DMPState:
 
 
 def _step(dmp: DMP, params: Params, state: DMPState, dt, method: str) -> DMPState:
-    f = functools.partial(derivatives, dmp, params)
+    f = functools.partial(dmp_derivatives, dmp, params)
     k1 = f(state)
     if method == "euler":
         new = _advance(state, k1, dt)
@@ -133,49 +132,60 @@ def _phase_path(dmp: DMP, tau, phase0, dt, n_steps: int, method: str):
     return phases, jnp.mod(phases[:-1, None] + offsets, TWO_PI)
 
 
-def _forcing_path(dmp: DMP, params: Params, phases) -> Array:
+def _forcing_path(dmp: DMP, params: Params, phases) -> tuple[Array, Array | None]:
     """Forcing term along a phase path: phases (T, *pb) -> (T, *batch, n_dofs).
 
     For discrete DMPs the basis expansion is one contraction over all steps at once:
-    a single (T, K) x (K, batch * n_dofs) matmul when the batch shares its phase path.
+    a single (T, K) x (K, batch * n_dofs) matmul when the batch shares its phase path,
+    with the phase factor x of :func:`jaxdmp.dmp.forcing_scale` folded into the (T, K) side so
+    that the matmul writes the path in one pass.
+
+    Returns
+    -------
+    path : array, shape (T, *batch, n_dofs)
+    batch_scale : array, shape (*batch, n_dofs), or None
+        The per-rollout factor ``g - y0`` of the Ijspeert form, which the caller
+        applies step by step (``f = batch_scale * path``); None when there is none.
     """
     n_batch = len(batch_shape(params))
     pb = phases.shape[1:]
     phases = phases.reshape(phases.shape[:1] + (1,) * (n_batch - len(pb)) + pb)
     if dmp.kind == "rhythmic":
-        return forcing(dmp, params, phases)  # per-DoF phase offsets: elementwise
+        return forcing(dmp, params, phases), None  # per-DoF phase offsets: elementwise
     psi = basis.normalise(basis.gaussian(phases, dmp.centres, dmp.widths))  # (T, *pb, K)
+    psi = phases[..., None] * psi
     if all(d == 1 for d in psi.shape[1:-1]):
         w = params.weights
-        expansion = jnp.einsum("tk,...dk->t...d", psi.reshape(psi.shape[0], -1), w)
-        expansion = expansion.reshape(expansion.shape[:1] + (1,) * (n_batch - w.ndim + 2)
-                                      + expansion.shape[1:])
+        path = jnp.einsum("tk,...dk->t...d", psi.reshape(psi.shape[0], -1), w)
+        path = path.reshape(path.shape[:1] + (1,) * (n_batch - w.ndim + 2) + path.shape[1:])
     else:  # a phase path per rollout: contract batch-major, then go time-major
-        expansion = jnp.einsum("...tk,...dk->...td", jnp.moveaxis(psi, 0, -2), params.weights)
-        expansion = jnp.moveaxis(expansion, -2, 0)
-    return forcing_scale(dmp, params, phases) * expansion
+        path = jnp.einsum("...tk,...dk->...td", jnp.moveaxis(psi, 0, -2), params.weights)
+        path = jnp.moveaxis(path, -2, 0)
+    if dmp.formulation == "pastor2009":
+        return path, None
+    return path, params.goal - params.start
 
 
-@functools.partial(jax.jit, static_argnames=("dmp", "n_steps", "method"))
-def _rollout(dmp, params, state0, dt, n_steps, method, perturbation, phase0=None):
-    """Open-loop rollout: forcing precomputed along the phase path, then a scan of the
-    (linear) transformation system. Same result as ``n_steps`` calls of :func:`step`."""
-    dtype = state0.y.dtype
-    tau = jnp.asarray(params.tau, dtype)
-    phase0 = state0.phase if phase0 is None else jnp.asarray(phase0, dtype)
-    phases, stages = _phase_path(dmp, tau, phase0, dt, n_steps, method)
-    f_path = _forcing_path(dmp, params, phases)
-    if stages is None:
-        f_stages = None
-    else:  # one path per RK4 stage (no reshape across the batch: see _rollout's note)
-        f_stages = jnp.stack([_forcing_path(dmp, params, stages[:, j]) for j in range(3)], axis=1)
+def _integrate(in_place: bool, dmp: DMP, method: str, n_out: int, dt, params: Params,
+               y0, z0, inv_tau, batch_scale, xs, f_end, phase_end):
+    """The scan of the transformation system along precomputed phases and forcing.
+
+    Returns the first ``n_out`` of ``(y, yd, ydd)``, each (*batch, n_steps + 1, n_dofs).
+    ``in_place=True`` carries batch-major output buffers through the scan and writes
+    each step's samples into them (``dynamic_update_slice``); ``False`` stacks the
+    scan's time-major outputs and transposes them afterwards. Same values; the first
+    makes one pass over the outputs' memory instead of three (about 1.5x faster at
+    batch 1024 on the CPU), the second is what reverse-mode AD handles well (the
+    first's transpose would copy the whole buffer every step).
+    """
+    shape = y0.shape  # (*batch, n_dofs)
 
     def rate(y, z, phase, f):
-        d = derivatives(dmp, params, DMPState(y, z, phase), f)
+        f = f if batch_scale is None else batch_scale * f
+        d = dmp_derivatives(dmp, params, DMPState(y, z, phase), f)
         return d.y, d.z
 
-    def body(carry, xs):
-        y, z = carry
+    def advance(y, z, xs):
         phase, f, stage_phase, stage_f, push = xs
         dy1, dz1 = rate(y, z, phase, f)
         if method == "euler":
@@ -188,25 +198,88 @@ def _rollout(dmp, params, state0, dt, n_steps, method, perturbation, phase0=None
             z_new = z + dt / 6 * (dz1 + 2 * dz2 + 2 * dz3 + dz4)
         if push is not None:
             y_new = y_new + push
-        return (y_new, z_new), (y, z, dz1)
+        return y_new, z_new, (y, z * inv_tau, dz1 * inv_tau)[:n_out]
 
-    xs = (phases[:-1], f_path[:-1], stages, f_stages, perturbation)
-    (y_end, z_end), (ys, zs, dzs) = jax.lax.scan(body, (state0.y, state0.z), xs)
-    dz_end = rate(y_end, z_end, phases[-1], f_path[-1])[1]
-    shape = ys.shape[1:]
-    tau_d = jnp.broadcast_to(tau[..., None], shape)
+    def write(buffers, k, samples):
+        start = (0,) * (len(shape) - 1) + (k, 0)
+        return tuple(jax.lax.dynamic_update_slice(b, s[..., None, :], start)
+                     for b, s in zip(buffers, samples, strict=True))
 
-    def series(seq, last):
-        return jnp.moveaxis(jnp.concatenate([seq, last[None]], axis=0), 0, -2)
+    if in_place:
+        def body(carry, xs):
+            y, z, buffers, k = carry
+            y_new, z_new, samples = advance(y, z, xs)
+            return (y_new, z_new, write(buffers, k, samples), k + 1), None
+
+        n_samples = xs[0].shape[0] + 1
+        buffers = tuple(jnp.zeros(shape[:-1] + (n_samples, shape[-1]), y0.dtype)
+                        for _ in range(n_out))
+        (y_end, z_end, buffers, k), _ = jax.lax.scan(body, (y0, z0, buffers, 0), xs)
+    else:
+        def body(carry, xs):
+            y_new, z_new, samples = advance(*carry, xs)
+            return (y_new, z_new), samples
+
+        (y_end, z_end), seqs = jax.lax.scan(body, (y0, z0), xs)
+    last = (y_end,)
+    if n_out == 3:
+        dz_end = rate(y_end, z_end, phase_end, f_end)[1]
+        last = (y_end, z_end * inv_tau, dz_end * inv_tau)
+    if in_place:
+        return write(buffers, k, last)
+    return tuple(jnp.moveaxis(jnp.concatenate([s, e[None]]), 0, -2)
+                 for s, e in zip(seqs, last, strict=True))
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1, 2))
+def _integrate_fast(dmp, method, n_out, *args):
+    """:func:`_integrate` in place, with the derivatives of the stacked form."""
+    return _integrate(True, dmp, method, n_out, *args)
+
+
+@_integrate_fast.defjvp
+def _integrate_fast_jvp(dmp, method, n_out, primals, tangents):
+    return jax.jvp(functools.partial(_integrate, False, dmp, method, n_out), primals, tangents)
+
+
+@functools.partial(jax.jit, static_argnames=("dmp", "n_steps", "method", "derivatives"))
+def _rollout(dmp, params, state0, dt, n_steps, method, perturbation, phase0=None,
+             derivatives=True):
+    """Open-loop rollout: forcing precomputed along the phase path, then a scan of the
+    (linear) transformation system (:func:`_integrate`). Same result as ``n_steps``
+    calls of :func:`step`.
+    """
+    dtype = state0.y.dtype
+    tau = jnp.asarray(params.tau, dtype)
+    phase0 = state0.phase if phase0 is None else jnp.asarray(phase0, dtype)
+    phases, stages = _phase_path(dmp, tau, phase0, dt, n_steps, method)
+    # The forcing along the n_steps steps' phases, and at the last sample apart (so
+    # that the scan reads the matmul's output as it is, with no sliced copy).
+    f_path, batch_scale = _forcing_path(dmp, params, phases[:-1])
+    f_end = _forcing_path(dmp, params, phases[-1:])[0][0]
+    # RK4's stages: one path each (one (3 T) path reshaped mixed batch members under vmap)
+    f_stages = None if stages is None else tuple(
+        _forcing_path(dmp, params, stages[:, j])[0] for j in range(3))
+
+    y0, z0 = jnp.broadcast_arrays(state0.y, state0.z)
+    shapes = [y0.shape, f_end.shape] + ([] if perturbation is None else [perturbation.shape[1:]])
+    shape = jnp.broadcast_shapes(*shapes)  # (*batch, n_dofs)
+    y0, z0 = jnp.broadcast_to(y0, shape), jnp.broadcast_to(z0, shape)
+    inv_tau = jnp.broadcast_to(1.0 / tau[..., None], shape)
+    n_out = 3 if derivatives else 1
+    xs = (phases[:-1], f_path, stages, f_stages, perturbation)
+    outputs = _integrate_fast(dmp, method, n_out, jnp.asarray(dt, dtype), params, y0, z0,
+                              inv_tau, batch_scale, xs, f_end, phases[-1])
+    outputs = outputs + (None,) * (3 - n_out)
 
     pad = (1,) * (len(shape) - phases.ndim)  # phases (T, *pb) -> (T, *batch)
     phase_out = jnp.broadcast_to(phases.reshape(phases.shape[:1] + pad + phases.shape[1:]),
                                  (n_steps + 1,) + shape[:-1])
     return Trajectory(
         t=jnp.arange(n_steps + 1, dtype=dtype) * dt,
-        y=series(ys, y_end),
-        yd=series(zs, z_end) / tau_d[..., None, :],
-        ydd=series(dzs, dz_end) / tau_d[..., None, :],
+        y=outputs[0],
+        yd=outputs[1],
+        ydd=outputs[2],
         phase=jnp.moveaxis(phase_out, 0, -1),
     )
 
@@ -220,6 +293,7 @@ def rollout(
     method: Method = "euler",
     state0: DMPState | None = None,
     perturbation: Array | None = None,
+    derivatives: bool = True,
 ) -> Trajectory:
     """Integrate the DMP open loop for ``n_steps`` steps of ``dt`` seconds.
 
@@ -238,6 +312,11 @@ def rollout(
         Initial state; defaults to :func:`jaxdmp.initial_state`.
     perturbation : array, shape (n_steps, ..., n_dofs), optional
         Displacement added to the position right after each step (a push).
+    derivatives : bool
+        ``False`` returns positions only (``yd`` and ``ydd`` are None), as
+        movement_primitives' ``open_loop`` does: a third of the output memory, and
+        about half the time of a large batch on the CPU. Inside a jitted function
+        unused outputs cost nothing either way (XLA drops them).
 
     Returns
     -------
@@ -259,4 +338,5 @@ def rollout(
                 "perturbation must have shape (n_steps, ..., n_dofs) = "
                 f"({n_steps}, ..., {params.goal.shape[-1]}); got {perturbation.shape}"
             )
-    return _rollout(dmp, params, state0, dt, n_steps, method, perturbation, phase0)
+    return _rollout(dmp, params, state0, dt, n_steps, method, perturbation, phase0,
+                    bool(derivatives))

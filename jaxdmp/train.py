@@ -21,6 +21,8 @@ import time
 
 import numpy as np
 
+from jaxdmp.devices import request_cpu_devices
+
 CHECKPOINT = "checkpoint.npz"
 # history rows: best_cost, mean_cost, sigma, best_so_far, n_failed, criterion_met, wall_s
 HISTORY_COLUMNS = 7
@@ -101,12 +103,8 @@ def cpu_devices_flag(argv) -> None:
     """Ask XLA for one CPU device per core (``XLA_FLAGS``), unless ``--no-shard`` is
     given or the user set a device count. Must run before JAX starts its backends."""
     argv = sys.argv[1:] if argv is None else argv
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "--no-shard" in argv or "xla_force_host_platform_device_count" in flags:
-        return
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    if cores and cores > 1:
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={cores}".strip()
+    if "--no-shard" not in argv:
+        request_cpu_devices()
 
 
 def main(argv=None) -> int:
@@ -148,10 +146,9 @@ def main(argv=None) -> int:
             print(f"jaxdmp-train: checkpoint was made with {saved}, not {config}", file=sys.stderr)
             return 2
     mesh = None if args.no_shard or jax.device_count() == 1 else optimize.population_mesh()
-    step = optimize.make_step(opt, task.cost, key, mesh)
     if jax.process_count() > 1:  # the state lives on every device of every process
         state = optimize.replicate(state, mesh)
-    check = _criterion_check(task, opt)
+    step, check = _programs(task, opt, key, mesh, config, state)
 
     from tqdm import tqdm
 
@@ -177,7 +174,9 @@ def main(argv=None) -> int:
                          wall_before + time.perf_counter() - t0])
             if g == start:  # start-up: from main() to the end of the first generation
                 startup = dict(first_generation_s=time.perf_counter() - t_start,
-                               first_generation_end_unix=time.time())
+                               first_generation_end_unix=time.time(),
+                               programs=dict(generation=step.source,
+                                             check=None if check is None else check.source))
             g += 1
             bar.update(1)
             bar.set_postfix(best=f"{float(m.best_so_far):.4g}", sigma=f"{float(m.sigma):.3g}",
@@ -209,25 +208,54 @@ def _final_flat(task, state):
     return state.mean if task.final == "mean" else state.best_solution
 
 
-def _criterion_check(task, opt):
-    """``check(flat_best) -> bool`` for tasks with a success criterion, else None."""
-    if task.criterion is None:
-        return None
+def _programs(task, opt, key, mesh, config, state):
+    """The jitted generation ``step(state, g)`` and criterion check ``check(flat)``
+    (None without a criterion), from the program cache when it has them
+    (:mod:`jaxdmp.programs`: a warm start skips tracing)."""
     import jax
 
-    @jax.jit
-    def check(flat):
+    from jaxdmp import optimize, programs
+
+    devices = 1 if mesh is None else mesh.size
+    closure = dict(env=config["env"], init=config["init"], devices=devices)
+
+    def generation(state, key_data, g):
+        k = jax.random.fold_in(jax.random.wrap_key_data(key_data), g)
+        return optimize.generation(opt, task.cost, state, k, mesh)
+
+    key_data = jax.random.key_data(key)
+    if jax.process_count() > 1:  # an argument beside global arrays must be global too
+        key_data = optimize.replicate(key_data, mesh)
+    gen = programs.load_or_export(
+        generation, (state, key_data, 0), name=f"generation-{config['env']}", mesh=mesh,
+        key=dict(closure, popsize=config["popsize"], sigma=config["sigma"]))
+
+    def step(state, g):
+        return gen(state, key_data, g)
+
+    step.source = gen.source  # "loaded", "exported" or "traced"
+
+    if task.criterion is None:
+        return step, None
+
+    def criterion(flat):
         return task.criterion(task.metrics(opt.es._unravel_solution(flat)))
 
-    return check
+    check = programs.load_or_export(criterion, (_final_flat(task, state),),
+                                    name=f"check-{config['env']}", key=closure)
+    return step, check
 
 
 def write_outputs(out, task, opt, state, rows, config, generations, wall, devices=1,
                   startup=None, processes=1):
     import jax
 
+    from jaxdmp import programs
+
     best = opt.es._unravel_solution(_final_flat(task, state))
-    metrics = {k: float(v) for k, v in jax.device_get(jax.jit(task.metrics)(best)).items()}
+    task_metrics = programs.cached_jit(task.metrics, name=f"metrics-{config['env']}",
+                                       key=dict(env=config["env"], init=config["init"]))
+    metrics = {k: float(v) for k, v in jax.device_get(task_metrics(best)).items()}
     result = dict(config, generations=generations, rollouts=generations * config["popsize"],
                   best_cost=float(state.best_fitness), wall_s=wall, metrics=metrics,
                   describe=task.describe, reported_params=task.final, devices=devices,

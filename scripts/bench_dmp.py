@@ -6,6 +6,12 @@ and time scales), one jitted call per batch. In the same run, the same rollout w
 movement_primitives' ``DMP.open_loop`` (its Cython Euler and RK4 steps), one
 rollout at a time as that library runs, when the ``bench`` extra is installed.
 
+Ours runs on one CPU device and on one device per core (the batch split with
+``jaxdmp.shard_batch``), returning y, yd and ydd, or positions only
+(``derivatives=False``), which is what ``open_loop`` returns. The headline
+``speedup_vs_movement_primitives`` compares like with like: our batch-1024 Euler
+rollouts/s, positions only, on every core, over their single Euler rollouts/s.
+
     python scripts/bench_dmp.py --out bench_dmp.json
 """
 
@@ -54,19 +60,30 @@ def batch_params(dmp, batch, key, tau_per_rollout=False):
 
 def bench_ours(batches, methods):
     dmp = jaxdmp.DiscreteDMP(n_basis=N_BASIS, formulation="pastor2009")
+    n_dev = len(jax.devices())
     rows = []
-    for per_rollout in (False, True):
+    configs = [(1, True, False), (1, False, False)]  # (devices, derivatives, tau/rollout)
+    if n_dev > 1:
+        configs += [(n_dev, True, False), (n_dev, False, False)]
+    configs += [(1, True, True)]
+    for devices, derivs, per_rollout in configs:
         for method in methods:
             for b in batches:
+                if (devices > 1 and b % devices) or (per_rollout and b != 1024):
+                    continue
                 p = batch_params(dmp, b, jax.random.key(b), per_rollout)
-                def run(p=p, method=method):
-                    traj = jaxdmp.rollout(dmp, p, n_steps=N_STEPS, dt=DT, method=method)
+                if devices > 1:
+                    p = jaxdmp.shard_batch(p)
+
+                def run(p=p, method=method, derivs=derivs):
+                    traj = jaxdmp.rollout(dmp, p, n_steps=N_STEPS, dt=DT, method=method,
+                                          derivatives=derivs)
                     return jax.block_until_ready(traj)
                 sec, first = timeit(run)
-                kind = "rollout" + (" (tau/rollout)" if per_rollout else "")
-                rows.append(dict(impl="jaxdmp", kind=kind,
-                                 method=method, batch=b, seconds_per_call=sec,
-                                 per_second=b / sec, first_call_s=first))
+                rows.append(dict(impl="jaxdmp", kind="rollout", method=method, batch=b,
+                                 devices=devices, outputs="y, yd, ydd" if derivs else "y",
+                                 tau="per rollout" if per_rollout else "shared",
+                                 seconds_per_call=sec, per_second=b / sec, first_call_s=first))
     t = jnp.linspace(0.0, 1.0, N_STEPS + 1)
     for b in (1, 1024):
         demos = batch_params(dmp, b, jax.random.key(7))
@@ -75,7 +92,8 @@ def bench_ours(batches, methods):
         def run(y=y):
             return jaxdmp.fit(dmp, t, y, method="ridge").weights.block_until_ready()
         sec, first = timeit(run)
-        rows.append(dict(impl="jaxdmp", kind="fit (ridge)", method="-", batch=b,
+        rows.append(dict(impl="jaxdmp", kind="fit (ridge)", method="-", batch=b, devices=1,
+                         outputs="weights", tau="shared",
                          seconds_per_call=sec, per_second=b / sec, first_call_s=first))
     return rows
 
@@ -95,11 +113,13 @@ def bench_reference(methods):
             return ref.open_loop(step_function=f"{method}-cython")
         sec, first = timeit(run)
         rows.append(dict(impl="movement_primitives", kind="rollout", method=method, batch=1,
+                         devices=1, outputs="y", tau="shared",
                          seconds_per_call=sec, per_second=1 / sec, first_call_s=first))
     t = np.linspace(0.0, 1.0, N_STEPS + 1)
     y = ref.open_loop(step_function="euler-cython")[1]
     sec, first = timeit(lambda: ref.imitate(t, y))
     rows.append(dict(impl="movement_primitives", kind="fit (ridge)", method="-", batch=1,
+                     devices=1, outputs="weights", tau="shared",
                      seconds_per_call=sec, per_second=1 / sec, first_call_s=first))
     return rows
 
@@ -110,36 +130,55 @@ def main(argv=None):
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 64, 1024, 8192])
     args = ap.parse_args(argv)
     methods = ("euler", "rk4")
-    rows = bench_ours(args.batches, methods) + bench_reference(methods)
+    # The reference before and after ours, keeping its faster run of each row: this
+    # shared machine's speed drifts, and the ratio must not flatter us.
+    before = bench_reference(methods)
+    rows = bench_ours(args.batches, methods)
+    after = bench_reference(methods)
+    rows += [min(a, b, key=lambda r: r["seconds_per_call"])
+             for a, b in zip(before, after, strict=True)]
+    n_dev = len(jax.devices())
 
-    def rate(impl, kind, method, batch):
-        want = (impl, kind, method, batch)
-        return next((r["per_second"] for r in rows
-                     if (r["impl"], r["kind"], r["method"], r["batch"]) == want), None)
+    def rate(impl, kind="rollout", method="euler", batch=1, devices=1, outputs="y, yd, ydd"):
+        want = (impl, kind, method, batch, devices, outputs)
+        return next((r["per_second"] for r in rows if r.get("tau", "shared") == "shared"
+                     and (r["impl"], r["kind"], r["method"], r["batch"], r["devices"],
+                          r["outputs"]) == want), None)
 
-    ref_euler = rate("movement_primitives", "rollout", "euler", 1)
-    ours_1024 = rate("jaxdmp", "rollout", "euler", 1024)
-    speedup = ours_1024 / ref_euler if ref_euler and ours_1024 else None
-    print(f"{'impl':<20} {'kind':<22} {'method':<6} {'batch':>6} {'ms/call':>10} {'per s':>12} "
-          f"{'1st call s':>10}")
+    ref_euler = rate("movement_primitives", outputs="y")
+
+    def ratio(x):
+        return x / ref_euler if x and ref_euler else None
+
+    # Like for like: their open_loop returns positions only; ours on all the cores.
+    speedup = ratio(rate("jaxdmp", batch=1024, devices=n_dev, outputs="y"))
+    speedup_full_one = ratio(rate("jaxdmp", batch=1024))
+    speedup_full_all = ratio(rate("jaxdmp", batch=1024, devices=n_dev))
+    print(f"{'impl':<20} {'kind':<12} {'method':<6} {'batch':>6} {'dev':>3} {'outputs':<10} "
+          f"{'tau':<11} {'ms/call':>9} {'per s':>11} {'1st s':>6}")
     for r in rows:
-        print(f"{r['impl']:<20} {r['kind']:<22} {r['method']:<6} {r['batch']:>6} "
-              f"{1e3 * r['seconds_per_call']:>10.3f} {r['per_second']:>12.1f} "
-              f"{r['first_call_s']:>10.2f}")
-    single = {m: (rate("jaxdmp", "rollout", m, 1), rate("movement_primitives", "rollout", m, 1))
-              for m in methods}
-    for m, (a, b) in single.items():
+        print(f"{r['impl']:<20} {r['kind']:<12} {r['method']:<6} {r['batch']:>6} "
+              f"{r['devices']:>3} {r['outputs']:<10} {r['tau']:<11} "
+              f"{1e3 * r['seconds_per_call']:>9.3f} {r['per_second']:>11.1f} "
+              f"{r['first_call_s']:>6.2f}")
+    for m in methods:
+        a, b = rate("jaxdmp", method=m), rate("movement_primitives", method=m, outputs="y")
         if a and b:
             print(f"single {m} rollout: jaxdmp {a:.0f}/s vs movement_primitives {b:.0f}/s "
                   f"({a / b:.1f}x)")
     if speedup:
-        print(f"speedup_vs_movement_primitives (jaxdmp batch-1024 Euler / theirs single Euler): "
-              f"{speedup:.0f}x")
+        print(f"speedup_vs_movement_primitives (jaxdmp batch-1024 Euler, positions only, "
+              f"{n_dev} devices / theirs single Euler): {speedup:.0f}x")
+    if speedup_full_one:
+        print(f"  with y, yd and ydd: {speedup_full_one:.0f}x on one device, "
+              f"{speedup_full_all or float('nan'):.0f}x on {n_dev}")
     out = dict(
         config=dict(n_dofs=N_DOFS, n_basis=N_BASIS, n_steps=N_STEPS, dt=DT),
         machine=dict(platform=platform.platform(), processor=platform.processor(),
                      devices=[str(d) for d in jax.devices()], jax=jax.__version__),
         rows=rows, speedup_vs_movement_primitives=speedup,
+        speedup_full_output_one_device=speedup_full_one,
+        speedup_full_output_all_devices=speedup_full_all,
     )
     with open(args.out, "w") as f:
         json.dump(out, f, indent=2)
@@ -147,4 +186,5 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
+    jaxdmp.request_cpu_devices()  # one CPU device per core, before JAX starts
     main()

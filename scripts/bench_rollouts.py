@@ -117,13 +117,13 @@ def bench_env(name, env, episode, w0, cfg, pops, repeats, threads, mesh):
     return rows
 
 
-def startup_times(env="walker", popsize=16) -> dict:
+def startup_times(env="walker", popsize=16, warm_runs=3) -> dict:
     """Seconds from launching ``jaxdmp-train`` to the end of its first generation, with
-    a fresh (cold) compilation cache and then the same cache again (warm)."""
+    fresh (cold) caches, then ``warm_runs`` times with the same caches (warm)."""
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for label in ("cold", "warm"):
-            run = os.path.join(tmp, label)
+        for i, label in enumerate(["cold"] + ["warm"] * warm_runs):
+            run = os.path.join(tmp, f"run{i}")
             cmd = [sys.executable, "-m", "jaxdmp.train", "--env", env, "--popsize", str(popsize),
                    "--generations", "1", "--no-progress", "--out", run]
             launch = time.time()
@@ -131,11 +131,17 @@ def startup_times(env="walker", popsize=16) -> dict:
                            env=dict(os.environ, JAXDMP_CACHE_DIR=os.path.join(tmp, "cache")))
             with open(os.path.join(run, "result.json")) as f:
                 s = json.load(f)["startup"]
-            out[f"{label}_s"] = s["first_generation_end_unix"] - launch
-            out[f"{label}_in_main_s"] = s["first_generation_s"]
-            print(f"start-up ({env}, {label} cache): {out[f'{label}_s']:.1f} s from launch to the "
-                  f"end of generation 1 ({s['first_generation_s']:.1f} s of it in main())",
-                  flush=True)
+            out.setdefault(f"{label}_runs_s", []).append(s["first_generation_end_unix"] - launch)
+            out.setdefault(f"{label}_in_main_s", []).append(s["first_generation_s"])
+            out[f"{label}_programs"] = s.get("programs")
+            print(f"start-up ({env}, {label} caches): "
+                  f"{out[f'{label}_runs_s'][-1]:.1f} s from launch to the end of generation 1 "
+                  f"({s['first_generation_s']:.1f} s of it in main(); programs "
+                  f"{s.get('programs')})", flush=True)
+    out["cold_s"] = out["cold_runs_s"][0]
+    out["warm_s"] = float(np.median(out["warm_runs_s"]))
+    print(f"start-up: cold {out['cold_s']:.1f} s, warm {out['warm_s']:.1f} s (median of "
+          f"{warm_runs}; target under 5 s)", flush=True)
     return out
 
 
@@ -148,7 +154,14 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--no-shard", action="store_true", help="evaluate on one device")
     ap.add_argument("--startup", action="store_true", help="also time jaxdmp-train's start-up")
+    ap.add_argument("--startup-only", action="store_true", help="only time the start-up")
     args = ap.parse_args(argv)
+    if args.startup_only:
+        out = dict(startup=startup_times())
+        with open(args.out, "w") as f:
+            json.dump(out, f, indent=2)
+        print(f"wrote {args.out}")
+        return 0
     threads = os.cpu_count() or 1
     mesh = None if args.no_shard or jax.device_count() == 1 else optimize.population_mesh()
     devices = 1 if mesh is None else mesh.size

@@ -3,10 +3,11 @@
     python scripts/profile_startup.py --env walker --popsize 16
 
 Repeats what the training command does before its first generation ends, timing each
-stage: imports, making the task, tracing the jitted generation (population split over
-one CPU device per core) and compiling it (a load from the persistent cache when it is
-warm), running it, then the same for the criterion check. Run it twice: the first run
-fills the cache.
+stage: imports, making the task, the CMA-ES state, tracing the jitted generation
+(population split over one CPU device per core) and criterion check, or loading them
+from the program cache (:mod:`jaxdmp.programs`), then compiling (a load from the
+persistent compilation cache when it is warm) and running each. Run it twice: the
+first run fills both caches.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import argparse  # noqa: E402
 
 import jax  # noqa: E402
 
-from jaxdmp import optimize, tasks  # noqa: E402
+from jaxdmp import optimize, tasks, train  # noqa: E402
 from jaxdmp.cache import enable_compilation_cache  # noqa: E402
 
 
@@ -43,26 +44,22 @@ def main(argv=None) -> int:
     key = jax.random.key(0)
     state = optimize.init(opt, task.x0, key)
     mesh = optimize.population_mesh() if jax.device_count() > 1 else None
-    lowered = optimize.make_step(opt, task.cost, key, mesh).lower(state, 0)
-    marks.append(("trace the generation", time.perf_counter()))
-    step = lowered.compile()
-    marks.append(("compile or load the generation", time.perf_counter()))
+    marks.append(("CMA-ES state", time.perf_counter()))
+    config = dict(env=args.env, init=None, popsize=args.popsize, sigma=task.sigma)
+    step, check = train._programs(task, opt, key, mesh, config, state)
+    marks.append(("trace or load the programs", time.perf_counter()))
     state, m = step(state, 0)
     jax.block_until_ready(m)
-    marks.append(("run the generation", time.perf_counter()))
-    if task.criterion is not None:
-        check = jax.jit(lambda f: task.criterion(task.metrics(opt.es._unravel_solution(f))))
-        lowered = check.lower(state.mean)
-        marks.append(("trace the criterion check", time.perf_counter()))
-        check = lowered.compile()
-        marks.append(("compile or load the check", time.perf_counter()))
-        jax.block_until_ready(check(state.mean))
-        marks.append(("run the check", time.perf_counter()))
+    marks.append(("compile or load, run generation", time.perf_counter()))
+    if check is not None:
+        jax.block_until_ready(check(optimize.local(state.mean)))
+        marks.append(("compile or load, run check", time.perf_counter()))
+    sources = f"generation {step.source}" + (f", check {check.source}" if check else "")
     prev = T0
     for name, t in marks:
         print(f"{name:32s} {t - prev:6.2f} s")
         prev = t
-    print(f"{'total':32s} {prev - T0:6.2f} s ({jax.device_count()} devices)")
+    print(f"{'total':32s} {prev - T0:6.2f} s ({jax.device_count()} devices; {sources})")
     return 0
 
 

@@ -239,3 +239,61 @@ def test_open_loop_rollout_equals_a_loop_of_steps(x64, method, dmp, tau):
         s = jaxdmp.step(dmp, p, s, 0.01, method=method)
         s = s._replace(y=s.y + push[k])
     np.testing.assert_allclose(traj.y[:, -1], s.y, rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.parametrize("dmp", KINDS, ids=["ijspeert", "pastor", "rhythmic"])
+def test_positions_only_rollout_is_the_full_rollouts_y(dmp):
+    w = 40.0 * jax.random.normal(jax.random.key(14), (4, 2, 6))
+    if dmp.kind == "discrete":
+        p = jaxdmp.discrete_params(w, start=jnp.zeros(2), goal=jnp.array([1.0, -0.5]), tau=0.8)
+    else:
+        p = jaxdmp.rhythmic_params(w, goal=jnp.ones(2), tau=0.3, phase_offset=[0.0, 2.0])
+    for method in ("euler", "rk4"):
+        full = jaxdmp.rollout(dmp, p, n_steps=300, dt=0.01, method=method)
+        y_only = jaxdmp.rollout(dmp, p, n_steps=300, dt=0.01, method=method, derivatives=False)
+        assert y_only.yd is None and y_only.ydd is None
+        np.testing.assert_allclose(y_only.y, full.y, rtol=1e-6, atol=1e-6)  # fusions differ
+        np.testing.assert_array_equal(y_only.phase, full.phase)
+
+
+def test_in_place_and_stacked_scans_agree_in_value_and_derivative():
+    """The forward pass writes into carried buffers; derivatives come from the stacked
+    form (custom_jvp). Both must give the same trajectory, and grad through either the
+    same gradient."""
+    from jaxdmp import integrate
+
+    dmp = jaxdmp.DiscreteDMP(n_basis=6, formulation="ijspeert2013")
+    p = random_discrete(jax.random.key(15), dmp, n_dofs=2)
+    w = p.weights + jax.random.normal(jax.random.key(16), (3,) + p.weights.shape)
+    q = p._replace(weights=w)
+    traj = jaxdmp.rollout(dmp, q, n_steps=200, dt=5e-3, method="rk4")
+    tangent = jax.tree.map(jnp.zeros_like, q)._replace(weights=jnp.ones_like(w))
+    primal, deriv = jax.jvp(
+        lambda r: jaxdmp.rollout(dmp, r, n_steps=200, dt=5e-3, method="rk4"), (q,), (tangent,))
+    for a, b in zip((traj.y, traj.yd, traj.ydd), (primal.y, primal.yd, primal.ydd), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-6)
+    # the rollout is linear in the weights: the derivative along them is a rollout's difference
+    zero = jaxdmp.rollout(dmp, q._replace(weights=jnp.zeros_like(w)), n_steps=200, dt=5e-3,
+                          method="rk4")
+    one = jaxdmp.rollout(dmp, q._replace(weights=jnp.ones_like(w)), n_steps=200, dt=5e-3,
+                         method="rk4")
+    np.testing.assert_allclose(deriv.y, one.y - zero.y, rtol=1e-4, atol=1e-5)
+    assert integrate._integrate_fast.__class__.__name__ == "custom_jvp"
+
+
+def test_sharded_batch_rollout_equals_one_device():
+    """conftest gives the suite 2 CPU devices: the batch split over both."""
+    assert len(jax.devices()) >= 2
+    dmp = jaxdmp.DiscreteDMP(n_basis=8, formulation="pastor2009")
+    p = random_discrete(jax.random.key(17), dmp)
+    batch = p._replace(weights=p.weights + jax.random.normal(jax.random.key(18),
+                                                             (6,) + p.weights.shape))
+    sharded = jaxdmp.shard_batch(batch)
+    assert len(sharded.weights.sharding.device_set) == len(jax.devices())
+    assert len(sharded.tau.sharding.device_set) == len(jax.devices())  # replicated
+    a = jaxdmp.rollout(dmp, batch, n_steps=100, dt=DT)
+    b = jaxdmp.rollout(dmp, sharded, n_steps=100, dt=DT)
+    assert len(b.y.sharding.device_set) == len(jax.devices())
+    np.testing.assert_allclose(np.asarray(b.y), np.asarray(a.y), rtol=1e-6, atol=1e-6)
+    odd = jaxdmp.shard_batch(jax.tree.map(lambda x: x[:5] if np.ndim(x) else x, batch))
+    assert odd.weights.sharding.is_fully_replicated  # 5 does not split over 2

@@ -1,0 +1,171 @@
+"""Traced programs kept on disk (``jax.export``), so a warm start skips tracing.
+
+JAX's persistent compilation cache (:mod:`jaxdmp.cache`) keeps compiled executables,
+but every process still traces its functions in Python to find the cache entry, and
+tracing an MJX episode takes seconds: most of a warm start. :func:`load_or_export`
+serializes the traced program (StableHLO) the first time and deserializes it after,
+so later starts go straight to the (cached) compile.
+
+An entry is keyed on the caller's ``key`` (everything its closure bakes in: task,
+population size, step size...), the devices, the installed versions of the packages
+that shape the program, and a digest of this project's own source files: editing the
+code, upgrading JAX or MuJoCo, or changing the device count misses the cache, never
+reuses a stale program. Entries live in ``<cache_dir>/programs``; set
+``JAXDMP_PROGRAM_CACHE=off`` to trace every time. Multi-process runs always trace.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib.metadata
+import importlib.util
+import os
+import pickle
+import tempfile
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import jax
+from jax.sharding import NamedSharding, PartitionSpec
+
+from jaxdmp.cache import cache_dir
+
+PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "evosax", "numpy")
+SOURCE_PACKAGES = ("jaxdmp", "jaxdmp_envs")
+_POOL = ThreadPoolExecutor(max_workers=2, thread_name_prefix="jaxdmp-compile")
+
+
+def program_dir() -> Path | None:
+    """Where exported programs live, or None when the cache is off."""
+    if os.environ.get("JAXDMP_PROGRAM_CACHE") == "off":
+        return None
+    base = cache_dir()
+    return None if base is None else Path(base) / "programs"
+
+
+@functools.cache
+def source_digest() -> str:
+    """SHA-256 over this project's source and model files (jaxdmp, jaxdmp_envs)."""
+    h = hashlib.sha256()
+    for name in SOURCE_PACKAGES:
+        spec = importlib.util.find_spec(name)
+        for root in (spec.submodule_search_locations or []) if spec else []:
+            for path in sorted(Path(root).rglob("*")):
+                if path.suffix in (".py", ".xml") and "__pycache__" not in path.parts:
+                    h.update(str(path.relative_to(root)).encode())
+                    h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def _versions() -> tuple:
+    out = []
+    for name in PACKAGES:
+        try:
+            out.append((name, importlib.metadata.version(name)))
+        except importlib.metadata.PackageNotFoundError:
+            out.append((name, None))
+    return tuple(out)
+
+
+def entry_digest(name: str, key) -> str:
+    devices = tuple((d.platform, d.device_kind) for d in jax.devices())
+    parts = (name, repr(key), devices, jax.process_count(), _versions(), source_digest())
+    return hashlib.sha256(repr(parts).encode()).hexdigest()[:24]
+
+
+def load_or_export(fn: Callable, args: tuple, *, name: str, key, mesh=None) -> Callable:
+    """A callable equal to ``jax.jit(fn)`` for arguments shaped like ``args``.
+
+    Parameters
+    ----------
+    fn : a pure function of ``args`` (pytrees of arrays)
+    args : example arguments; calls must have the same tree structure, shapes, dtypes
+    name : a readable name for the file
+    key : a hashable description of everything ``fn`` closes over (its repr is hashed)
+    mesh : the mesh ``fn`` runs on (``shard_map`` inside); arguments and results are
+        replicated over it
+
+    Returns
+    -------
+    ``call(*args)``: runs the exported program when the cache holds or can take it,
+    otherwise ``jax.jit(fn)``. ``call.source`` says which: ``"loaded"``,
+    ``"exported"`` or ``"traced"``.
+    """
+    folder = program_dir()
+    jitted = jax.jit(fn)
+    if folder is None or jax.process_count() > 1:
+        return _tagged(jitted, "traced")
+    in_tree = jax.tree.structure(args)
+    path = folder / f"{name}-{entry_digest(name, key)}"
+    source = "loaded"
+    try:
+        exported = jax.export.deserialize(bytearray(path.with_suffix(".stablehlo").read_bytes()))
+        out_tree = pickle.loads(path.with_suffix(".tree").read_bytes())
+    except Exception:  # none yet, a corrupt or foreign entry: export anew
+        source = "exported"
+        trees = []
+
+        def flat(*leaves):
+            out = fn(*jax.tree.unflatten(in_tree, leaves))
+            trees.append(jax.tree.structure(out))
+            return jax.tree.leaves(out)
+
+        try:
+            exported = jax.export.export(jax.jit(flat))(*jax.tree.leaves(args))
+            out_tree = trees[0]
+            _write(path.with_suffix(".tree"), pickle.dumps(out_tree))
+            _write(path.with_suffix(".stablehlo"), exported.serialize())
+        except Exception:  # no flatbuffers, an unserializable program, a read-only disk
+            return _tagged(jitted, "traced")
+    rep = NamedSharding(mesh, PartitionSpec()) if mesh is not None and mesh.size > 1 else None
+    run = jax.jit(exported.call, in_shardings=rep, out_shardings=rep) if rep else \
+        jax.jit(exported.call)
+    # Compile (from the persistent cache, when warm) in the background: the caller
+    # goes on (loads its next program, runs the first) while this one loads.
+    leaves = jax.tree.leaves(args)
+    compiled = _POOL.submit(lambda: run.lower(*leaves).compile())
+
+    def call(*call_args):
+        if jax.tree.structure(call_args) != in_tree:
+            raise ValueError(f"{name}: called with another argument structure than exported")
+        flat = jax.tree.leaves(call_args)
+        if rep is not None:
+            flat = jax.device_put(flat, rep)
+        return jax.tree.unflatten(out_tree, compiled.result()(*flat))
+
+    return _tagged(call, source)
+
+
+def cached_jit(fn: Callable, *, name: str, key, mesh=None) -> Callable:
+    """``jax.jit(fn)`` through the program cache, exported or loaded at the first call
+    (whose arguments fix the structure, shapes and dtypes of every later call). With
+    ``key=None`` it is plain ``jax.jit(fn)``."""
+    if key is None:
+        return jax.jit(fn)
+    loaded = []
+
+    def call(*args):
+        if not loaded:
+            loaded.append(load_or_export(fn, args, name=name, key=key, mesh=mesh))
+        return loaded[0](*args)
+
+    return call
+
+
+def _tagged(fn: Callable, source: str) -> Callable:
+    def call(*args):
+        return fn(*args)
+
+    call.source = source
+    return call
+
+
+def _write(path: Path, data: bytes) -> None:
+    """Write atomically (a concurrent reader sees the old file or the whole new one)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+    os.replace(tmp, path)

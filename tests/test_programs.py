@@ -1,0 +1,101 @@
+"""The program cache (jax.export): a loaded program equals tracing, keys separate
+entries, and the training command's second start loads instead of tracing."""
+
+import json
+import os
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxdmp import optimize, programs
+
+
+def cost(x):
+    return jnp.sum((x - 1.0) ** 2) + jnp.sin(3.0 * x[0])
+
+
+@pytest.fixture()
+def cache(monkeypatch, tmp_path):
+    monkeypatch.setenv("JAXDMP_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.delenv("JAXDMP_PROGRAM_CACHE", raising=False)
+    return tmp_path / "cache" / "programs"
+
+
+def make_generation(mesh):
+    opt = optimize.cma_es(jnp.zeros(5), sigma=0.3, popsize=8)
+    state = optimize.init(opt, jnp.zeros(5), jax.random.key(0))
+
+    def generation(state, key_data, g):
+        k = jax.random.fold_in(jax.random.wrap_key_data(key_data), g)
+        return optimize.generation(opt, cost, state, k, mesh)
+
+    return generation, state, jax.random.key_data(jax.random.key(1))
+
+
+@pytest.mark.parametrize("sharded", [False, True], ids=["one-device", "mesh"])
+def test_exported_then_loaded_program_equals_jit(cache, sharded):
+    mesh = optimize.population_mesh() if sharded else None
+    generation, state, key_data = make_generation(mesh)
+    args = (state, key_data, 0)
+    first = programs.load_or_export(generation, args, name="gen", key="test", mesh=mesh)
+    again = programs.load_or_export(generation, args, name="gen", key="test", mesh=mesh)
+    assert (first.source, again.source) == ("exported", "loaded")
+    assert len(list(cache.glob("gen-*.stablehlo"))) == 1
+    ref_state, ref_m = jax.jit(generation)(state, key_data, 0)
+    for fn in (first, again):
+        s, m = state, None
+        for g in range(3):
+            s, m = fn(s, key_data, g)
+        r = state
+        for g in range(3):
+            r, ref_m = jax.jit(generation)(r, key_data, g)
+        np.testing.assert_array_equal(np.asarray(optimize.local(s.mean)), np.asarray(r.mean))
+        np.testing.assert_array_equal(np.asarray(optimize.local(m.best_so_far)),
+                                      np.asarray(ref_m.best_so_far))
+    with pytest.raises(ValueError, match="argument structure"):
+        again(state, key_data)
+
+
+def test_keys_and_switches(cache, monkeypatch):
+    generation, state, key_data = make_generation(None)
+    args = (state, key_data, 0)
+    a = programs.load_or_export(generation, args, name="gen", key={"sigma": 0.3})
+    b = programs.load_or_export(generation, args, name="gen", key={"sigma": 0.4})
+    assert a.source == b.source == "exported"  # another key: another entry
+    assert len(list(cache.glob("gen-*.stablehlo"))) == 2
+    (next(cache.glob("gen-*.stablehlo"))).write_bytes(b"not a program")  # a corrupt entry
+    assert {programs.load_or_export(generation, args, name="gen", key=k).source
+            for k in ({"sigma": 0.3}, {"sigma": 0.4})} == {"exported", "loaded"}
+    monkeypatch.setenv("JAXDMP_PROGRAM_CACHE", "off")
+    assert programs.program_dir() is None
+    off = programs.load_or_export(generation, args, name="gen", key={"sigma": 0.3})
+    assert off.source == "traced"
+    np.testing.assert_array_equal(off(*args)[0].mean, a(*args)[0].mean)
+
+
+def test_the_digest_covers_the_sources_and_versions():
+    d = programs.source_digest()
+    assert len(d) == 64 and d == programs.source_digest()
+    assert programs.entry_digest("x", 1) != programs.entry_digest("x", 2)
+    assert dict(programs._versions())["jax"] == jax.__version__
+
+
+def test_second_training_start_loads_its_programs(tmp_path):
+    env = dict(os.environ, JAXDMP_CACHE_DIR=str(tmp_path / "cache"))
+    env.pop("JAXDMP_PROGRAM_CACHE", None)
+    results = []
+    for i in range(2):
+        out = tmp_path / f"run{i}"
+        cmd = [sys.executable, "-m", "jaxdmp.train", "--env", "toy", "--popsize", "8",
+               "--generations", "3", "--no-progress", "--out", str(out)]
+        subprocess.run(cmd, check=True, env=env, capture_output=True, timeout=300)
+        results.append(json.loads((out / "result.json").read_text()))
+    assert results[0]["startup"]["programs"]["generation"] == "exported"
+    assert results[1]["startup"]["programs"]["generation"] == "loaded"
+    assert results[1]["best_cost"] == results[0]["best_cost"]
+    assert (tmp_path / "run0" / "history.csv").read_text().splitlines()[1].split(",")[:8] == \
+        (tmp_path / "run1" / "history.csv").read_text().splitlines()[1].split(",")[:8]
