@@ -28,6 +28,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 from jax.sharding import NamedSharding, PartitionSpec
 
 from jaxdmp.cache import cache_dir
@@ -75,67 +77,118 @@ def entry_digest(name: str, key) -> str:
     return hashlib.sha256(repr(parts).encode()).hexdigest()[:24]
 
 
-def load_or_export(fn: Callable, args: tuple, *, name: str, key, mesh=None) -> Callable:
-    """A callable equal to ``jax.jit(fn)`` for arguments shaped like ``args``.
+class Program:
+    """A cached program: ``program(*args)`` runs it; ``program.source`` is
+    ``"loaded"`` (from the cache), ``"exported"`` (traced now and saved) or
+    ``"traced"`` (plain ``jax.jit``: cache off, multi-process, or unserializable).
+
+    Its compile (a load from the persistent compilation cache, when warm) starts in
+    the background as soon as the program exists, so the caller goes on (makes its
+    task, loads its next program) while it loads.
+    """
+
+    def __init__(self, name, exported, in_tree, out_tree, mesh, source):
+        self.name, self.source = name, source
+        self._in_tree, self._out_tree = in_tree, out_tree
+        multi = mesh is not None and mesh.size > 1
+        self._rep = NamedSharding(mesh, PartitionSpec()) if multi else None
+        run = jax.jit(exported.call, in_shardings=self._rep, out_shardings=self._rep)
+        avals = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type)
+                 for a in exported.in_avals]
+        self._compiled = _POOL.submit(lambda: run.lower(*avals).compile())
+
+    def __call__(self, *args):
+        if jax.tree.structure(args) != self._in_tree:
+            raise ValueError(f"{self.name}: called with another argument structure than "
+                             "it was exported with")
+        flat = jax.tree.leaves(args)
+        if self._rep is not None:
+            flat = jax.device_put(flat, self._rep)
+        return jax.tree.unflatten(self._out_tree, self._compiled.result()(*flat))
+
+
+def _path(name: str, key) -> Path | None:
+    folder = program_dir()
+    if folder is None or jax.process_count() > 1:
+        return None
+    return folder / f"{name}-{entry_digest(name, key)}"
+
+
+def load(name: str, key, mesh=None) -> Program | None:
+    """The cached program for (``name``, ``key``), or None when there is none.
+
+    Needs neither the function nor example arguments, so a caller can start loading
+    before it has built what the function closes over.
+    """
+    path = _path(name, key)
+    if path is None:
+        return None
+    try:
+        exported = jax.export.deserialize(bytearray(path.with_suffix(".stablehlo").read_bytes()))
+        in_tree, out_tree = pickle.loads(path.with_suffix(".tree").read_bytes())
+    except Exception:  # none yet, or a corrupt or foreign entry
+        return None
+    return Program(name, exported, in_tree, out_tree, mesh, "loaded")
+
+
+def export(fn: Callable, args: tuple, *, name: str, key, mesh=None):
+    """Trace ``fn`` at ``args``, save it under (``name``, ``key``) and return it as a
+    :class:`Program`; where it can't be saved, ``jax.jit(fn)`` (source "traced")."""
+    path = _path(name, key)
+    if path is None:
+        return _tagged(jax.jit(fn), "traced")
+    in_tree = jax.tree.structure(args)
+    trees = []
+
+    def flat(*leaves):
+        out = fn(*jax.tree.unflatten(in_tree, leaves))
+        trees.append(jax.tree.structure(out))
+        return jax.tree.leaves(out)
+
+    try:
+        exported = jax.export.export(jax.jit(flat))(*jax.tree.leaves(args))
+        _write(path.with_suffix(".tree"), pickle.dumps((in_tree, trees[0])))
+        _write(path.with_suffix(".stablehlo"), exported.serialize())
+    except Exception:  # no flatbuffers, an unserializable program, a read-only disk
+        return _tagged(jax.jit(fn), "traced")
+    return Program(name, exported, in_tree, trees[0], mesh, "exported")
+
+
+def load_or_export(fn: Callable, args: tuple, *, name: str, key, mesh=None):
+    """A callable equal to ``jax.jit(fn)`` for arguments shaped like ``args``: the
+    cached program when there is one (:func:`load`), else :func:`export`.
 
     Parameters
     ----------
     fn : a pure function of ``args`` (pytrees of arrays)
     args : example arguments; calls must have the same tree structure, shapes, dtypes
     name : a readable name for the file
-    key : a hashable description of everything ``fn`` closes over (its repr is hashed)
+    key : a description of everything ``fn`` closes over (its repr is hashed)
     mesh : the mesh ``fn`` runs on (``shard_map`` inside); arguments and results are
         replicated over it
-
-    Returns
-    -------
-    ``call(*args)``: runs the exported program when the cache holds or can take it,
-    otherwise ``jax.jit(fn)``. ``call.source`` says which: ``"loaded"``,
-    ``"exported"`` or ``"traced"``.
     """
+    return load(name, key, mesh) or export(fn, args, name=name, key=key, mesh=mesh)
+
+
+def cached_value(fn: Callable, *, name: str, key):
+    """``fn()`` (a pytree of arrays), computed once per cache entry and then read back:
+    for set-up values that take many eager ops (evosax's CMA-ES constants). Bitwise
+    the value ``fn()`` returned the first time."""
     folder = program_dir()
-    jitted = jax.jit(fn)
     if folder is None or jax.process_count() > 1:
-        return _tagged(jitted, "traced")
-    in_tree = jax.tree.structure(args)
-    path = folder / f"{name}-{entry_digest(name, key)}"
-    source = "loaded"
+        return fn()
+    path = folder / f"{name}-{entry_digest(name, key)}.value"
     try:
-        exported = jax.export.deserialize(bytearray(path.with_suffix(".stablehlo").read_bytes()))
-        out_tree = pickle.loads(path.with_suffix(".tree").read_bytes())
-    except Exception:  # none yet, a corrupt or foreign entry: export anew
-        source = "exported"
-        trees = []
-
-        def flat(*leaves):
-            out = fn(*jax.tree.unflatten(in_tree, leaves))
-            trees.append(jax.tree.structure(out))
-            return jax.tree.leaves(out)
-
+        leaves, tree = pickle.loads(path.read_bytes())
+        return jax.tree.unflatten(tree, [jnp.asarray(x) for x in leaves])
+    except Exception:  # none yet, or unreadable: compute it
+        value = fn()
+        leaves, tree = jax.tree.flatten(value)
         try:
-            exported = jax.export.export(jax.jit(flat))(*jax.tree.leaves(args))
-            out_tree = trees[0]
-            _write(path.with_suffix(".tree"), pickle.dumps(out_tree))
-            _write(path.with_suffix(".stablehlo"), exported.serialize())
-        except Exception:  # no flatbuffers, an unserializable program, a read-only disk
-            return _tagged(jitted, "traced")
-    rep = NamedSharding(mesh, PartitionSpec()) if mesh is not None and mesh.size > 1 else None
-    run = jax.jit(exported.call, in_shardings=rep, out_shardings=rep) if rep else \
-        jax.jit(exported.call)
-    # Compile (from the persistent cache, when warm) in the background: the caller
-    # goes on (loads its next program, runs the first) while this one loads.
-    leaves = jax.tree.leaves(args)
-    compiled = _POOL.submit(lambda: run.lower(*leaves).compile())
-
-    def call(*call_args):
-        if jax.tree.structure(call_args) != in_tree:
-            raise ValueError(f"{name}: called with another argument structure than exported")
-        flat = jax.tree.leaves(call_args)
-        if rep is not None:
-            flat = jax.device_put(flat, rep)
-        return jax.tree.unflatten(out_tree, compiled.result()(*flat))
-
-    return _tagged(call, source)
+            _write(path, pickle.dumps(([np.asarray(x) for x in leaves], tree)))
+        except Exception:  # an unpicklable tree, a read-only disk: just don't keep it
+            pass
+        return value
 
 
 def cached_jit(fn: Callable, *, name: str, key, mesh=None) -> Callable:

@@ -120,8 +120,13 @@ def main(argv=None) -> int:
         jax.config.update("jax_cpu_collectives_implementation", "gloo")
         jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
 
-    from jaxdmp import optimize, tasks
+    from jaxdmp import optimize, programs, tasks
     lead = jax.process_index() == 0  # the process that writes files
+    mesh = None if args.no_shard or jax.device_count() == 1 else optimize.population_mesh()
+    # Start loading the cached programs now: they load while the task is being built.
+    keys = _program_keys(args, mesh)
+    loaded = {name: programs.load(f"{name}-{args.env}", key, mesh if name == "generation"
+                                  else None) for name, key in keys.items()}
 
     try:
         task = tasks.make(args.env, **({} if args.init is None else {"init": args.init}))
@@ -136,7 +141,7 @@ def main(argv=None) -> int:
     os.makedirs(args.out, exist_ok=True)
     ck_path = os.path.join(args.out, CHECKPOINT)
 
-    opt = optimize.cma_es(task.x0, sigma=sigma, popsize=popsize)
+    opt = _optimizer(task, sigma, popsize, config)
     key = jax.random.key(args.seed)
     state = optimize.init(opt, task.x0, key)
     start, rows, wall_before = 0, [], 0.0
@@ -145,10 +150,9 @@ def main(argv=None) -> int:
         if saved != config:
             print(f"jaxdmp-train: checkpoint was made with {saved}, not {config}", file=sys.stderr)
             return 2
-    mesh = None if args.no_shard or jax.device_count() == 1 else optimize.population_mesh()
     if jax.process_count() > 1:  # the state lives on every device of every process
         state = optimize.replicate(state, mesh)
-    step, check = _programs(task, opt, key, mesh, config, state)
+    step, check = _programs(task, opt, key, mesh, config, state, keys, loaded)
 
     from tqdm import tqdm
 
@@ -208,16 +212,43 @@ def _final_flat(task, state):
     return state.mean if task.final == "mean" else state.best_solution
 
 
-def _programs(task, opt, key, mesh, config, state):
+def _optimizer(task, sigma, popsize, config):
+    """CMA-ES for the task, its constants read back from the program cache when it has
+    them (evosax computes them in a few hundred eager ops: 0.4 s of a warm start)."""
+    from evosax.algorithms import CMA_ES
+
+    from jaxdmp import optimize, programs
+
+    params = programs.cached_value(
+        lambda: optimize.cma_es(task.x0, sigma=sigma, popsize=popsize).params,
+        name=f"cma-es-{config['env']}",
+        key=dict(env=config["env"], init=config["init"], popsize=popsize, sigma=sigma))
+    return optimize.Optimizer(CMA_ES(population_size=popsize, solution=task.x0), params)
+
+
+def _program_keys(args, mesh) -> dict:
+    """What the generation's and the check's programs close over, from the flags alone
+    (None: the task's default), so that they can load before the task exists."""
+    devices = 1 if mesh is None else mesh.size
+    check = dict(env=args.env, init=args.init)
+    return dict(generation=dict(check, popsize=args.popsize, sigma=args.sigma, devices=devices),
+                check=check)
+
+
+def _programs(task, opt, key, mesh, config, state, keys=None, loaded=None):
     """The jitted generation ``step(state, g)`` and criterion check ``check(flat)``
     (None without a criterion), from the program cache when it has them
-    (:mod:`jaxdmp.programs`: a warm start skips tracing)."""
+    (:mod:`jaxdmp.programs`: a warm start skips tracing). ``loaded``: programs
+    already loaded from ``keys`` (:func:`_program_keys`)."""
     import jax
 
     from jaxdmp import optimize, programs
 
-    devices = 1 if mesh is None else mesh.size
-    closure = dict(env=config["env"], init=config["init"], devices=devices)
+    if keys is None:
+        args = argparse.Namespace(env=config["env"], init=config["init"],
+                                  popsize=config["popsize"], sigma=config["sigma"])
+        keys = _program_keys(args, mesh)
+    loaded = loaded or {}
 
     def generation(state, key_data, g):
         k = jax.random.fold_in(jax.random.wrap_key_data(key_data), g)
@@ -226,23 +257,23 @@ def _programs(task, opt, key, mesh, config, state):
     key_data = jax.random.key_data(key)
     if jax.process_count() > 1:  # an argument beside global arrays must be global too
         key_data = optimize.replicate(key_data, mesh)
-    gen = programs.load_or_export(
-        generation, (state, key_data, 0), name=f"generation-{config['env']}", mesh=mesh,
-        key=dict(closure, popsize=config["popsize"], sigma=config["sigma"]))
+    gen = loaded.get("generation") or programs.export(
+        generation, (state, key_data, 0), name=f"generation-{config['env']}",
+        key=keys["generation"], mesh=mesh)
 
     def step(state, g):
         return gen(state, key_data, g)
 
     step.source = gen.source  # "loaded", "exported" or "traced"
-
     if task.criterion is None:
         return step, None
 
     def criterion(flat):
         return task.criterion(task.metrics(opt.es._unravel_solution(flat)))
 
-    check = programs.load_or_export(criterion, (_final_flat(task, state),),
-                                    name=f"check-{config['env']}", key=closure)
+    check = loaded.get("check") or programs.export(
+        criterion, (_final_flat(task, state),), name=f"check-{config['env']}",
+        key=keys["check"])
     return step, check
 
 

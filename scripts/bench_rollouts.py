@@ -117,7 +117,7 @@ def bench_env(name, env, episode, w0, cfg, pops, repeats, threads, mesh):
     return rows
 
 
-def startup_times(env="walker", popsize=16, warm_runs=3) -> dict:
+def startup_times(env="walker", popsize=16, warm_runs=5) -> dict:
     """Seconds from launching ``jaxdmp-train`` to the end of its first generation, with
     fresh (cold) caches, then ``warm_runs`` times with the same caches (warm)."""
     out = {}

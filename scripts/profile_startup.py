@@ -25,7 +25,7 @@ import argparse  # noqa: E402
 
 import jax  # noqa: E402
 
-from jaxdmp import optimize, tasks, train  # noqa: E402
+from jaxdmp import optimize, programs, tasks, train  # noqa: E402
 from jaxdmp.cache import enable_compilation_cache  # noqa: E402
 
 
@@ -38,16 +38,21 @@ def main(argv=None) -> int:
     import jaxdmp_envs  # noqa: F401
 
     marks = [("imports", time.perf_counter())]
+    mesh = optimize.population_mesh() if jax.device_count() > 1 else None
+    flags = argparse.Namespace(env=args.env, init=None, popsize=args.popsize, sigma=None)
+    keys = train._program_keys(flags, mesh)  # as jaxdmp-train: load before the task
+    loaded = {name: programs.load(f"{name}-{args.env}", key, mesh if name == "generation"
+                                  else None) for name, key in keys.items()}
+    marks.append(("start loading the programs", time.perf_counter()))
     task = tasks.make(args.env)
     marks.append(("make the task", time.perf_counter()))
-    opt = optimize.cma_es(task.x0, sigma=task.sigma, popsize=args.popsize)
+    config = dict(env=args.env, init=None, popsize=args.popsize, sigma=task.sigma)
+    opt = train._optimizer(task, task.sigma, args.popsize, config)
     key = jax.random.key(0)
     state = optimize.init(opt, task.x0, key)
-    mesh = optimize.population_mesh() if jax.device_count() > 1 else None
     marks.append(("CMA-ES state", time.perf_counter()))
-    config = dict(env=args.env, init=None, popsize=args.popsize, sigma=task.sigma)
-    step, check = train._programs(task, opt, key, mesh, config, state)
-    marks.append(("trace or load the programs", time.perf_counter()))
+    step, check = train._programs(task, opt, key, mesh, config, state, keys, loaded)
+    marks.append(("trace (cold) the programs", time.perf_counter()))
     state, m = step(state, 0)
     jax.block_until_ready(m)
     marks.append(("compile or load, run generation", time.perf_counter()))

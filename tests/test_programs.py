@@ -58,6 +58,11 @@ def test_exported_then_loaded_program_equals_jit(cache, sharded):
                                       np.asarray(ref_m.best_so_far))
     with pytest.raises(ValueError, match="argument structure"):
         again(state, key_data)
+    # loading needs neither the function nor arguments (jaxdmp-train starts it first)
+    assert programs.load("gen", "another key", mesh) is None
+    alone = programs.load("gen", "test", mesh)
+    np.testing.assert_array_equal(np.asarray(optimize.local(alone(*args)[0].mean)),
+                                  np.asarray(jax.jit(generation)(*args)[0].mean))
 
 
 def test_keys_and_switches(cache, monkeypatch):
