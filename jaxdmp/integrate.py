@@ -174,9 +174,10 @@ def _integrate(in_place: bool, dmp: DMP, method: str, n_out: int, dt, params: Pa
     ``in_place=True`` carries batch-major output buffers through the scan and writes
     each step's samples into them (``dynamic_update_slice``); ``False`` stacks the
     scan's time-major outputs and transposes them afterwards. Same values; the first
-    makes one pass over the outputs' memory instead of three (about 1.5x faster at
-    batch 1024 on the CPU), the second is what reverse-mode AD handles well (the
-    first's transpose would copy the whole buffer every step).
+    makes one pass over the outputs' memory instead of three (a small gain at batch
+    1024 on the CPU, about this machine's run-to-run noise), the second is what
+    reverse-mode AD handles well (the first's transpose would copy the whole buffer
+    every step).
     """
     shape = y0.shape  # (*batch, n_dofs)
 
@@ -315,7 +316,8 @@ def rollout(
     derivatives : bool
         ``False`` returns positions only (``yd`` and ``ydd`` are None), as
         movement_primitives' ``open_loop`` does: a third of the output memory, and
-        about half the time of a large batch on the CPU. Inside a jitted function
+        about a quarter of the time of a large batch on the CPU (batch 1024, 1000
+        steps: 18 ms against 65 ms). Inside a jitted function
         unused outputs cost nothing either way (XLA drops them).
 
     Returns
