@@ -250,6 +250,8 @@ def _rollout(dmp, params, state0, dt, n_steps, method, perturbation, phase0=None
     (linear) transformation system (:func:`_integrate`). Same result as ``n_steps``
     calls of :func:`step`.
     """
+    if state0 is None:
+        state0 = initial_state(dmp, params)
     dtype = state0.y.dtype
     tau = jnp.asarray(params.tau, dtype)
     phase0 = state0.phase if phase0 is None else jnp.asarray(phase0, dtype)
@@ -330,8 +332,7 @@ def rollout(
     if not (isinstance(n_steps, int) and n_steps >= 1):
         raise ValueError(f"n_steps must be a positive int; got {n_steps!r}")
     phase0 = None
-    if state0 is None:
-        state0 = initial_state(dmp, params)
+    if state0 is None:  # made inside the jit, so it follows the parameters' sharding
         phase0 = 1.0 if dmp.kind == "discrete" else 0.0  # shared by the whole batch
     if perturbation is not None:
         perturbation = jnp.asarray(perturbation)

@@ -295,5 +295,13 @@ def test_sharded_batch_rollout_equals_one_device():
     b = jaxdmp.rollout(dmp, sharded, n_steps=100, dt=DT)
     assert len(b.y.sharding.device_set) == len(jax.devices())
     np.testing.assert_allclose(np.asarray(b.y), np.asarray(a.y), rtol=1e-6, atol=1e-6)
+    # each device integrates its own half: the scan carries 3 of the 6 rollouts (the
+    # initial state is made inside the jit; made outside, it ran replicated)
+    from jaxdmp import integrate
+
+    hlo = integrate._rollout.lower(dmp, sharded, None, DT, 100, "euler", None, 1.0,
+                                   True).compile().as_text()
+    loops = [line for line in hlo.splitlines() if " while(" in line]
+    assert loops and all("f32[3,101,3]" in line and "f32[6," not in line for line in loops)
     odd = jaxdmp.shard_batch(jax.tree.map(lambda x: x[:5] if np.ndim(x) else x, batch))
     assert odd.weights.sharding.is_fully_replicated  # 5 does not split over 2
