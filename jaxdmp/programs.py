@@ -2,9 +2,11 @@
 
 JAX's persistent compilation cache (:mod:`jaxdmp.cache`) keeps compiled executables,
 but every process still traces its functions in Python to find the cache entry, and
-tracing an MJX episode takes seconds: most of a warm start. :func:`load_or_export`
-serializes the traced program (StableHLO) the first time and deserializes it after,
-so later starts go straight to the (cached) compile.
+tracing an MJX episode takes seconds: most of a warm start. :func:`export`
+serializes the traced program (StableHLO) the first time, :func:`load` deserializes
+it after (without the function, so loading can start before its closure is built),
+and :func:`load_or_export` does whichever applies; later starts go straight to the
+(cached) compile, which runs in a background thread.
 
 An entry is keyed on the caller's ``key`` (everything its closure bakes in: task,
 population size, step size...), the devices, the installed versions of the packages
