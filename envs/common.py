@@ -310,6 +310,29 @@ def render_video(mj_model: mujoco.MjModel, qpos: np.ndarray, dt: float, path: st
     return path
 
 
+def save_episode_outputs(env: GaitEnv, run_episode, weights, dt: float, out_dir, joints,
+                         plot) -> list[str]:
+    """Run one episode and save what a training run shows of it: ``trajectories.npz``
+    (t, qpos, DMP targets, joint names), ``joint_trajectories.png`` and ``gait.gif``.
+
+    ``run_episode(weights) -> (EpisodeRecord, targets (n + 1, nu))``, jitted;
+    ``plot(plt, t, qpos, targets) -> figure`` draws the joint plot. Returns the paths.
+    """
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    rec, q = jax.device_get(run_episode(jnp.asarray(weights)))
+    t = np.arange(q.shape[0]) * dt
+    paths = [str(out / "trajectories.npz")]
+    np.savez(paths[0], t=t, qpos=rec.qpos, targets=q, joints=np.array(joints))
+    fig = plot(plt, t, rec.qpos, q)
+    fig.tight_layout()
+    paths.append(str(out / "joint_trajectories.png"))
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+    return paths + try_render_video(env.mj_model, rec.qpos, dt, out / "gait.gif")
+
+
 def try_render_video(mj_model: mujoco.MjModel, qpos: np.ndarray, dt: float,
                      path: str | Path) -> list[str]:
     """:func:`render_video`, or nothing (with a message) where there is no OpenGL

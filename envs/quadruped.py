@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -334,30 +333,22 @@ def make_full_task(init: str = "sinusoid", t_max: float = 10.0, tuned: bool = Tr
 
 def save_gait_outputs(env: Quadruped, g: Gait, weights, cfg: GaitConfig, out_dir,
                       cache: bool = False) -> list[str]:
-    """Fore legs' joint trajectories (npz + plot, the report's Fig. 10) and a video."""
-    import matplotlib.pyplot as plt
-
-    out = Path(out_dir)
+    """Fore legs' joint trajectories (npz + plot, the report's Fig. 10) and a video.
+    ``cache``: the episode's program through :mod:`jaxdmp.programs`."""
     run = programs.cached_jit(lambda w: episode(env, g, w, cfg), name="quadruped-episode",
                               key=(env.cache_key, g.mode, cfg) if cache else None)
-    rec, q = run(jnp.asarray(weights))
-    rec, q = jax.device_get((rec, q))
-    t = np.arange(q.shape[0]) * cfg.dt
-    paths = [str(out / "trajectories.npz")]
-    np.savez(paths[0], t=t, qpos=rec.qpos, targets=q, joints=np.array(JOINTS))
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-    for leg, ax in zip(("LF", "RF"), axes, strict=True):
-        for j in ("hip", "knee"):
-            i = JOINTS.index(f"{leg}_{j}")
-            line, = ax.plot(t, rec.qpos[:, env.joint_qpos[i]], label=f"{leg} {j}")
-            ax.plot(t, q[:, i], "--", color=line.get_color(), lw=0.8)
-        ax.set_ylabel(f"{'left' if leg == 'LF' else 'right'} fore leg (rad)")
-        ax.legend(loc="upper right", fontsize=8, ncol=2)
-    axes[1].set_xlabel("time (s)")
-    axes[0].set_title("quadruped fore legs: joint angles (solid) and DMP targets (dashed)")
-    fig.tight_layout()
-    paths.append(str(out / "joint_trajectories.png"))
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
-    paths += common.try_render_video(env.mj_model, rec.qpos, cfg.dt, out / "gait.gif")
-    return paths
+
+    def plot(plt, t, qpos, q):
+        fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+        for leg, ax in zip(("LF", "RF"), axes, strict=True):
+            for j in ("hip", "knee"):
+                i = JOINTS.index(f"{leg}_{j}")
+                line, = ax.plot(t, qpos[:, env.joint_qpos[i]], label=f"{leg} {j}")
+                ax.plot(t, q[:, i], "--", color=line.get_color(), lw=0.8)
+            ax.set_ylabel(f"{'left' if leg == 'LF' else 'right'} fore leg (rad)")
+            ax.legend(loc="upper right", fontsize=8, ncol=2)
+        axes[1].set_xlabel("time (s)")
+        axes[0].set_title("quadruped fore legs: joint angles (solid) and DMP targets (dashed)")
+        return fig
+
+    return common.save_episode_outputs(env, run, weights, cfg.dt, out_dir, JOINTS, plot)

@@ -14,7 +14,6 @@ our fall condition on the torso pitch (positive pitch leans the torso back).
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -263,30 +262,21 @@ def save_gait_outputs(env: Walker, weights, cfg: GaitConfig, out_dir,
                       cache: bool = False) -> list[str]:
     """Joint trajectories (npz + plot, the report's Fig. 7) and a video of the gait.
     ``cache``: the episode's program through :mod:`jaxdmp.programs`."""
-    import matplotlib.pyplot as plt
-
-    out = Path(out_dir)
     run = programs.cached_jit(lambda w: episode(env, w, cfg), name="walker-episode",
                               key=(env.cache_key, cfg) if cache else None)
-    rec, q = run(jnp.asarray(weights))
-    rec, q = jax.device_get((rec, q))
-    t = np.arange(q.shape[0]) * cfg.dt
-    paths = [str(out / "trajectories.npz")]
-    np.savez(paths[0], t=t, qpos=rec.qpos, targets=q, joints=np.array(JOINTS))
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-    for i, name in enumerate(JOINTS):
-        ax = axes[i // 2]
-        line, = ax.plot(t, rec.qpos[:, env.joint_qpos[i]], label=name)
-        ax.plot(t, q[:, i], "--", color=line.get_color(), lw=0.8)
-    axes[0].set_ylabel("hip angle (rad)")
-    axes[1].set_ylabel("knee angle (rad)")
-    axes[1].set_xlabel("time (s)")
-    for ax in axes:
-        ax.legend(loc="upper right", fontsize=8, ncol=2)
-    axes[0].set_title("walker joint angles (solid) and DMP targets (dashed)")
-    fig.tight_layout()
-    paths.append(str(out / "joint_trajectories.png"))
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
-    paths += common.try_render_video(env.mj_model, rec.qpos, cfg.dt, out / "gait.gif")
-    return paths
+
+    def plot(plt, t, qpos, q):
+        fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+        for i, name in enumerate(JOINTS):
+            ax = axes[i // 2]
+            line, = ax.plot(t, qpos[:, env.joint_qpos[i]], label=name)
+            ax.plot(t, q[:, i], "--", color=line.get_color(), lw=0.8)
+        axes[0].set_ylabel("hip angle (rad)")
+        axes[1].set_ylabel("knee angle (rad)")
+        axes[1].set_xlabel("time (s)")
+        for ax in axes:
+            ax.legend(loc="upper right", fontsize=8, ncol=2)
+        axes[0].set_title("walker joint angles (solid) and DMP targets (dashed)")
+        return fig
+
+    return common.save_episode_outputs(env, run, weights, cfg.dt, out_dir, JOINTS, plot)
