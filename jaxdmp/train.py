@@ -235,20 +235,14 @@ def _program_keys(args, mesh) -> dict:
                 check=check)
 
 
-def _programs(task, opt, key, mesh, config, state, keys=None, loaded=None):
+def _programs(task, opt, key, mesh, config, state, keys, loaded):
     """The jitted generation ``step(state, g)`` and criterion check ``check(flat)``
     (None without a criterion), from the program cache when it has them
-    (:mod:`jaxdmp.programs`: a warm start skips tracing). ``loaded``: programs
-    already loaded from ``keys`` (:func:`_program_keys`)."""
+    (:mod:`jaxdmp.programs`: a warm start skips tracing). ``loaded``: the programs
+    :func:`jaxdmp.programs.load` found for ``keys`` (:func:`_program_keys`), or None."""
     import jax
 
     from jaxdmp import optimize, programs
-
-    if keys is None:
-        args = argparse.Namespace(env=config["env"], init=config["init"],
-                                  popsize=config["popsize"], sigma=config["sigma"])
-        keys = _program_keys(args, mesh)
-    loaded = loaded or {}
 
     def generation(state, key_data, g):
         k = jax.random.fold_in(jax.random.wrap_key_data(key_data), g)
