@@ -5,11 +5,18 @@ Importing the package registers the Brax environments, so that
 ``"jaxdmp_quadruped"`` the cat-sized quadruped.
 """
 
-import os
+import contextlib
+import io
 
-# Offscreen rendering (videos) through EGL unless the user chose a backend; Mesa's EGL
-# works without a GPU or a display.
-os.environ.setdefault("MUJOCO_GL", "egl")
+from jaxdmp_envs import opengl
+
+# Before mujoco loads: an OpenGL backend whose library is there, or none (videos only).
+opengl.choose_backend()
+
+# MJX reports on stdout, at every import, that the optional mujoco-warp (its GPU
+# backend) is not installed; these environments run MJX's JAX implementation.
+with contextlib.redirect_stdout(io.StringIO()):
+    import mujoco.mjx.warp  # noqa: E402,F401
 
 from brax import envs as _brax_envs  # noqa: E402
 from jaxdmp_envs.quadruped import Quadruped  # noqa: E402

@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 from brax.envs.base import PipelineEnv, State
 from brax.io import mjcf
+from jaxdmp_envs import opengl
 from mujoco import mjx
 
 ASSETS = Path(__file__).resolve().parent / "assets"
@@ -283,10 +284,10 @@ def render_video(mj_model: mujoco.MjModel, qpos: np.ndarray, dt: float, path: st
                  fps: int = 20, size=(360, 480), camera: str = "side") -> str:
     """Render ``qpos`` (n, nq), sampled every ``dt`` s, to a GIF or MP4 at ``fps``.
 
-    Needs an offscreen OpenGL context: set ``MUJOCO_GL=egl`` (Mesa's EGL works without a
-    GPU) or ``osmesa``. Shadows, reflections and the skybox are off: with Mesa's
-    software renderer they took three quarters of each frame's time. Returns the path
-    written.
+    Needs an offscreen OpenGL context (:mod:`jaxdmp_envs.opengl` picks EGL or OSMesa
+    when their libraries load; Mesa's EGL works without a GPU). Shadows, reflections
+    and the skybox are off: with Mesa's software renderer they took three quarters of
+    each frame's time. Returns the path written.
     """
     import imageio.v2 as imageio
 
@@ -335,10 +336,15 @@ def save_episode_outputs(env: GaitEnv, run_episode, weights, dt: float, out_dir,
 
 def try_render_video(mj_model: mujoco.MjModel, qpos: np.ndarray, dt: float,
                      path: str | Path) -> list[str]:
-    """:func:`render_video`, or nothing (with a message) where there is no OpenGL
-    context, so that a training run keeps its other outputs."""
-    try:
-        return [render_video(mj_model, qpos, dt, path)]
-    except Exception as exc:
-        print(f"video skipped ({type(exc).__name__}: {exc}); set MUJOCO_GL=egl or osmesa")
-        return []
+    """:func:`render_video`, or nothing (with one line that says why and what to
+    install) where there is no offscreen OpenGL, so that a training run keeps its other
+    outputs."""
+    missing = opengl.missing_message()
+    if missing is None:
+        try:
+            return [render_video(mj_model, qpos, dt, path)]
+        except Exception as exc:  # a backend that loads but cannot make a context
+            missing = (f"{type(exc).__name__}: {exc}; on Debian or Ubuntu: apt-get install "
+                       f"{opengl.DEBIAN_PACKAGES}")
+    print(f"video skipped: {missing}")
+    return []

@@ -289,7 +289,10 @@ def forcing(dmp: DMP, params: Params, phase: Array) -> Array:
     ``phase`` broadcasts against the parameters' batch shape.
     """
     psi = basis.normalise(activations(dmp, params, phase))
-    return forcing_scale(dmp, params, phase) * jnp.sum(psi * params.weights, axis=-1)
+    # A contraction, not sum(psi * w): XLA:CPU (jaxlib 0.10.2) miscompiles the fused
+    # multiply-and-reduce under jit(vmap) for long phase paths, giving some batch
+    # members wrong values (test_vmapped_rhythmic_rollout_of_long_horizons).
+    return forcing_scale(dmp, params, phase) * jnp.einsum("...k,...k->...", psi, params.weights)
 
 
 def scaled_acceleration(dmp: DMP, params: Params, state: DMPState, f=None) -> Array:

@@ -107,6 +107,7 @@ def toy_task(horizon: float = 2.0, dt: float = 5e-3, init: str = "imitation",
 _REGISTRY: dict[str, Callable[..., Task] | str] = {
     "toy": toy_task,
     "walker": "jaxdmp_envs.walker:make_task",
+    "walker_report": "jaxdmp_envs.walker:make_report_task",
     "quadruped": "jaxdmp_envs.quadruped:make_task",
     "quadruped_full": "jaxdmp_envs.quadruped:make_full_task",
 }

@@ -22,12 +22,10 @@ from __future__ import annotations
 import sys
 
 if __name__ == "__main__":
-    import os
-
-    os.environ.setdefault("MUJOCO_GL", "egl")  # the training's video, before mujoco loads
     from jaxdmp.train import cpu_devices_flag
 
     cpu_devices_flag(sys.argv[1:])
+    import jaxdmp_envs  # noqa: F401  (the video's OpenGL backend, before mujoco loads)
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -53,7 +51,7 @@ def c_mujoco_walker():
     feet = env._feet
     targets = jax.jit(lambda w: walker.gait_targets(w, cfg.n_steps, cfg.dt))
     reset = jax.jit(lambda q, v: env.reset_to(q, v).pipeline_state.qpos)
-    metrics = jax.jit(lambda rec: walker.metrics(rec, cfg))
+    metrics = jax.jit(lambda rec, q: walker.metrics(rec, q, cfg))
 
     def evaluate(w, root_vx=0.0):
         q = np.asarray(targets(jnp.asarray(w, jnp.float32)), np.float64)
@@ -87,7 +85,7 @@ def c_mujoco_walker():
                 break
         r = common.EpisodeRecord(**{k: jnp.asarray(v, jnp.float32 if v.dtype == np.float64
                                                    else v.dtype) for k, v in rec.items()})
-        mt = metrics(r)
+        mt = metrics(r, jnp.asarray(q, jnp.float32))
         return float(walker.cost_from_metrics(mt, cfg)), mt
 
     def criterion(w):

@@ -49,6 +49,10 @@ def main(argv=None) -> int:
                          wall_s=r["wall_s"], **{k: m[k] for k in m}))
     header = ["seed", "criterion_rollouts", "criterion_wall_s", "speed_mps", "fell",
               "step_frequency_hz", "wall_s"]
+    if args.env.startswith("walker"):  # the gait-quality measures the criterion reads
+        header[-1:-1] = ["alternation", "step_length_left_m", "step_length_right_m",
+                         "limit_fraction_max", "targets_outside_fraction", "pitch_rms_rad",
+                         "walks_pushed_fraction"]
     print(" | ".join(header))
     for row in rows:
         print(" | ".join("-" if row.get(k) is None else

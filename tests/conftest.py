@@ -1,7 +1,5 @@
 import os
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering without a display
-
 # Two CPU devices, as jaxdmp-train sets up on a 2-core machine, so that the sharded
 # population path is what the tests run (set before JAX starts its backends).
 if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
@@ -13,6 +11,11 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
+
+try:  # the OpenGL backend for videos, chosen before any test module imports mujoco
+    import jaxdmp_envs  # noqa: E402,F401
+except ImportError:  # the core library alone
+    pass
 
 jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)

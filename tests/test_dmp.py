@@ -164,6 +164,27 @@ def test_vmap_over_weights_equals_single_rollouts(kind, method):
         np.testing.assert_allclose(vm[i], y(w[i]), rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.parametrize("method", ["euler", "rk4"])
+def test_vmapped_rhythmic_rollout_of_long_horizons(method):
+    """A population of gaits of 2000 steps under jit(vmap), as the walker's chunks
+    evaluate them. XLA:CPU (jaxlib 0.10.2) miscompiles the forcing term's fused
+    multiply-and-reduce ``sum(psi * w, -1)`` at these sizes: members 4 and 5 of 6 got
+    forcing terms wrong by up to 270 (0.5 rad in y) from the second step on, while 1000
+    steps were fine. The forcing is a contraction (einsum) instead."""
+    dmp = jaxdmp.RhythmicDMP(n_basis=4, alpha_z=25.0)
+    w = 0.3 * jax.random.normal(jax.random.key(0), (6, 4, 4))
+
+    def y(weights):
+        p = jaxdmp.rhythmic_params(weights, jnp.zeros(4), 0.1, 156.25, jnp.zeros(4))
+        return jaxdmp.rollout(dmp, p, n_steps=2000, dt=0.01, method=method,
+                              derivatives=False).y
+
+    vm = jax.jit(jax.vmap(y))(w)
+    single = jax.jit(y)
+    for i in range(6):
+        np.testing.assert_allclose(vm[i], single(w[i]), rtol=1e-5, atol=1e-5)
+
+
 def test_broadcasting_one_weight_set_over_many_goals():
     dmp = jaxdmp.DiscreteDMP(n_basis=10)
     p = random_discrete(jax.random.key(9), dmp)

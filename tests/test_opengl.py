@@ -1,0 +1,83 @@
+"""Rendering never stops training: the OpenGL backend is chosen from the libraries that
+load, and a machine without any trains and skips only the video."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+from jaxdmp_envs import opengl
+
+
+def test_a_backend_is_kept_only_when_its_library_loads(monkeypatch):
+    present = set()
+    monkeypatch.setattr(opengl, "loads", lambda lib: lib in present)
+    env = {"MUJOCO_GL": "osmesa"}
+    assert opengl.choose_backend(env) == "disable" and env["MUJOCO_GL"] == "disable"
+    present.add("libOSMesa.so.8")
+    env = {"MUJOCO_GL": "osmesa"}
+    assert opengl.choose_backend(env) == "osmesa"
+    env = {}
+    assert opengl.choose_backend(env) == "osmesa"  # no EGL: the next that loads
+    present.add("libEGL.so.1")
+    env = {}
+    assert opengl.choose_backend(env) == "egl" and env["MUJOCO_GL"] == "egl"
+    env = {"MUJOCO_GL": "glfw"}  # a backend with a window: the user's choice stands
+    assert opengl.choose_backend(env) == "glfw"
+
+
+def test_the_loader_check_is_real():
+    assert not opengl.loads("libjaxdmp-no-such-library.so.0")
+    assert opengl.loads("libc.so.6")
+
+
+def _gl_libraries() -> list[str]:
+    out = subprocess.run(["ldconfig", "-p"], capture_output=True, text=True).stdout
+    names = ("libEGL", "libOSMesa")
+    return sorted({line.split("=>")[-1].strip() for line in out.splitlines()
+                   if any(n in line for n in names) and "=>" in line})
+
+
+def _namespace_or_skip():
+    if os.geteuid() != 0 or shutil.which("unshare") is None:
+        pytest.skip("hiding libraries needs root and unshare (CI runs as root)")
+    probe = subprocess.run(["unshare", "-m", "true"], capture_output=True)
+    if probe.returncode != 0:
+        pytest.skip(f"cannot make a mount namespace: {probe.stderr.decode().strip()}")
+
+
+def _without_opengl(command: str) -> str:
+    """A shell line that runs ``command`` with every libEGL and libOSMesa on the
+    loader's path replaced by /dev/null, in a private mount namespace."""
+    mounts = "".join(f"mount --bind /dev/null {lib} && " for lib in _gl_libraries())
+    return f"unshare -m sh -c '{mounts}exec {command}'"
+
+
+def test_walker_trains_on_a_machine_without_opengl(tmp_path):
+    """The README's first command on a machine without libEGL and libOSMesa: it trains,
+    writes its outputs and skips the video with one line naming the packages. With
+    MUJOCO_GL=egl or osmesa set, ``import mujoco`` used to crash inside PyOpenGL."""
+    _namespace_or_skip()
+    py = sys.executable
+    for asked in ("", "egl", "osmesa"):
+        out = tmp_path / (asked or "default")
+        env = dict(os.environ, MUJOCO_GL=asked) if asked else {
+            k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+        if asked != "":  # importing is the part that crashed
+            cmd = f"{py} -c \"import jaxdmp_envs, mujoco, os; print(os.environ['MUJOCO_GL'])\""
+        else:  # the whole command, as the README gives it (its programs are cached)
+            cmd = (f"{py} -m jaxdmp.train --env walker --popsize 16 --generations 1 "
+                   f"--no-progress --out {out}")
+        r = subprocess.run(_without_opengl(cmd), shell=True, env=env, capture_output=True,
+                           text=True, timeout=900)
+        assert r.returncode == 0, r.stderr[-3000:]
+        assert "Failed to import warp" not in r.stdout
+        if asked != "":
+            assert r.stdout.strip().splitlines()[-1] == "disable"
+            continue
+        skipped = [line for line in r.stdout.splitlines() if line.startswith("video skipped")]
+        assert len(skipped) == 1 and opengl.DEBIAN_PACKAGES in skipped[0], r.stdout
+        assert json.loads((out / "result.json").read_text())["generations"] == 1
+        assert (out / "joint_trajectories.png").exists() and not (out / "gait.gif").exists()
