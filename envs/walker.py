@@ -75,7 +75,7 @@ class Walker(common.GaitEnv):
 
 PERIOD = 0.6  # s, one gait cycle (two steps)
 TAU = PERIOD / (2.0 * math.pi)
-GOAL = np.array([0.45, 0.45, -0.2, -0.2])  # rad, centre of each joint's oscillation
+GOAL = np.array([0.45, 0.45, -0.2, -0.2])  # rad, the report's centres of oscillation (Table II)
 PHASE_OFFSET = np.array([0.0, math.pi, 0.0, math.pi])  # right leg half a cycle behind
 START_PHASE = math.pi  # episodes start here: legs together, right knee bending
 TARGET_MARGIN = 0.05  # rad: squashed targets stay this far inside the joint ranges
@@ -93,8 +93,8 @@ class Gait:
     """How a parameter vector becomes the four servo targets.
 
     Both gaits drive the four joints with rhythmic DMPs (alpha_z = 25, beta_z = 6.25,
-    a 0.6 s cycle, goals :data:`GOAL`) that share one canonical system; the right leg's
-    phase lags the left's by pi.
+    a 0.6 s cycle) that share one canonical system; the right leg's phase lags the
+    left's by pi.
 
     symmetric : the parameters are the left leg's weights, (2, K) for (hip, knee); the
         right leg is the left leg half a cycle later, so the legs take turns by
@@ -106,12 +106,16 @@ class Gait:
         every target is a reachable angle; otherwise the servo clips targets at the
         joint ranges.
     n_basis : K, von Mises basis functions per DMP
+    goal : g, each joint's centre of oscillation (4,) rad, in :data:`JOINTS` order
+    hand : (hip, knee) of the hand-tuned start (:func:`hand_tuned_weights`), rad
     """
 
     name: str
     symmetric: bool
     squash: bool
     n_basis: int = 4
+    goal: tuple[float, ...] = tuple(GOAL)
+    hand: tuple[float, float] = (0.2, 0.2)
 
     @property
     def dmp(self) -> jaxdmp.RhythmicDMP:
@@ -157,11 +161,13 @@ GaitConfig = common.GaitConfig  # episode length and control step
 DEFAULT_CONFIG = GaitConfig()  # 10 s episodes at 100 Hz
 
 
-def hand_tuned_weights(gait: Gait = DEFAULT_GAIT, hip: float = 0.2, knee: float = 0.2
-                       ) -> np.ndarray:
+def hand_tuned_weights(gait: Gait = DEFAULT_GAIT, hip: float | None = None,
+                       knee: float | None = None) -> np.ndarray:
     """The hand-tuned start, ``gait.weight_shape``: hips swing ``hip`` rad either side
     of g as sin(phi), knees flex by up to ``2 knee`` rad during the first half of each
-    leg's cycle (its swing)."""
+    leg's cycle (its swing); by default ``gait.hand``."""
+    hip = gait.hand[0] if hip is None else hip
+    knee = gait.hand[1] if knee is None else knee
     c = gait.dmp.centres
     hip_w = hip * np.sin(c)
     knee_w = -2.0 * knee * np.maximum(np.sin(c), 0.0)
@@ -169,13 +175,13 @@ def hand_tuned_weights(gait: Gait = DEFAULT_GAIT, hip: float = 0.2, knee: float 
     return np.stack(rows).astype(np.float32)
 
 
-def reference_gait(t) -> np.ndarray:
+def reference_gait(t, gait: Gait = DEFAULT_GAIT) -> np.ndarray:
     """A reference joint trajectory for imitation, (len(t), 4) rad: the same gait as
     :func:`hand_tuned_weights` drawn as continuous curves (hip sinusoid, knee flexion
     during swing), right leg half a cycle behind."""
     phi = 2 * math.pi * np.asarray(t)[:, None] / PERIOD - PHASE_OFFSET[:2]  # (n, legs)
-    hips = GOAL[0] + 0.2 * np.sin(phi)
-    knees = GOAL[2] - 0.4 * np.maximum(np.sin(phi), 0.0)
+    hips = gait.goal[0] + gait.hand[0] * np.sin(phi)
+    knees = gait.goal[2] - 2.0 * gait.hand[1] * np.maximum(np.sin(phi), 0.0)
     return np.concatenate([hips, knees], axis=-1)
 
 
@@ -190,9 +196,9 @@ def imitation_weights(gait: Gait = DEFAULT_GAIT, t=None, q=None) -> np.ndarray:
     """
     if q is None:
         t = np.arange(0.0, 2 * PERIOD, 0.005)
-        q = reference_gait(t)
+        q = reference_gait(t, gait)
     p = jaxdmp.fit(gait.dmp, jnp.asarray(t), jnp.asarray(q), method="ridge", tau=TAU,
-                   goal=jnp.asarray(GOAL), amplitude=gait.amplitude,
+                   goal=jnp.asarray(gait.goal), amplitude=gait.amplitude,
                    phase_offset=jnp.asarray(PHASE_OFFSET))
     w = np.asarray(p.weights, np.float32)
     return w[[0, 2]] if gait.symmetric else w
@@ -218,7 +224,8 @@ def joint_weights(weights: jax.Array, gait: Gait = DEFAULT_GAIT) -> jax.Array:
 def gait_params(weights: jax.Array, gait: Gait = DEFAULT_GAIT) -> jaxdmp.RhythmicParams:
     w = joint_weights(weights, gait)
     batch = w.shape[:-2]
-    return jaxdmp.rhythmic_params(w, jnp.broadcast_to(jnp.asarray(GOAL, w.dtype), batch + (4,)),
+    return jaxdmp.rhythmic_params(w, jnp.broadcast_to(jnp.asarray(gait.goal, w.dtype),
+                                                      batch + (4,)),
                                   jnp.full(batch, TAU, w.dtype), gait.amplitude,
                                   jnp.asarray(PHASE_OFFSET, w.dtype))
 

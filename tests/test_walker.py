@@ -113,7 +113,7 @@ def test_gait_targets_are_a_limit_cycle_of_the_right_period(gait):
     np.testing.assert_allclose(q[:period], q[period:2 * period], atol=1e-3)
     # the legs are half a cycle apart, and the hips swing about the goal
     np.testing.assert_allclose(q[: period // 2, 0], q[period // 2: period, 1], atol=1e-3)
-    assert abs(q[:, 0].mean() - walker.GOAL[0]) < 0.02
+    assert abs(q[:, 0].mean() - gait.goal[0]) < 0.02
 
 
 def test_symmetric_gait_is_one_leg_copied_half_a_cycle_later():
@@ -125,7 +125,8 @@ def test_symmetric_gait_is_one_leg_copied_half_a_cycle_later():
     half = round(walker.PERIOD / dt / 2)
     q = np.asarray(walker.gait_targets(w, 4 * half, dt))
     np.testing.assert_allclose(q[half:, [1, 3]], q[:-half, [0, 2]], atol=1e-4)
-    assert np.all(q >= walker.TARGET_LOW) and np.all(q <= walker.TARGET_HIGH)
+    low, high = walker.TARGET_LOW.astype(np.float32), walker.TARGET_HIGH.astype(np.float32)
+    assert np.all(q >= low) and np.all(q <= high)
     assert np.all(walker.TARGET_LOW >= walker.Q_MIN + walker.TARGET_MARGIN)
     assert np.all(walker.TARGET_HIGH <= walker.Q_MAX - walker.TARGET_MARGIN)
     assert np.all(walker.TARGET_HIGH[2:] == -walker.KNEE_BEND)  # knees stay bent
@@ -156,7 +157,7 @@ def test_imitation_reproduces_the_reference_gait(gait):
     dt = 0.01
     n = round(walker.PERIOD / dt)
     t = walker.START_PHASE / (2 * math.pi) * walker.PERIOD + np.arange(n + 1) * dt
-    ref = walker.reference_gait(t)
+    ref = walker.reference_gait(t, gait)
 
     def rmse(weights):
         q = np.asarray(walker.gait_targets(jnp.asarray(weights), n, dt, gait))
