@@ -94,8 +94,8 @@ def test_tuned_mjx_tracks_c_mujoco_reference(env):
     which misses by 21 mm and changes whether gaits fall.
     """
     cfg = SHORT
-    w = jnp.asarray(walker.hand_tuned_weights())
-    rec, q = jax.jit(lambda w: walker.episode(env, w, cfg))(w)
+    w = jnp.asarray(walker.hand_tuned_weights(walker.REPORT))  # stands for 2.5 s
+    rec, q = jax.jit(lambda w: walker.episode(env, w, cfg, gait=walker.REPORT))(w)
     ref = common.replay_c_mujoco(common.load_mj_model(walker.XML, tuned=False), rec.qpos[0], q,
                                  env._n_frames)
     mjx_q = np.asarray(rec.qpos[-1])
