@@ -66,7 +66,9 @@ def test_walker_trains_on_a_machine_without_opengl(tmp_path):
         env = dict(os.environ, MUJOCO_GL=asked) if asked else {
             k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
         if asked != "":  # importing is the part that crashed
-            cmd = f"{py} -c \"import jaxdmp_envs, mujoco, os; print(os.environ['MUJOCO_GL'])\""
+            script = tmp_path / "import_envs.py"
+            script.write_text("import os\nimport jaxdmp_envs, mujoco\nprint(os.environ['MUJOCO_GL'])\n")
+            cmd = f"{py} {script}"
         else:  # the whole command, as the README gives it (its programs are cached)
             cmd = (f"{py} -m jaxdmp.train --env walker --popsize 16 --generations 1 "
                    f"--no-progress --out {out}")
