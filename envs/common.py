@@ -2,9 +2,11 @@
 DMP-driven episodes, gait metrics (falls, touchdowns, steps) and outputs.
 
 An *episode* here is open loop: the DMP gives joint targets for every control step in
-advance, ``run_episode`` steps a Brax environment through them in one ``lax.scan``,
-and the gait metrics are computed afterwards from the recorded trajectory. The
-functions are pure and vmap over a population of target sequences.
+advance, ``run_episode`` steps a Brax environment through them in one ``lax.scan``
+(or :mod:`jaxdmp_envs.native` runs them in C MuJoCo), recording qpos and the MJCF
+sensors (:class:`Episode`); the gait metrics are computed afterwards from the
+recorded trajectory. The functions are pure and vmap over a population of target
+sequences.
 """
 
 from __future__ import annotations
@@ -99,6 +101,8 @@ class GaitEnv(PipelineEnv):
         # qpos index of each actuated joint, in actuator order
         self.joint_qpos = np.asarray(m.jnt_qposadr[m.actuator_trnid[:, 0]])
         self._qpos0 = jnp.asarray(m.qpos0, jnp.float32)
+        self._sensors = {m.sensor(i).name: (int(m.sensor_adr[i]), int(m.sensor_dim[i]))
+                         for i in range(m.nsensor)}
         self._low = jnp.asarray(m.actuator_ctrlrange[:, 0])
         self._high = jnp.asarray(m.actuator_ctrlrange[:, 1])
 
@@ -117,16 +121,25 @@ class GaitEnv(PipelineEnv):
             rng, self.stand.shape, minval=-self._noise, maxval=self._noise)
         return self.reset_to(q)
 
-    def reset_to(self, q_joints: jax.Array, root_vx: float = 0.0) -> State:
-        """Deterministic reset: joints at ``q_joints`` (nu,) rad, the root level, the
-        lowest foot on the floor, at rest except for a forward velocity ``root_vx`` m/s."""
+    def initial_qpos(self, q_joints: jax.Array) -> jax.Array:
+        """The reset pose's qpos (nq,): joints at ``q_joints`` (nu,) rad, the root level
+        and the lowest foot on the floor."""
         q_joints = jnp.asarray(q_joints, jnp.float32)
         qpos = self._qpos0.at[self.joint_qpos].set(q_joints)
         data = mjx.kinematics(self.sys, mjx.make_data(self.sys).replace(qpos=qpos))
         lowest = jnp.min(data.geom_xpos[self._feet, 2]) - self.foot_radius
-        qpos = qpos.at[self.height_qpos].add(-lowest)
-        qvel = jnp.zeros(self.sys.nv).at[0].set(root_vx)
-        ps = self.pipeline_init(qpos, qvel, ctrl=q_joints)
+        return qpos.at[self.height_qpos].add(-lowest)
+
+    def initial_qvel(self, root_vx: jax.Array | float = 0.0) -> jax.Array:
+        """At rest but for a forward velocity ``root_vx`` m/s of the root: (nv,)."""
+        return jnp.zeros(self.sys.nv).at[0].set(root_vx)
+
+    def reset_to(self, q_joints: jax.Array, root_vx: float = 0.0) -> State:
+        """Deterministic reset: :meth:`initial_qpos` at rest except for a forward
+        velocity ``root_vx`` m/s (:meth:`initial_qvel`)."""
+        q_joints = jnp.asarray(q_joints, jnp.float32)
+        ps = self.pipeline_init(self.initial_qpos(q_joints), self.initial_qvel(root_vx),
+                                ctrl=q_joints)
         zero = jnp.zeros(())
         return State(ps, self._obs(ps), zero, zero, {"forward_velocity": zero})
 
@@ -135,7 +148,7 @@ class GaitEnv(PipelineEnv):
         ps0 = state.pipeline_state
         ps = self.pipeline_step(ps0, self.targets_from_action(action))
         vx = (ps.qpos[0] - ps0.qpos[0]) / self.dt
-        fallen = self.fallen(ps)
+        fallen = self.fallen(ps.qpos, ps.sensordata)
         reward = vx + (1.0 - fallen) - 1e-3 * jnp.sum(action**2)
         state.metrics.update(forward_velocity=vx)
         return state.replace(pipeline_state=ps, obs=self._obs(ps), reward=reward,
@@ -149,17 +162,52 @@ class GaitEnv(PipelineEnv):
     def _obs(self, ps) -> jax.Array:
         return jnp.concatenate([ps.qpos[self.height_qpos:], ps.qvel])
 
-    def fallen(self, ps) -> jax.Array:
+    # -- what an episode records ---------------------------------------------------
+    def sensor(self, sensordata: jax.Array, name: str) -> jax.Array:
+        """The named MJCF sensor's values from ``sensordata`` (..., nsensordata)."""
+        adr, dim = self._sensors[name]
+        return sensordata[..., adr:adr + dim]
+
+    def fallen(self, qpos: jax.Array, sensordata: jax.Array) -> jax.Array:
+        """1.0 where the robot has fallen, from qpos (..., nq) and sensordata (..., ns)."""
         raise NotImplementedError
 
+    def record(self, ep: Episode) -> EpisodeRecord:
+        """What the metrics read, from an :class:`Episode` (any leading axes): the feet
+        from their ``framepos`` sensors (named as the foot geoms), the centre of mass
+        from the ``com`` sensor, the fall test from :meth:`fallen`."""
+        feet = jnp.stack([self.sensor(ep.sensordata, g) for g in self.foot_geoms], -2)
+        fallen = (self.fallen(ep.qpos, ep.sensordata) > 0) | ~ep.ok
+        return EpisodeRecord(ep.qpos, feet[..., 0], feet[..., 2] - self.foot_radius, fallen,
+                             ep.ok, self.sensor(ep.sensordata, "com")[..., 2])
+
     def observe(self, ps):
-        """(foot_x, foot_h, fallen) for :func:`run_episode`."""
-        feet = ps.geom_xpos[self._feet]
-        return feet[:, 0], feet[:, 2] - self.foot_radius, self.fallen(ps) > 0
+        """(foot_x, foot_h, fallen) of one pipeline state."""
+        r = self.record(snapshot(ps))
+        return r.foot_x, r.foot_h, r.fallen
+
+
+class Episode(NamedTuple):
+    """What an episode records at each of its ``n + 1`` control instants (t = 0 first),
+    on either physics backend.
+
+    Attributes
+    ----------
+    qpos : (..., n + 1, nq) generalized positions
+    sensordata : (..., n + 1, nsensordata) the MJCF sensors, as MuJoCo computes them in
+        the last physics step's forward pass (at t = 0, at the initial state)
+    ok : (..., n + 1) bool, the physics state is finite (and C MuJoCo's instability
+        guard has not reset it)
+    """
+
+    qpos: jax.Array
+    sensordata: jax.Array
+    ok: jax.Array
 
 
 class EpisodeRecord(NamedTuple):
-    """What an episode records at each of its ``n + 1`` control instants (t = 0 first).
+    """What the gait metrics read at each of an episode's ``n + 1`` control instants,
+    derived from an :class:`Episode` by :meth:`GaitEnv.record`.
 
     Attributes
     ----------
@@ -180,26 +228,25 @@ class EpisodeRecord(NamedTuple):
     com_h: jax.Array
 
 
-def run_episode(env, state, actions: jax.Array, observe) -> EpisodeRecord:
-    """Step ``env`` from ``state`` through ``actions`` (n, action_size) in a scan.
+def snapshot(ps) -> Episode:
+    """One instant of an MJX pipeline state as an :class:`Episode` entry."""
+    ok = jnp.all(jnp.isfinite(ps.qpos)) & jnp.all(jnp.isfinite(ps.qvel))
+    return Episode(ps.qpos, ps.sensordata, ok)
 
-    ``observe(pipeline_state) -> (foot_x, foot_h, fallen)`` reads one instant. The whole
-    episode always runs ``n`` steps (so that it vmaps); what happens after a fall is
-    ignored by :func:`gait_metrics`.
+
+def run_episode(env, state, actions: jax.Array) -> Episode:
+    """Step ``env`` from ``state`` through ``actions`` (n, action_size) in a scan and
+    record qpos and the sensors at every control instant. The whole episode always
+    runs ``n`` steps (so that it vmaps); what happens after a fall is ignored by
+    :func:`gait_metrics`.
     """
-
-    def record(ps):
-        foot_x, foot_h, fallen = observe(ps)
-        finite = jnp.all(jnp.isfinite(ps.qpos)) & jnp.all(jnp.isfinite(ps.qvel))
-        return EpisodeRecord(ps.qpos, foot_x, foot_h, fallen | ~finite, finite,
-                             ps.subtree_com[1, 2])
 
     def body(s, a):
         s = env.step(s, a)
-        return s, record(s.pipeline_state)
+        return s, snapshot(s.pipeline_state)
 
     _, rec = jax.lax.scan(body, state, actions)
-    first = record(state.pipeline_state)
+    first = snapshot(state.pipeline_state)
     return jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first, rec)
 
 

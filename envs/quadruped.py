@@ -26,10 +26,10 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from jaxdmp_envs import common
+from jaxdmp_envs import common, native
 
 import jaxdmp
-from jaxdmp import optimize, programs
+from jaxdmp import optimize, programs, staged
 from jaxdmp.tasks import Task
 
 XML = common.ASSETS / "quadruped.xml"
@@ -65,10 +65,12 @@ class Quadruped(common.GaitEnv):
         super().__init__(**kwargs)
         self._trunk = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_BODY, "trunk")
 
-    def fallen(self, ps) -> jax.Array:
-        """Trunk below :data:`MIN_TRUNK_HEIGHT` m or tilted more than :data:`MAX_TILT`."""
-        up_z = ps.xmat[self._trunk, 2, 2]
-        return ((ps.qpos[2] < MIN_TRUNK_HEIGHT) | (up_z < math.cos(MAX_TILT))).astype(jnp.float32)
+    def fallen(self, qpos: jax.Array, sensordata: jax.Array) -> jax.Array:
+        """Trunk below :data:`MIN_TRUNK_HEIGHT` m or tilted more than :data:`MAX_TILT`
+        (its up axis from the ``trunk_up`` sensor)."""
+        up_z = self.sensor(sensordata, "trunk_up")[..., 2]
+        return ((qpos[..., 2] < MIN_TRUNK_HEIGHT) | (up_z < math.cos(MAX_TILT))
+                ).astype(jnp.float32)
 
 
 # --- the DMP gait ---------------------------------------------------------------------
@@ -199,7 +201,7 @@ def episode(env: Quadruped, g: Gait, weights: jax.Array, cfg: GaitConfig = DEFAU
     ``root_vx`` (m/s): returns (EpisodeRecord, targets (n + 1, 12))."""
     q = gait_targets(g, weights, cfg.n_steps, cfg.dt)
     state = env.reset_to(q[0], root_vx)
-    rec = common.run_episode(env, state, env.action_from_targets(q[1:]), env.observe)
+    rec = env.record(common.run_episode(env, state, env.action_from_targets(q[1:])))
     return rec, q
 
 
@@ -282,30 +284,27 @@ def criterion(task_metrics: dict) -> jax.Array:
 
 
 def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
-              tuned: bool = True) -> Task:
+              tuned: bool = True, physics: str = "mjx") -> Task:
     """The ``quadruped`` (trot, 32 weights) or ``quadruped_full`` (96) training task.
 
     ``init``: "sinusoid", the DMP fit of :func:`oscillator_targets` (the report's
-    initial solution).
+    initial solution). ``physics``: "mjx" (the episodes in JAX) or "native" (C MuJoCo,
+    :mod:`jaxdmp_envs.native`), with the same cost and metrics.
     """
     g = gait(mode)
     if init != "sinusoid":
         raise ValueError(f"quadruped init must be 'sinusoid'; got {init!r}")
+    native.check_physics(physics)
     env = Quadruped(tuned=tuned)
     cfg = GaitConfig(t_max=t_max)
     h_des = desired_height(env)
     x0 = oscillator_weights(g)
 
-    def evaluate(w, root_vx=0.0):
-        rec, _ = episode(env, g, w, cfg, root_vx)
+    def scored(rec):
         m = metrics(rec, h_des, cfg)
         return cost_from_metrics(m), m
 
-    def cost(w):
-        return evaluate(w)[0]
-
-    def task_metrics(w):
-        j, m = evaluate(w)
+    def summary(j, m):
         out = {k: m[k] for k in ("distance_m", "speed_mps", "fell", "stable_time_s",
                                  "step_frequency_hz", "touchdown_rate_hz", "com_height_rmse_m",
                                  "diverged")}
@@ -313,30 +312,54 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
         out["trots"] = trots(m)
         return out
 
-    def save_outputs(w, out_dir):
-        return save_gait_outputs(env, g, w, cfg, out_dir, cache=True)
-
     name = "quadruped" if mode == "trot" else "quadruped_full"
-    # deterministic (the key is unused), evaluated in chunks of EVAL_BATCH like the walker
-    chunked = optimize.stochastic(lambda w, key: cost(w), batch_size=EVAL_BATCH)
-    return Task(name=name, x0=jnp.asarray(x0), cost=chunked,
+    cache_key = (env.cache_key, g.mode, cfg, physics)
+    if physics == "mjx":
+        def evaluate(w):
+            return scored(episode(env, g, w, cfg)[0])
+
+        # deterministic (the key is unused), evaluated in chunks of EVAL_BATCH like the walker
+        cost = optimize.stochastic(lambda w, key: evaluate(w)[0], batch_size=EVAL_BATCH)
+
+        def task_metrics(w):
+            return summary(*evaluate(w))
+
+        run = programs.cached_jit(lambda w: episode(env, g, w, cfg), name=f"{name}-episode",
+                                  key=cache_key)
+    else:
+        sim = native.Native(env)
+
+        def plan(w):
+            return native.plan(env, gait_targets(g, w, cfg.n_steps, cfg.dt))
+
+        cost = native.staged(sim, plan, lambda w, p, ep: scored(env.record(ep))[0])
+        task_metrics = native.staged(sim, plan, lambda w, p, ep: summary(*scored(env.record(ep))))
+        run = staged.split(native.staged(sim, plan, lambda w, p, ep: (env.record(ep), p.targets)),
+                           lambda fn, part: programs.cached_jit(
+                               fn, name=f"{name}-native-episode-{part}", key=cache_key))
+
+    def save_outputs(w, out_dir):
+        return save_gait_outputs(env, g, w, cfg, out_dir, run=run)
+
+    return Task(name=name, x0=jnp.asarray(x0), cost=cost,
                 metrics=task_metrics, sigma=0.05, final="best",
-                describe=f"MJX quadruped, {mode} mode, {g.n_params} DMP weights, {t_max} s "
-                         f"episodes, init={init}",
+                describe=f"quadruped ({physics} physics), {mode} mode, {g.n_params} DMP "
+                         f"weights, {t_max} s episodes, init={init}",
                 save_outputs=save_outputs, criterion=criterion)
 
 
-def make_full_task(init: str = "sinusoid", t_max: float = 10.0, tuned: bool = True) -> Task:
+def make_full_task(init: str = "sinusoid", t_max: float = 10.0, tuned: bool = True,
+                   physics: str = "mjx") -> Task:
     """:func:`make_task` in ``full`` mode (96 weights)."""
-    return make_task("full", init=init, t_max=t_max, tuned=tuned)
+    return make_task("full", init=init, t_max=t_max, tuned=tuned, physics=physics)
 
 
 def save_gait_outputs(env: Quadruped, g: Gait, weights, cfg: GaitConfig, out_dir,
-                      cache: bool = False) -> list[str]:
+                      run=None) -> list[str]:
     """Fore legs' joint trajectories (npz + plot, the report's Fig. 10) and a video.
-    ``cache``: the episode's program through :mod:`jaxdmp.programs`."""
-    run = programs.cached_jit(lambda w: episode(env, g, w, cfg), name="quadruped-episode",
-                              key=(env.cache_key, g.mode, cfg) if cache else None)
+    ``run(weights) -> (EpisodeRecord, targets)`` runs the episode (default: MJX,
+    :func:`episode`, jitted)."""
+    run = run or jax.jit(lambda w: episode(env, g, w, cfg))
 
     def plot(plt, t, qpos, q):
         fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)

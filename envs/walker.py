@@ -20,10 +20,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxdmp_envs import common
+from jaxdmp_envs import common, native
 
 import jaxdmp
-from jaxdmp import optimize, programs
+from jaxdmp import optimize, programs, staged
 from jaxdmp.tasks import Task
 
 XML = common.ASSETS / "walker.xml"
@@ -63,10 +63,10 @@ class Walker(common.GaitEnv):
     foot_radius = FOOT_RADIUS
     height_qpos = 1  # root_z; qpos[0] is root_x
 
-    def fallen(self, ps) -> jax.Array:
+    def fallen(self, qpos: jax.Array, sensordata: jax.Array) -> jax.Array:
         """Hip below 0.5 m or torso pitch outside the report's torso limits."""
-        hip = ROOT_Z0 + ps.qpos[1]
-        pitch = ps.qpos[2]
+        hip = ROOT_Z0 + qpos[..., 1]
+        pitch = qpos[..., 2]
         return ((hip < MIN_HIP_HEIGHT) | (pitch < PITCH_RANGE[0]) | (pitch > PITCH_RANGE[1])
                 ).astype(jnp.float32)
 
@@ -292,7 +292,7 @@ def episode(env: Walker, weights: jax.Array, cfg: GaitConfig = DEFAULT_CONFIG,
     ``root_vx`` (m/s): returns (EpisodeRecord, targets (n + 1, 4) rad)."""
     q = gait_targets(weights, cfg.n_steps, cfg.dt, gait)
     state = env.reset_to(q[0], root_vx)
-    rec = common.run_episode(env, state, env.action_from_targets(q[1:]), env.observe)
+    rec = env.record(common.run_episode(env, state, env.action_from_targets(q[1:])))
     return rec, q
 
 
@@ -422,17 +422,20 @@ REPORTED = ("distance_m", "speed_mps", "fell", "stable_time_s", "step_length_m",
 
 
 def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
-              gait: str = DEFAULT_GAIT.name) -> Task:
+              gait: str = DEFAULT_GAIT.name, physics: str = "mjx") -> Task:
     """The ``walker`` training task: the report's cost over a DMP gait.
 
     ``gait``: "symmetric" (the default: the left leg's hip and knee, K = 8, so 16
     weights, the right leg half a cycle later, targets squashed into the joint ranges)
     or "report" (the report's 16 weights: 4 joints x K = 4, targets clipped by the
     servos); see :class:`Gait`. ``init``: "hand" (the hand-tuned start) or
-    "imitation" (a ridge fit of :func:`reference_gait`).
+    "imitation" (a ridge fit of :func:`reference_gait`). ``physics``: "mjx" (the
+    episodes in JAX) or "native" (C MuJoCo, :mod:`jaxdmp_envs.native`); the cost and
+    metrics are the same JAX functions of the recorded episode.
     """
     if gait not in GAITS:
         raise ValueError(f"walker gait must be one of {sorted(GAITS)}; got {gait!r}")
+    native.check_physics(physics)
     g = GAITS[gait]
     env = Walker(tuned=tuned)
     cfg = GaitConfig(t_max=t_max)
@@ -442,35 +445,62 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
         x0 = imitation_weights(g)
     else:
         raise ValueError(f"walker init must be 'hand' or 'imitation'; got {init!r}")
+    # the nominal start, then the pushed ones (-PUSH .. +PUSH m/s) of the criterion
+    starts = jnp.concatenate([jnp.zeros(1), jnp.linspace(-PUSH, PUSH, 4)])
 
-    def evaluate(w, root_vx=0.0):
-        rec, q = episode(env, w, cfg, root_vx, g)
+    def push(key):  # every generation draws one start velocity for the whole population
+        return PUSH * jax.random.uniform(key, (), minval=-1.0, maxval=1.0)
+
+    def scored(rec, q):
         m = metrics(rec, q, cfg)
         return cost_from_metrics(m, cfg), m
 
-    def cost(w, key):
-        # every generation draws one start velocity for the whole population
-        return evaluate(w, PUSH * jax.random.uniform(key, (), minval=-1.0, maxval=1.0))[0]
-
-    def task_metrics(w):
-        j, m = evaluate(w)
-        out = {k: m[k] for k in REPORTED}
-        out["cost"] = j
-        out["walks"] = walks(m)
-        # robustness: the same gait from starts pushed by -PUSH .. +PUSH m/s
-        pushed = jax.vmap(lambda v: walks(evaluate(w, v)[1]))(jnp.linspace(-PUSH, PUSH, 4))
-        out["walks_pushed_fraction"] = jnp.mean(pushed)
+    def summary(j, m):  # (5,) costs and metrics of the five starts -> the task's metrics
+        out = {k: m[k][0] for k in REPORTED}
+        out["cost"] = j[0]
+        ok = walks(m)
+        out["walks"] = ok[0]
+        out["walks_pushed_fraction"] = jnp.mean(ok[1:])
         return out
 
-    def save_outputs(w, out_dir):
-        return save_gait_outputs(env, w, cfg, out_dir, cache=True, gait=g)
-
     name = "walker" if g is DEFAULT_GAIT else f"walker_{g.name}"
-    return Task(name=name, x0=jnp.asarray(x0),
-                cost=optimize.stochastic(cost, batch_size=EVAL_BATCH),
+    cache_key = (env.cache_key, cfg, g, physics)
+    if physics == "mjx":
+        def evaluate(w, root_vx=0.0):
+            return scored(*episode(env, w, cfg, root_vx, g))
+
+        cost = optimize.stochastic(lambda w, key: evaluate(w, push(key))[0],
+                                   batch_size=EVAL_BATCH)
+
+        def task_metrics(w):
+            return summary(*jax.vmap(lambda v: evaluate(w, v))(starts))
+
+        run = programs.cached_jit(lambda w: episode(env, w, cfg, gait=g),
+                                  name=f"{name}-episode", key=cache_key)
+    else:
+        sim = native.Native(env)
+
+        def plan(w, root_vx):
+            return native.plan(env, gait_targets(w, cfg.n_steps, cfg.dt, g), root_vx)
+
+        cost = optimize.stochastic(native.staged(
+            sim, lambda w, key: plan(w, push(key)),
+            lambda w, key, p, ep: scored(env.record(ep), p.targets)[0]))
+        task_metrics = native.staged(
+            sim, lambda w: jax.vmap(lambda v: plan(w, v))(starts),
+            lambda w, p, ep: summary(*jax.vmap(scored)(env.record(ep), p.targets)))
+        run = staged.split(native.staged(sim, lambda w: plan(w, 0.0),
+                                         lambda w, p, ep: (env.record(ep), p.targets)),
+                           lambda fn, part: programs.cached_jit(
+                               fn, name=f"{name}-native-episode-{part}", key=cache_key))
+
+    def save_outputs(w, out_dir):
+        return save_gait_outputs(env, w, cfg, out_dir, gait=g, run=run)
+
+    return Task(name=name, x0=jnp.asarray(x0), cost=cost,
                 metrics=task_metrics, sigma=0.2, final="mean",
-                describe=f"five-link MJX walker, {g.name} gait, {g.n_params} DMP weights, "
-                         f"{t_max} s episodes, init={init}",
+                describe=f"five-link walker ({physics} physics), {g.name} gait, "
+                         f"{g.n_params} DMP weights, {t_max} s episodes, init={init}",
                 save_outputs=save_outputs, criterion=criterion)
 
 
@@ -479,13 +509,12 @@ def make_report_task(**kwargs) -> Task:
     return make_task(gait=REPORT.name, **kwargs)
 
 
-def save_gait_outputs(env: Walker, weights, cfg: GaitConfig, out_dir, cache: bool = False,
-                      gait: Gait = DEFAULT_GAIT) -> list[str]:
+def save_gait_outputs(env: Walker, weights, cfg: GaitConfig, out_dir,
+                      gait: Gait = DEFAULT_GAIT, run=None) -> list[str]:
     """Joint trajectories (npz + plot, the report's Fig. 7, with the joint ranges) and a
-    video of the gait. ``cache``: the episode's program through :mod:`jaxdmp.programs`."""
-    run = programs.cached_jit(lambda w: episode(env, w, cfg, gait=gait),
-                              name=f"walker-{gait.name}-episode",
-                              key=(env.cache_key, cfg, gait) if cache else None)
+    video of the gait. ``run(weights) -> (EpisodeRecord, targets)`` runs the episode
+    (default: MJX, :func:`episode`, jitted)."""
+    run = run or jax.jit(lambda w: episode(env, w, cfg, gait=gait))
 
     def plot(plt, t, qpos, q):
         fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)

@@ -251,6 +251,10 @@ def generation(opt: Optimizer, cost_fn: Callable, state, key,
     k_ask, k_tell = jax.random.split(key)
     population, state = opt.es.ask(k_ask, state, opt.params)
     costs = evaluate(cost_fn, population, jax.random.fold_in(key, 0x5EED), mesh)
+    return _update(opt, state, population, costs, k_tell)
+
+
+def _update(opt: Optimizer, state, population, costs, k_tell) -> tuple[Any, Generation]:
     finite = jnp.isfinite(costs)
     costs = jnp.where(finite, costs, jnp.nan)  # evosax ranks NaN last (and -inf is no win)
     state, _ = opt.es.tell(k_tell, population, costs, state, opt.params)
@@ -262,6 +266,48 @@ def generation(opt: Optimizer, cost_fn: Callable, state, key,
         n_failed=jnp.sum(~finite),
     )
     return state, metrics
+
+
+def _staged_cost(cost_fn: Callable):
+    """(the :class:`jaxdmp.staged.Staged` function, whether it takes a key)."""
+    from jaxdmp.staged import Staged
+
+    fn = cost_fn.fn if isinstance(cost_fn, StochasticCost) else cost_fn
+    if not isinstance(fn, Staged):
+        raise TypeError("generation_ask/generation_tell need a Staged cost "
+                        f"(jaxdmp.staged.Staged); got {type(fn).__name__}")
+    return fn, isinstance(cost_fn, StochasticCost)
+
+
+def generation_ask(opt: Optimizer, cost_fn: Callable, state, key):
+    """The JAX half before the host in a generation whose cost is a
+    :class:`jaxdmp.staged.Staged` function (alone or in a :class:`StochasticCost`):
+    ``(population, state, plans)``, the plans vmapped over the population. Run
+    ``plans`` through the cost's ``simulate`` on the host, then :func:`generation_tell`;
+    together they equal :func:`generation` with the same arguments."""
+    stage, keyed = _staged_cost(cost_fn)
+    k_ask, _ = jax.random.split(key)
+    population, state = opt.es.ask(k_ask, state, opt.params)
+    if keyed:
+        plans = jax.vmap(stage.plan, in_axes=(0, None))(population,
+                                                        jax.random.fold_in(key, 0x5EED))
+    else:
+        plans = jax.vmap(stage.plan)(population)
+    return population, state, plans
+
+
+def generation_tell(opt: Optimizer, cost_fn: Callable, state, key, population, plans,
+                    results) -> tuple[Any, Generation]:
+    """The JAX half after the host (:func:`generation_ask`): the costs from the
+    simulation ``results`` and the CMA-ES update; returns ``(state, Generation)``."""
+    stage, keyed = _staged_cost(cost_fn)
+    _, k_tell = jax.random.split(key)
+    if keyed:
+        costs = jax.vmap(stage.finish, in_axes=(0, None, 0, 0))(
+            population, jax.random.fold_in(key, 0x5EED), plans, results)
+    else:
+        costs = jax.vmap(stage.finish)(population, plans, results)
+    return _update(opt, state, population, costs, k_tell)
 
 
 def minimize(

@@ -42,6 +42,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--init", default=None,
                     help="initial parameters, task-specific (toy: imitation|random; "
                          "walker: hand|imitation)")
+    ap.add_argument("--physics", default="mjx", choices=("mjx", "native"),
+                    help="the robots' physics: mjx (JAX, vectorized; GPUs) or native (C "
+                         "MuJoCo's rollout on a thread pool; the fastest on a CPU)")
     ap.add_argument("--out", default=None, help="output folder (default runs/ENV-seedSEED)")
     ap.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
     ap.add_argument("--checkpoint-every", type=int, default=5, metavar="N")
@@ -122,14 +125,23 @@ def main(argv=None) -> int:
 
     from jaxdmp import optimize, programs, tasks
     lead = jax.process_index() == 0  # the process that writes files
-    mesh = None if args.no_shard or jax.device_count() == 1 else optimize.population_mesh()
+    mesh = _mesh(args)
     # Start loading the cached programs now: they load while the task is being built.
     keys = _program_keys(args, mesh)
     loaded = {name: programs.load(f"{name}-{args.env}", key, mesh if name == "generation"
                                   else None) for name, key in keys.items()}
 
+    kwargs = {} if args.init is None else {"init": args.init}
+    if args.physics != "mjx":
+        kwargs["physics"] = args.physics
     try:
-        task = tasks.make(args.env, **({} if args.init is None else {"init": args.init}))
+        task = tasks.make(args.env, **kwargs)
+    except TypeError as exc:
+        if "physics" not in str(exc):
+            raise
+        print(f"jaxdmp-train: --env {args.env} has no physics backends (it simulates no "
+              "robot); leave --physics out", file=sys.stderr)
+        return 2
     except ValueError as exc:
         print(f"jaxdmp-train: {exc}", file=sys.stderr)
         return 2
@@ -137,7 +149,7 @@ def main(argv=None) -> int:
     n_params = sum(int(np.size(x)) for x in jax.tree.leaves(task.x0))
     popsize = args.popsize or optimize.default_popsize(n_params)
     config = dict(env=args.env, popsize=popsize, sigma=sigma, seed=args.seed, n_params=n_params,
-                  init=args.init)
+                  init=args.init, physics=args.physics)
     os.makedirs(args.out, exist_ok=True)
     ck_path = os.path.join(args.out, CHECKPOINT)
 
@@ -212,6 +224,25 @@ def _final_flat(task, state):
     return state.mean if task.final == "mean" else state.best_solution
 
 
+def _mesh(args):
+    """The devices a population is split over: every device for MJX (one per core on a
+    CPU), none for native physics in one process (its thread pool uses the cores), one
+    per process for native physics over several processes (each process simulates its
+    share)."""
+    import jax
+
+    from jaxdmp import optimize
+
+    if args.physics == "native":
+        if jax.process_count() == 1:
+            return None
+        firsts = {}
+        for d in jax.devices():
+            firsts.setdefault(d.process_index, d)
+        return optimize.population_mesh([firsts[i] for i in sorted(firsts)])
+    return None if args.no_shard or jax.device_count() == 1 else optimize.population_mesh()
+
+
 def _optimizer(task, sigma, popsize, config):
     """CMA-ES for the task, its constants read back from the program cache when it has
     them (evosax computes them in a few hundred eager ops: 0.4 s of a warm start)."""
@@ -230,7 +261,7 @@ def _program_keys(args, mesh) -> dict:
     """What the generation's and the check's programs close over, from the flags alone
     (None: the task's default), so that they can load before the task exists."""
     devices = 1 if mesh is None else mesh.size
-    check = dict(env=args.env, init=args.init)
+    check = dict(env=args.env, init=args.init, physics=args.physics)
     return dict(generation=dict(check, popsize=args.popsize, sigma=args.sigma, devices=devices),
                 check=check)
 
@@ -242,7 +273,7 @@ def _programs(task, opt, key, mesh, config, state, keys, loaded):
     :func:`jaxdmp.programs.load` found for ``keys`` (:func:`_program_keys`), or None."""
     import jax
 
-    from jaxdmp import optimize, programs
+    from jaxdmp import optimize, programs, staged
 
     def generation(state, key_data, g):
         k = jax.random.fold_in(jax.random.wrap_key_data(key_data), g)
@@ -251,24 +282,89 @@ def _programs(task, opt, key, mesh, config, state, keys, loaded):
     key_data = jax.random.key_data(key)
     if jax.process_count() > 1:  # an argument beside global arrays must be global too
         key_data = optimize.replicate(key_data, mesh)
-    gen = loaded.get("generation") or programs.export(
-        generation, (state, key_data, 0), name=f"generation-{config['env']}",
-        key=keys["generation"], mesh=mesh)
+    if _is_staged(task.cost) and jax.process_count() == 1:
+        step = _staged_step(task, opt, state, key_data, config, keys, loaded)
+    else:
+        gen = loaded.get("generation") or programs.export(
+            generation, (state, key_data, 0), name=f"generation-{config['env']}",
+            key=keys["generation"], mesh=mesh)
 
-    def step(state, g):
-        return gen(state, key_data, g)
+        def step(state, g):
+            return gen(state, key_data, g)
 
-    step.source = gen.source  # "loaded", "exported" or "traced"
+        step.source = gen.source  # "loaded", "exported" or "traced"
     if task.criterion is None:
         return step, None
 
     def criterion(flat):
         return task.criterion(task.metrics(opt.es._unravel_solution(flat)))
 
+    flat0 = _final_flat(task, state)
+    if isinstance(task.metrics, staged.Staged) and jax.process_count() == 1:
+        # the criterion without a host callback: plan, host physics, finish
+        crit = staged.Staged(lambda flat: task.metrics.plan(opt.es._unravel_solution(flat)),
+                             task.metrics.simulate, task.metrics.result_shape,
+                             lambda flat, p, r: task.criterion(task.metrics.finish(
+                                 opt.es._unravel_solution(flat), p, r)))
+        check = staged.split(crit, lambda fn, part: programs.cached_jit(
+            fn, name=f"check-{part}-{config['env']}", key=keys["check"]))
+        check.source = "staged"
+        return step, check
     check = loaded.get("check") or programs.export(
-        criterion, (_final_flat(task, state),), name=f"check-{config['env']}",
-        key=keys["check"])
+        criterion, (flat0,), name=f"check-{config['env']}", key=keys["check"])
     return step, check
+
+
+def _is_staged(cost) -> bool:
+    from jaxdmp import optimize, staged
+
+    fn = cost.fn if isinstance(cost, optimize.StochasticCost) else cost
+    return isinstance(fn, staged.Staged)
+
+
+def _staged_step(task, opt, state, key_data, config, keys, loaded):
+    """``step(state, g)`` for a cost whose physics runs on the host
+    (:class:`jaxdmp.staged.Staged`): the exported program for the population's plans,
+    the host simulation, the exported program for the costs and the update."""
+    import jax
+
+    from jaxdmp import optimize, programs, staged
+
+    def gkey(key_data, g):
+        return jax.random.fold_in(jax.random.wrap_key_data(key_data), g)
+
+    def ask(state, key_data, g):
+        return optimize.generation_ask(opt, task.cost, state, gkey(key_data, g))
+
+    def tell(state, key_data, g, population, plans, results):
+        return optimize.generation_tell(opt, task.cost, state, gkey(key_data, g), population,
+                                        plans, results)
+
+    stage = task.cost.fn if isinstance(task.cost, optimize.StochasticCost) else task.cost
+
+    def zeros(tree):
+        return jax.tree.map(lambda s: jax.numpy.zeros(s.shape, s.dtype), tree)
+
+    population, _, plans = jax.eval_shape(ask, state, key_data, 0)
+    n = jax.tree.leaves(population)[0].shape[0]
+    # the results of one episode, with the population's axis in front
+    results = jax.tree.map(lambda s: jax.ShapeDtypeStruct((n,) + s.shape, s.dtype),
+                           stage.result_shape(staged.shapes(
+                               jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape[1:], s.dtype),
+                                            plans))))
+    ask_p = loaded.get("generation") or programs.export(
+        ask, (state, key_data, 0), name=f"generation-{config['env']}", key=keys["generation"])
+    tell_p = programs.load_or_export(
+        tell, (state, key_data, 0, zeros(population), zeros(plans), zeros(results)),
+        name=f"generation-tell-{config['env']}", key=keys["generation"])
+
+    def step(state, g):
+        population, state, plans = ask_p(state, key_data, g)
+        results = stage.simulate(jax.device_get(plans))
+        return tell_p(state, key_data, g, population, plans, results)
+
+    step.source = ask_p.source
+    return step
 
 
 def write_outputs(out, task, opt, state, rows, config, generations, wall, devices=1,
@@ -277,9 +373,15 @@ def write_outputs(out, task, opt, state, rows, config, generations, wall, device
 
     from jaxdmp import programs
 
+    from jaxdmp import staged
+
     best = opt.es._unravel_solution(_final_flat(task, state))
-    task_metrics = programs.cached_jit(task.metrics, name=f"metrics-{config['env']}",
-                                       key=dict(env=config["env"], init=config["init"]))
+    key = dict(env=config["env"], init=config["init"], physics=config.get("physics"))
+    if isinstance(task.metrics, staged.Staged):
+        task_metrics = staged.split(task.metrics, lambda fn, part: programs.cached_jit(
+            fn, name=f"metrics-{part}-{config['env']}", key=key))
+    else:
+        task_metrics = programs.cached_jit(task.metrics, name=f"metrics-{config['env']}", key=key)
     metrics = {k: float(v) for k, v in jax.device_get(task_metrics(best)).items()}
     result = dict(config, generations=generations, rollouts=generations * config["popsize"],
                   best_cost=float(state.best_fitness), wall_s=wall, metrics=metrics,

@@ -1,20 +1,25 @@
-"""End to end: the walker's training to its criterion, ours against C MuJoCo from Python.
+"""End to end: training to the criterion on each physics backend, against C MuJoCo from Python.
 
     python scripts/bench_end_to_end.py --seeds 3 --out bench_end_to_end.json
 
-For each seed, two runs of the same training (evosax CMA-ES, lambda = 12,
-sigma = 0.2, the walker's DMP gait, cost, pushed starts and criterion):
+For each robot (the walker: lambda = 12, sigma = 0.2; the quadruped's trot:
+lambda = 14, sigma = 0.05) and each seed, the same training (evosax CMA-ES with the
+same constants, the same DMP gait, cost, starts and criterion) runs
 
-- ours: ``jaxdmp-train --env walker`` in this process (MJX, the population split over
-  the CPU's devices, one jitted generation); wall time from the command's start to
-  the generation that first meets the criterion;
-- reference: what users of DMP libraries do today. Each generation asks evosax for a
-  population, then runs its episodes one after another in C MuJoCo from Python
-  (``mj_step``, the same tuned model, float64), and computes the same metrics and cost.
-  The criterion (nominal start and 4 pushed starts) is checked the same way.
+- native: ``jaxdmp-train --physics native`` in this process (the DMP targets and
+  the metrics in JAX, the episodes in ``mujoco.rollout`` on one thread per core);
+- mjx: ``jaxdmp-train`` (MJX, the population split over the CPU's devices);
+- sequential: what users of DMP libraries do today. Each generation asks evosax for
+  a population, then runs its episodes one after another in C MuJoCo from Python
+  (``mj_step``, the same tuned model, float64, stopping an episode at a fall), and
+  computes the same metrics, cost and criterion with the same JAX functions.
 
-It prints a table and writes JSON with the rows and ``speedup`` (the reference's wall
-time to the criterion over ours, mean over the seeds that met it in both).
+The time of a run is the wall time from its start (the training command's ``main``
+or the loop's set-up) to the end of the generation that first meets the criterion.
+It prints a table and writes JSON with the rows and, per robot and backend, the
+sequential loop's time over ours (mean over the seeds that met the criterion in
+both). ``speedup_vs_sequential_c`` is the native backend's on the walker;
+``speedup_vs_sequential_c_mjx`` MJX's.
 """
 
 from __future__ import annotations
@@ -37,71 +42,96 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-from jaxdmp_envs import common, walker  # noqa: E402
+from jaxdmp_envs import common, quadruped, walker  # noqa: E402
 
 from jaxdmp import optimize, train  # noqa: E402
 
+SETTINGS = {  # env -> (popsize, sigma, generations): the 5-seed tables' budgets
+    "walker": (12, 0.2, 50),
+    "quadruped": (14, 0.05, 60),
+}
+BACKENDS = ("native", "mjx", "sequential")
 
-def c_mujoco_walker():
-    """Episode evaluation with C MuJoCo, one episode at a time: (cost, metrics)."""
-    env = walker.Walker()
-    cfg = walker.GaitConfig()
-    m = env.mj_model  # the same tuned model
+
+def sequential_episode(env, n_frames: int):
+    """``episode(qpos0, qvel0, targets) -> Episode``: one episode in C MuJoCo, one
+    ``mj_step`` at a time from Python, recording what :func:`common.run_episode` does
+    (qpos and the sensors at every control instant) and stopping at a fall."""
+    m = env.mj_model
     d = mujoco.MjData(m)
-    feet = env._feet
-    targets = jax.jit(lambda w: walker.gait_targets(w, cfg.n_steps, cfg.dt))
-    reset = jax.jit(lambda q, v: env.reset_to(q, v).pipeline_state.qpos)
-    metrics = jax.jit(lambda rec, q: walker.metrics(rec, q, cfg))
 
-    def evaluate(w, root_vx=0.0):
-        q = np.asarray(targets(jnp.asarray(w, jnp.float32)), np.float64)
+    def episode(qpos0, qvel0, targets):
+        n = targets.shape[0]
+        qpos = np.zeros((n, m.nq))
+        sens = np.zeros((n, m.nsensordata))
+        ok = np.ones(n, bool)
         mujoco.mj_resetData(m, d)
-        d.qpos[:] = np.asarray(reset(jnp.asarray(q[0], jnp.float32), root_vx), np.float64)
-        d.qvel[0] = root_vx
-        d.ctrl[:] = q[0]
+        d.qpos[:], d.qvel[:], d.ctrl[:] = qpos0, qvel0, targets[0]
         mujoco.mj_forward(m, d)
-        n = cfg.n_steps + 1
-        rec = dict(qpos=np.zeros((n, m.nq)), foot_x=np.zeros((n, 2)), foot_h=np.zeros((n, 2)),
-                   fallen=np.zeros(n, bool), finite=np.ones(n, bool), com_h=np.zeros(n))
         for k in range(n):
             if k:
-                d.ctrl[:] = q[k]
-                for _ in range(env._n_frames):
+                d.ctrl[:] = targets[k]
+                for _ in range(n_frames):
                     mujoco.mj_step(m, d)
-            finite = bool(np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)))
-            hip, pitch = walker.ROOT_Z0 + d.qpos[1], d.qpos[2]
-            fallen = (hip < walker.MIN_HIP_HEIGHT or not
-                      walker.PITCH_RANGE[0] <= pitch <= walker.PITCH_RANGE[1])
-            rec["qpos"][k] = d.qpos
-            rec["foot_x"][k] = d.geom_xpos[feet, 0]
-            rec["foot_h"][k] = d.geom_xpos[feet, 2] - walker.FOOT_RADIUS
-            rec["fallen"][k] = fallen or not finite
-            rec["finite"][k] = finite
-            rec["com_h"][k] = d.subtree_com[1, 2]
-            if fallen or not finite:  # the rest of the episode does not count
-                rec["fallen"][k:] = True
-                rec["finite"][k + 1:] = finite
-                rec["qpos"][k + 1:] = d.qpos
+            qpos[k], sens[k] = d.qpos, d.sensordata
+            ok[k] = bool(np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)))
+            if not ok[k] or env.fallen(d.qpos, d.sensordata):  # the rest does not count
+                qpos[k + 1:], sens[k + 1:], ok[k + 1:] = qpos[k], sens[k], ok[k]
                 break
-        r = common.EpisodeRecord(**{k: jnp.asarray(v, jnp.float32 if v.dtype == np.float64
-                                                   else v.dtype) for k, v in rec.items()})
-        mt = metrics(r, jnp.asarray(q, jnp.float32))
-        return float(walker.cost_from_metrics(mt, cfg)), mt
+        return common.Episode(qpos.astype(np.float32), sens.astype(np.float32), ok)
+
+    return episode
+
+
+def sequential_task(name: str):
+    """(x0, cost(w, vx), criterion(w), pushed): the task's cost and criterion over
+    :func:`sequential_episode`, with the task's own JAX targets and metrics."""
+    if name == "walker":
+        env, cfg = walker.Walker(), walker.GaitConfig()
+        x0 = walker.hand_tuned_weights()
+        targets = jax.jit(lambda w: walker.gait_targets(w, cfg.n_steps, cfg.dt))
+
+        def score(ep, q):
+            m = walker.metrics(env.record(ep), q, cfg)
+            return walker.cost_from_metrics(m, cfg), walker.walks(m)
+    else:
+        env, cfg = quadruped.Quadruped(), quadruped.GaitConfig()
+        g = quadruped.gait("trot")
+        x0 = quadruped.oscillator_weights(g)
+        h_des = quadruped.desired_height(env)
+        targets = jax.jit(lambda w: quadruped.gait_targets(g, w, cfg.n_steps, cfg.dt))
+
+        def score(ep, q):
+            m = quadruped.metrics(env.record(ep), h_des, cfg)
+            return quadruped.cost_from_metrics(m), quadruped.trots(m)
+
+    score = jax.jit(score)
+    reset = jax.jit(lambda q, v: (env.initial_qpos(q), env.initial_qvel(v)))
+    run = sequential_episode(env, env._n_frames)
+
+    def evaluate(w, vx=0.0):
+        q = targets(jnp.asarray(w, jnp.float32))
+        qpos0, qvel0 = jax.device_get(reset(q[0], vx))
+        ep = run(np.float64(qpos0), np.float64(qvel0), np.asarray(q, np.float64))
+        j, ok = score(ep, q)
+        return float(j), bool(ok)
 
     def criterion(w):
-        if not bool(walker.walks(evaluate(w)[1])):
+        if not evaluate(w)[1]:
             return False
-        return all(bool(walker.walks(evaluate(w, v)[1]))
-                   for v in np.linspace(-walker.PUSH, walker.PUSH, 4))
+        if name != "walker":
+            return True
+        return all(evaluate(w, v)[1] for v in np.linspace(-walker.PUSH, walker.PUSH, 4))
 
-    return evaluate, criterion
+    return x0, evaluate, criterion
 
 
-def reference_run(seed, popsize, generations, sigma):
-    """CMA-ES (evosax, the same constants) with sequential C MuJoCo episodes."""
+def sequential_run(name, seed, popsize, generations, sigma):
+    """CMA-ES (evosax, the training command's constants and keys) with sequential C
+    MuJoCo episodes; the walker's starts are pushed as in training."""
     t0 = time.perf_counter()
-    evaluate, criterion = c_mujoco_walker()
-    x0 = jnp.asarray(walker.hand_tuned_weights())
+    x0, evaluate, criterion = sequential_task(name)
+    x0 = jnp.asarray(x0)
     opt = optimize.cma_es(x0, sigma=sigma, popsize=popsize)
     key = jax.random.key(seed)
     state = optimize.init(opt, x0, key)
@@ -111,21 +141,31 @@ def reference_run(seed, popsize, generations, sigma):
         k = jax.random.fold_in(key, g)
         k_ask, k_tell = jax.random.split(k)
         pop, state = ask(k_ask, state)
-        vx = walker.PUSH * float(jax.random.uniform(jax.random.fold_in(k, 0x5EED), (),
-                                                    minval=-1.0, maxval=1.0))
+        vx = 0.0
+        if name == "walker":
+            vx = walker.PUSH * float(jax.random.uniform(jax.random.fold_in(k, 0x5EED), (),
+                                                        minval=-1.0, maxval=1.0))
         costs = jnp.asarray([evaluate(np.asarray(w), vx)[0] for w in np.asarray(pop)])
+        best_before = float(state.best_fitness)
         state = tell(k_tell, pop, costs, state)
-        if criterion(np.asarray(opt.es.get_mean(state))):
+        if name == "walker":  # the reported parameters: the mean (walker), the best (quadruped)
+            w = opt.es.get_mean(state)
+        elif float(state.best_fitness) < best_before:
+            w = opt.es._unravel_solution(state.best_solution)
+        else:  # the training command checks only a new best
+            continue
+        if criterion(np.asarray(w)):
             return dict(criterion_rollouts=(g + 1) * popsize,
                         criterion_wall_s=time.perf_counter() - t0)
     return dict(criterion_rollouts=None, criterion_wall_s=None)
 
 
-def ours_run(seed, popsize, generations, sigma):
+def command_run(name, physics, seed, popsize, generations, sigma):
     """``jaxdmp-train`` in this process; seconds from its start to the criterion."""
     with tempfile.TemporaryDirectory() as tmp:
-        flags = ["--env", "walker", "--popsize", str(popsize), "--generations", str(generations),
-                 "--sigma", str(sigma), "--seed", str(seed), "--out", tmp, "--no-progress"]
+        flags = ["--env", name, "--popsize", str(popsize), "--generations", str(generations),
+                 "--sigma", str(sigma), "--seed", str(seed), "--out", tmp, "--no-progress",
+                 "--physics", physics]
         train.main(flags)
         with open(os.path.join(tmp, "result.json")) as f:
             r = json.load(f)
@@ -139,42 +179,64 @@ def ours_run(seed, popsize, generations, sigma):
                 criterion_wall_s=before_loop + r["criterion_wall_s"])
 
 
+def warm_up(name, physics, popsize, sigma):
+    """One generation, to fill the caches (programs, compiles) as any earlier run would."""
+    with tempfile.TemporaryDirectory() as tmp:
+        train.main(["--env", name, "--popsize", str(popsize), "--generations", "1", "--sigma",
+                    str(sigma), "--out", tmp, "--no-progress", "--physics", physics])
+
+
+def speedup(rows, name, backend):
+    both = [r for r in rows if r["env"] == name and r[backend]["criterion_wall_s"]
+            and r["sequential"]["criterion_wall_s"]]
+    if not both:
+        return None
+    return float(np.mean([r["sequential"]["criterion_wall_s"] / r[backend]["criterion_wall_s"]
+                          for r in both]))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--popsize", type=int, default=12)
-    ap.add_argument("--generations", type=int, default=50)
-    ap.add_argument("--sigma", type=float, default=0.2)
+    ap.add_argument("--envs", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
+    ap.add_argument("--backends", nargs="+", default=list(BACKENDS), choices=BACKENDS)
     ap.add_argument("--out", default="bench_end_to_end.json")
     ap.add_argument("--no-warm-up", action="store_true",
                     help="time the first seed with whatever the caches hold")
     args = ap.parse_args(argv)
-    rows, warm_up = [], None
-    if not args.no_warm_up:  # fill the caches (programs, compiles) as any earlier run would
-        t0 = time.perf_counter()
-        with tempfile.TemporaryDirectory() as tmp:
-            train.main(["--env", "walker", "--popsize", str(args.popsize), "--generations", "1",
-                        "--sigma", str(args.sigma), "--out", tmp, "--no-progress"])
-            with open(os.path.join(tmp, "result.json")) as f:
-                r = json.load(f)
-        warm_up = dict(wall_s=time.perf_counter() - t0, startup=r["startup"])
-        print(f"warm-up run (not timed against the reference): {warm_up['wall_s']:.1f} s, "
-              f"programs {r['startup']['programs']}", flush=True)
-    for seed in range(args.seeds):
-        ours = ours_run(seed, args.popsize, args.generations, args.sigma)
-        ref = reference_run(seed, args.popsize, args.generations, args.sigma)
-        rows.append(dict(seed=seed, ours=ours, reference=ref))
-        print(f"seed {seed} | ours: {ours['criterion_rollouts']} rollouts, "
-              f"{ours['criterion_wall_s']} s | C MuJoCo from Python: "
-              f"{ref['criterion_rollouts']} rollouts, {ref['criterion_wall_s']} s", flush=True)
-    both = [r for r in rows if r["ours"]["criterion_wall_s"] and r["reference"]["criterion_wall_s"]]
-    speedup = (float(np.mean([r["reference"]["criterion_wall_s"] / r["ours"]["criterion_wall_s"]
-                              for r in both])) if both else None)
-    out = dict(rows=rows, speedup=speedup, devices=jax.device_count(), popsize=args.popsize,
-               sigma=args.sigma, warm_up=warm_up)
+    rows = []
+    empty = dict(criterion_rollouts=None, criterion_wall_s=None)
+    for name in args.envs:
+        popsize, sigma, generations = SETTINGS[name]
+        if not args.no_warm_up:
+            for physics in ("native", "mjx"):
+                if physics in args.backends:
+                    warm_up(name, physics, popsize, sigma)
+        for seed in range(args.seeds):
+            row = dict(env=name, seed=seed)
+            for b in BACKENDS:
+                if b not in args.backends:
+                    row[b] = empty
+                elif b == "sequential":
+                    row[b] = sequential_run(name, seed, popsize, generations, sigma)
+                else:
+                    row[b] = command_run(name, b, seed, popsize, generations, sigma)
+            rows.append(row)
+            print(f"{name} seed {seed} | " + " | ".join(
+                f"{b}: {row[b]['criterion_rollouts']} rollouts, "
+                f"{row[b]['criterion_wall_s'] and round(row[b]['criterion_wall_s'], 1)} s"
+                for b in args.backends), flush=True)
+    speedups = {f"{name}_{b}": speedup(rows, name, b) for name in args.envs
+                for b in ("native", "mjx") if b in args.backends}
+    out = dict(rows=rows, speedups=speedups, devices=jax.device_count(),
+               threads=os.cpu_count(), settings={k: SETTINGS[k] for k in args.envs},
+               speedup_vs_sequential_c=speedups.get("walker_native"),
+               speedup_vs_sequential_c_mjx=speedups.get("walker_mjx"))
     with open(args.out, "w") as f:
         json.dump(out, f, indent=2)
-    print(f"speedup (C MuJoCo from Python wall time / ours, to the criterion): {speedup}; "
+    print("sequential C MuJoCo wall time to the criterion / ours (mean over seeds met in "
+          "both): " + ", ".join(f"{k} {v and round(v, 2)}" for k, v in speedups.items()))
+    print(f"speedup_vs_sequential_c (walker, native): {out['speedup_vs_sequential_c']}; "
           f"wrote {args.out}")
     return 0
 

@@ -1,7 +1,7 @@
 """Train a task over several seeds and tabulate rollouts to its criterion.
 
-    python scripts/train_seeds.py --env walker --seeds 5 --popsize 16 --generations 38 \\
-        --out runs/walker-seeds
+    python scripts/train_seeds.py --env walker --seeds 5 --popsize 12 --generations 50 \\
+        --physics native --out runs/walker-seeds
 
 Runs ``jaxdmp-train`` once per seed (in this process; the persistent compilation cache
 makes every seed after the first start fast), then prints a table and writes
@@ -27,6 +27,7 @@ def main(argv=None) -> int:
     ap.add_argument("--generations", type=int, default=38)
     ap.add_argument("--sigma", type=float, default=None)
     ap.add_argument("--init", default=None)
+    ap.add_argument("--physics", default="mjx", choices=("mjx", "native"))
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     out = args.out or os.path.join("runs", f"{args.env}-seeds")
@@ -37,6 +38,8 @@ def main(argv=None) -> int:
                  str(args.generations), "--seed", str(seed), "--out", run_dir, "--no-progress"]
         if args.sigma is not None:
             flags += ["--sigma", str(args.sigma)]
+        if args.physics != "mjx":
+            flags += ["--physics", args.physics]
         if args.init is not None:
             flags += ["--init", args.init]
         if train.main(flags) != 0:
@@ -59,7 +62,8 @@ def main(argv=None) -> int:
                          (f"{row[k]:.3g}" if isinstance(row[k], float) else str(row[k]))
                          for k in header))
     hits = [r["criterion_rollouts"] for r in rows if r["criterion_rollouts"] is not None]
-    summary = dict(env=args.env, popsize=args.popsize, generations=args.generations,
+    summary = dict(env=args.env, physics=args.physics, popsize=args.popsize,
+                   generations=args.generations,
                    seeds=args.seeds, met=len(hits), rows=rows,
                    mean_criterion_rollouts=sum(hits) / len(hits) if hits else None)
     with open(os.path.join(out, "summary.json"), "w") as f:

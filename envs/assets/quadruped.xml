@@ -132,4 +132,14 @@
     <position name="RH_hip" joint="RH_hip" class="hip"/>
     <position name="RH_knee" joint="RH_knee" class="knee"/>
   </actuator>
+  <!-- What an episode records besides qpos (jaxdmp_envs.common.Episode): the feet's
+       sphere centres, the centre of mass and the trunk's up axis. -->
+  <sensor>
+    <framepos name="LF_foot" objtype="geom" objname="LF_foot"/>
+    <framepos name="RF_foot" objtype="geom" objname="RF_foot"/>
+    <framepos name="LH_foot" objtype="geom" objname="LH_foot"/>
+    <framepos name="RH_foot" objtype="geom" objname="RH_foot"/>
+    <subtreecom name="com" body="trunk"/>
+    <framezaxis name="trunk_up" objtype="xbody" objname="trunk"/>
+  </sensor>
 </mujoco>

@@ -86,4 +86,11 @@
     <position name="knee_left" joint="knee_left" kp="463.4" kv="38.6" ctrlrange="-2.6 0"/>
     <position name="knee_right" joint="knee_right" kp="643.7" kv="40.6" ctrlrange="-2.6 0"/>
   </actuator>
+  <!-- What an episode records besides qpos (jaxdmp_envs.common.Episode): the feet's
+       contact-sphere centres and the centre of mass. -->
+  <sensor>
+    <framepos name="foot_left" objtype="geom" objname="foot_left"/>
+    <framepos name="foot_right" objtype="geom" objname="foot_right"/>
+    <subtreecom name="com" body="torso"/>
+  </sensor>
 </mujoco>

@@ -1,0 +1,176 @@
+"""The native physics backend (C MuJoCo's rollout) against MJX, and the sensor-based
+episode record against what the metrics read from MuJoCo's data before."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jaxdmp_envs import common, native, quadruped, walker
+
+from jaxdmp import optimize, tasks, train
+
+N_GAITS = 64
+
+
+def _robots():
+    trot = quadruped.gait("trot")
+    w_cfg, q_cfg = walker.GaitConfig(), quadruped.GaitConfig()
+    return {
+        "walker": (walker.Walker(), walker.hand_tuned_weights(), 0.2, walker.PUSH,
+                   lambda w: walker.gait_targets(w, w_cfg.n_steps, w_cfg.dt),
+                   lambda rec, q: walker.metrics(rec, q, w_cfg)),
+        "quadruped": (quadruped.Quadruped(), quadruped.oscillator_weights(trot), 0.05, 0.0,
+                      lambda w: quadruped.gait_targets(trot, w, q_cfg.n_steps, q_cfg.dt),
+                      lambda rec, q: quadruped.metrics(rec, 0.2, q_cfg)),
+    }
+
+
+@pytest.fixture(scope="module")
+def robots():
+    return _robots()
+
+
+def _population(x0, sigma, n, seed):
+    """One CMA-ES population around ``x0``: what a training run's first generation
+    evaluates."""
+    opt = optimize.cma_es(jnp.asarray(x0), sigma=sigma, popsize=n)
+    state = optimize.init(opt, jnp.asarray(x0), jax.random.key(seed))
+    return opt.es.ask(jax.random.key(seed + 1), state, opt.params)[0]
+
+
+@functools.cache
+def _episodes(name):
+    """(MJX records, native records, targets) of N_GAITS gaits of ``name``: half from
+    the training start's population, half from a population at a tenth of its step size
+    around the gait 20 generations of native training reach."""
+    env, x0, sigma, push, targets_fn, _ = _robots()[name]
+    nat = native.Native(env)
+    task = tasks.make(name, physics="native")
+    opt = optimize.cma_es(task.x0, sigma=sigma, popsize=16)
+    state = optimize.init(opt, task.x0, jax.random.key(0))
+    ask = jax.jit(lambda s, k: optimize.generation_ask(opt, task.cost, s, k))
+    tell = jax.jit(lambda s, k, *a: optimize.generation_tell(opt, task.cost, s, k, *a))
+    stage = task.cost.fn if isinstance(task.cost, optimize.StochasticCost) else task.cost
+    for g in range(20):
+        k = jax.random.fold_in(jax.random.key(0), g)
+        pop, state, plans = ask(state, k)
+        state, _ = tell(state, k, pop, plans, stage.simulate(jax.device_get(plans)))
+    trained = opt.es.get_mean(state)
+    w = jnp.concatenate([_population(x0, sigma, N_GAITS // 2, 1),
+                         _population(trained, sigma / 10, N_GAITS // 2, 2)])
+    vx = jnp.linspace(-push, push, N_GAITS)
+
+    def mjx_episode(w, v):
+        q = targets_fn(w)
+        return env.record(common.run_episode(env, env.reset_to(q[0], v),
+                                             env.action_from_targets(q[1:]))), q
+
+    rec, q = jax.jit(jax.vmap(mjx_episode))(w, vx)
+    plans = jax.jit(jax.vmap(lambda w, v: native.plan(env, targets_fn(w), v)))(w, vx)
+    ep = nat(jax.device_get(plans))
+    return rec, env.record(jax.tree.map(jnp.asarray, ep)), q
+
+
+@pytest.mark.parametrize("name", ["walker", "quadruped"])
+def test_native_and_mjx_agree_on_training_populations(robots, name):
+    """Same fall outcome and distances within 0.2 m for at least 95% of 64 gaits drawn
+    from training populations (MJX float32 against C MuJoCo float64, 10 s each)."""
+    metrics = jax.jit(jax.vmap(robots[name][5]))
+    rec_mjx, rec_nat, q = _episodes(name)
+    a, b = metrics(rec_mjx, q), metrics(rec_nat, q)
+    same_fall = np.asarray(a["fell"]) == np.asarray(b["fell"])
+    close = np.abs(np.asarray(a["distance_m"]) - np.asarray(b["distance_m"])) <= 0.2
+    agree = same_fall & close
+    assert np.mean(agree) >= 0.95, (np.mean(same_fall), np.mean(close))
+    print(name, "agree", np.mean(agree), "standing", np.mean(~np.asarray(a["fell"])))
+    assert np.sum(~np.asarray(a["fell"])) >= N_GAITS // 4  # not only early falls
+
+
+@pytest.mark.parametrize("name", ["walker", "quadruped"])
+def test_sensor_record_reads_what_mujocos_data_holds(robots, name):
+    """The record from the MJCF sensors equals the one read from MJX's data fields
+    (geom_xpos, subtree_com, xmat), so the metrics are unchanged."""
+    env, x0, *_ = robots[name]
+    targets_fn = robots[name][4]
+    q = targets_fn(jnp.asarray(x0))[:101]  # 1 s
+    feet = env._feet
+
+    def legacy_and_new(q):
+        def snap(ps):
+            old = (ps.geom_xpos[feet, 0], ps.geom_xpos[feet, 2] - env.foot_radius,
+                   ps.subtree_com[1, 2], ps.xmat[1, :, 2])
+            return old, common.snapshot(ps)
+
+        def body(s, a):
+            s = env.step(s, a)
+            return s, snap(s.pipeline_state)
+
+        s0 = env.reset_to(q[0])
+        _, out = jax.lax.scan(body, s0, env.action_from_targets(q[1:]))
+        return jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), snap(s0.pipeline_state),
+                            out)
+
+    (foot_x, foot_h, com_h, up), ep = jax.jit(legacy_and_new)(q)
+    rec = env.record(ep)
+    np.testing.assert_allclose(rec.foot_x, foot_x, atol=1e-6)
+    np.testing.assert_allclose(rec.foot_h, foot_h, atol=1e-6)
+    np.testing.assert_allclose(rec.com_h, com_h, atol=1e-6)
+    if name == "quadruped":
+        np.testing.assert_allclose(env.sensor(ep.sensordata, "trunk_up"), up, atol=1e-6)
+    assert ep.sensordata.shape == (101, env.mj_model.nsensordata)
+
+
+def test_native_episodes_do_not_depend_on_the_batch(robots):
+    env, x0, _, _, targets_fn, _ = robots["walker"]
+    nat = native.Native(env, nthread=2)
+    w = _population(x0, 0.2, 5, 7)
+    plans = jax.device_get(jax.vmap(lambda w: native.plan(env, targets_fn(w)))(w))
+    batch = nat(plans)
+    alone = nat(jax.tree.map(lambda a: a[3], plans))
+    for x, y in zip(batch, alone, strict=True):
+        np.testing.assert_array_equal(x[3], y)
+    again = native.Native(env, nthread=1)(plans)
+    for x, y in zip(batch, again, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_native_marks_an_episode_that_mujoco_reset(robots):
+    """C MuJoCo resets a simulation whose accelerations blow up; the episode is not ok
+    from there on (as MJX's non-finite state), so the cost treats it as diverged."""
+    env, x0, _, _, targets_fn, metrics = robots["walker"]
+    q = targets_fn(jnp.asarray(x0))
+    p = jax.device_get(native.plan(env, q))
+    p = p._replace(qvel0=np.full_like(p.qvel0, 1e9))
+    ep = native.Native(env)(p)
+    assert ep.ok[0] and not ep.ok[-1]
+    m = metrics(env.record(jax.tree.map(jnp.asarray, ep)), q)
+    assert bool(m["diverged"]) and bool(m["fell"])
+
+
+def test_physics_must_be_known():
+    with pytest.raises(ValueError, match="physics must be one of"):
+        walker.make_task(physics="bullet")
+
+
+def test_native_training_resumes_where_the_uninterrupted_run_ends(tmp_path):
+    """Seeds, checkpoints and --resume on the native backend (1 s episodes)."""
+    tasks.register("walker_1s", functools.partial(walker.make_task, t_max=1.0))
+    args = ["--env", "walker_1s", "--physics", "native", "--popsize", "6", "--seed", "5",
+            "--no-progress", "--checkpoint-every", "1"]
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    assert train.main([*args, "--out", str(a), "--generations", "4"]) == 0
+    assert train.main([*args, "--out", str(b), "--generations", "2"]) == 0
+    assert train.main([*args, "--out", str(b), "--generations", "4", "--resume"]) == 0
+    assert train.main([*args, "--out", str(c), "--generations", "4"]) == 0
+    for d in (b, c):  # resumed, and the same seed again
+        np.testing.assert_array_equal(np.load(a / "best_params.npz")["params"],
+                                      np.load(d / "best_params.npz")["params"])
+    import json
+
+    r = json.loads((a / "result.json").read_text())
+    assert r["physics"] == "native" and r["metrics"]["stable_time_s"] > 0
+    assert (a / "trajectories.npz").exists()
+    mjx_args = [x if x != "native" else "mjx" for x in args]
+    assert train.main([*mjx_args, "--out", str(b), "--generations", "5", "--resume"]) == 2
