@@ -371,9 +371,7 @@ def write_outputs(out, task, opt, state, rows, config, generations, wall, device
                   startup=None, processes=1):
     import jax
 
-    from jaxdmp import programs
-
-    from jaxdmp import staged
+    from jaxdmp import programs, staged
 
     best = opt.es._unravel_solution(_final_flat(task, state))
     key = dict(env=config["env"], init=config["init"], physics=config.get("physics"))
