@@ -73,6 +73,7 @@ class Native:
         self._pool = mujoco.rollout.Rollout(nthread=self.nthread)
         self._datas = [mujoco.MjData(self.model) for _ in range(max(1, self.nthread))]
         self._lock = threading.Lock()  # one rollout at a time on the pool
+        self._out = None
         m = self.model
         self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self._nstate = mujoco.mj_stateSize(m, self._spec)
@@ -81,6 +82,14 @@ class Native:
         mujoco.mj_getState(m, d, self._state0, self._spec)  # time, qpos, qvel, then the rest
         self._qpos = slice(1, 1 + m.nq)
         self._qvel = slice(1 + m.nq, 1 + m.nq + m.nv)
+
+    def _buffers(self, b: int, nstep: int) -> tuple[np.ndarray, np.ndarray]:
+        """The rollout's output arrays, kept from the last call of the same size (a
+        population's 100 MB of fresh pages cost more than the copy out of them)."""
+        if self._out is None or self._out[0].shape[:2] != (b, nstep):
+            self._out = (np.empty((b, nstep, self._nstate)),
+                         np.empty((b, nstep, self.model.nsensordata)))
+        return self._out
 
     def close(self) -> None:
         """Stop the thread pool (also done when the object is garbage collected)."""
@@ -105,9 +114,8 @@ class Native:
         state0[:, self._qvel] = np.asarray(p.qvel0, np.float64).reshape(b, m.nv)
         ctrl = np.repeat(targets[:, 1:], self.n_frames, axis=1)  # (b, n * n_frames, nu)
         nstep = ctrl.shape[1]
-        state = np.empty((b, nstep, self._nstate))
-        sensordata = np.empty((b, nstep, m.nsensordata))
         with self._lock:
+            state, sensordata = self._buffers(b, nstep)
             self._pool.rollout(m, self._datas, state0, ctrl, state=state,
                                sensordata=sensordata)
         # instant k >= 1 ends physics step k * n_frames; instant 0 is the initial state,

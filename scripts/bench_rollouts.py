@@ -1,21 +1,28 @@
-"""Population rollouts: the project's batched MJX episodes against C MuJoCo's rollout.
+"""Population costs on each physics backend against C MuJoCo's raw rollout.
 
     python scripts/bench_rollouts.py --out bench_rollouts.json [--startup]
 
-For the walker and the quadruped (trot) and each population size, the same DMP control
-sequences (the initial gait plus noise, held for the environment's 2 physics steps per
-control step) from the same initial states run through
+For the walker and the quadruped (trot) and each population size, the training task's
+cost of a whole population (the initial gait plus noise: DMP targets, physics,
+metrics and cost, from the same initial states) runs through
 
-- ours: the episodes under ``jit``, through :func:`jaxdmp.optimize.evaluate` exactly as
+- mjx: the episodes under ``jit``, through :func:`jaxdmp.optimize.evaluate` exactly as
   training evaluates a population: split over every device (one CPU device per core,
   as ``jaxdmp-train`` sets up; ``--no-shard`` for one device) and vmapped in chunks of
-  32 (``lax.map``) on each; timed after a warm-up call (compile time is reported
-  separately), and
-- native: ``mujoco.rollout.rollout`` with one thread per core, on the same tuned model.
+  32 (``lax.map``) on each;
+- native: the native backend as training runs it: the DMP targets of the population
+  (jitted), the episodes in ``mujoco.rollout`` on a persistent pool of one thread per
+  core, then the metrics and costs (jitted);
 
-It prints a table and writes JSON with the rows and ``ratio_vs_native`` (ours over
-native steps/s, walker, population 256). ``--startup`` also times ``jaxdmp-train``
-from its launch to the end of its first generation, with a cold and then a warm
+each timed (best of ``--repeats``) after a first call (reported separately), beside
+- raw: ``mujoco.rollout`` alone on the same pool size, with the same controls (each
+  target held for the environment's 2 physics steps) and initial states, recording
+  the state and sensors, on the same tuned model.
+
+It prints a table and writes JSON with the rows, ``ratio_vs_native`` (MJX over raw
+rollout, steps/s, walker, population 256) and ``native_backend_ratio`` (the native
+backend over raw rollout, the same). ``--startup`` also times ``jaxdmp-train`` from
+its launch to the end of its first generation, with a cold and then a warm
 compilation cache.
 """
 
@@ -44,7 +51,6 @@ from jaxdmp_envs import common, quadruped, walker  # noqa: E402
 
 from jaxdmp import optimize  # noqa: E402
 
-EVAL_BATCH = 32
 
 
 def _best_of(repeats, fn, *args, **kwargs):
@@ -58,62 +64,81 @@ def _best_of(repeats, fn, *args, **kwargs):
 
 
 def _setups(seconds):
-    """(name, env, episode(w) -> (EpisodeRecord, targets), initial weights)."""
-    w_env = walker.Walker()
-    w_cfg = walker.GaitConfig(t_max=seconds)
-    q_env = quadruped.Quadruped()
-    q_cfg = quadruped.GaitConfig(t_max=seconds)
-    trot = quadruped.gait("trot")
+    """(name, make_task(physics) -> Task, env)."""
     return [
-        ("walker", w_env, lambda w: walker.episode(w_env, w, w_cfg),
-         jnp.asarray(walker.hand_tuned_weights()), w_cfg),
-        ("quadruped", q_env, lambda w: quadruped.episode(q_env, trot, w, q_cfg),
-         jnp.asarray(quadruped.oscillator_weights(trot)), q_cfg),
+        ("walker", lambda physics: walker.make_task(t_max=seconds, physics=physics),
+         walker.Walker()),
+        ("quadruped", lambda physics: quadruped.make_task(t_max=seconds, physics=physics),
+         quadruped.Quadruped()),
     ]
 
 
-def bench_env(name, env, episode, w0, cfg, pops, repeats, threads, mesh):
-    n_phys = cfg.n_steps * env._n_frames
+def _stage(cost):
+    return cost.fn if isinstance(cost, optimize.StochasticCost) else cost
+
+
+def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds):
+    """Rows (one per population size and backend) for one robot: the task's whole
+    population cost (DMP targets, physics, metrics, cost) on each backend, and raw
+    ``mujoco.rollout`` of the same controls from the same initial states."""
+    n_phys = round(seconds / float(env.dt)) * env._n_frames
     mj = env.mj_model
+    key = jax.random.key(0)
+    mjx_task, native_task = make_task("mjx"), make_task("native")
+    mjx_cost = jax.jit(lambda w: optimize.evaluate(mjx_task.cost, w, key, mesh))
+    stage = _stage(native_task.cost)
+    keyed = isinstance(native_task.cost, optimize.StochasticCost)
+    args = (lambda w: (w, key)) if keyed else (lambda w: (w,))
+    axes = (0, None) if keyed else (0,)
+    plan = jax.jit(jax.vmap(stage.plan, in_axes=axes))
+    finish = jax.jit(jax.vmap(stage.finish, in_axes=axes + (0, 0)))
+
+    def native_cost(w):
+        p = plan(*args(w))
+        return finish(*args(w), p, stage.simulate(jax.device_get(p)))
+
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     nstate = mujoco.mj_stateSize(mj, spec)
+    pool = mujoco.rollout.Rollout(nthread=threads)
     datas = [mujoco.MjData(mj) for _ in range(threads)]
-    final = optimize.stochastic(lambda w, key: episode(w)[0].qpos[-1], batch_size=EVAL_BATCH)
-    ours = jax.jit(lambda w: optimize.evaluate(final, w, jax.random.key(0), mesh))
-    setup = jax.jit(jax.vmap(lambda w: (lambda r, q: (q, r.qpos[0]))(*episode(w))))
     rows = []
     for pop in pops:
-        w = w0 + 0.02 * jax.random.normal(jax.random.key(pop), (pop,) + w0.shape)
-        q, qpos0 = jax.device_get(setup(w))
+        w = mjx_task.x0 + 0.02 * jax.random.normal(jax.random.key(pop), (pop,) + mjx_task.x0.shape)
         t0 = time.perf_counter()
-        jax.block_until_ready(ours(w))
-        compile_s = time.perf_counter() - t0
-        t_ours = _best_of(repeats, ours, w)
-        # native: same initial states and the same targets, each held for n_frames steps
-        q = np.asarray(q, np.float64)
-        ctrl = np.repeat(q[:, 1:], env._n_frames, axis=1)
+        jax.block_until_ready(mjx_cost(w))
+        compile_mjx = time.perf_counter() - t0
+        t_mjx = _best_of(repeats, mjx_cost, w)
+        t0 = time.perf_counter()
+        jax.block_until_ready(native_cost(w))
+        compile_native = time.perf_counter() - t0
+        t_native = _best_of(repeats, native_cost, w)
+        # raw: the same initial states and targets, each held for n_frames steps
+        p = jax.device_get(plan(*args(w)))
+        ctrl = np.repeat(np.asarray(p.targets[:, 1:], np.float64), env._n_frames, axis=1)
         s0 = np.zeros((pop, nstate))
         d = mujoco.MjData(mj)
         for i in range(pop):
             mujoco.mj_resetData(mj, d)
-            d.qpos[:] = np.asarray(qpos0[i], np.float64)
-            d.ctrl[:] = q[i, 0]
-            mujoco.mj_forward(mj, d)
+            d.qpos[:], d.qvel[:] = p.qpos0[i], p.qvel0[i]
             mujoco.mj_getState(mj, d, s0[i], spec)
         state_out = np.empty((pop, n_phys, nstate))
-        mujoco.rollout.rollout(mj, datas, s0, ctrl, state=state_out)  # warm-up
-        t_nat = _best_of(repeats, mujoco.rollout.rollout, mj, datas, s0, ctrl, state=state_out)
-        rows.append(dict(env=name, popsize=pop, physics_steps=n_phys,
-                         ours_steps_per_s=pop * n_phys / t_ours,
-                         ours_episodes_per_s=pop / t_ours * (cfg.t_max / 10.0),
-                         native_steps_per_s=pop * n_phys / t_nat,
-                         native_episodes_per_s=pop / t_nat * (cfg.t_max / 10.0),
-                         ratio=t_nat / t_ours, ours_compile_s=compile_s))
-        r = rows[-1]
-        print(f"{name:9s} {pop:5d} | ours {r['ours_steps_per_s']:9.0f} steps/s "
-              f"({r['ours_episodes_per_s']:6.1f} 10-s episodes/s) | native "
-              f"{r['native_steps_per_s']:9.0f} steps/s | ratio {r['ratio']:.2f} | "
-              f"compile {compile_s:.1f} s", flush=True)
+        sens_out = np.empty((pop, n_phys, mj.nsensordata))
+        raw = lambda: pool.rollout(mj, datas, s0, ctrl, state=state_out,  # noqa: E731
+                                   sensordata=sens_out)
+        raw()  # warm-up
+        t_raw = _best_of(repeats, raw)
+        for backend, t, c in (("mjx", t_mjx, compile_mjx), ("native", t_native, compile_native)):
+            rows.append(dict(env=name, popsize=pop, backend=backend, physics_steps=n_phys,
+                             steps_per_s=pop * n_phys / t,
+                             episodes_per_s=pop / t * (seconds / 10.0),
+                             raw_steps_per_s=pop * n_phys / t_raw,
+                             ratio=t_raw / t, compile_s=c))
+            r = rows[-1]
+            print(f"{name:9s} {pop:5d} {backend:6s} | {r['steps_per_s']:9.0f} steps/s "
+                  f"({r['episodes_per_s']:6.1f} 10-s episodes/s) | raw rollout "
+                  f"{r['raw_steps_per_s']:9.0f} steps/s | ratio {r['ratio']:.2f} | "
+                  f"first call {c:.1f} s", flush=True)
+    pool.close()
     return rows
 
 
@@ -168,18 +193,26 @@ def main(argv=None) -> int:
     print(f"{jax.devices()[0].platform}: population over {devices} device(s), {threads} native "
           f"threads, {args.seconds} s episodes (5 ms physics steps)")
     rows = []
-    for name, env, episode, w0, cfg in _setups(args.seconds):
+    for name, make_task, env in _setups(args.seconds):
         if name in args.envs:
-            rows += bench_env(name, env, episode, w0, cfg, args.pops, args.repeats, threads, mesh)
-    at256 = [r["ratio"] for r in rows if r["popsize"] == 256 and r["env"] == "walker"]
+            rows += bench_env(name, make_task, env, args.pops, args.repeats, threads, mesh,
+                              args.seconds)
+
+    def at256(backend):
+        r = [r["ratio"] for r in rows
+             if r["popsize"] == 256 and r["env"] == "walker" and r["backend"] == backend]
+        return r[0] if r else None
+
     out = dict(rows=rows, threads=threads, devices=devices, platform=jax.devices()[0].platform,
                solver=common.TUNED_OPTIONS, episode_seconds=args.seconds,
-               ratio_vs_native=at256[0] if at256 else None)
+               ratio_vs_native=at256("mjx"), native_backend_ratio=at256("native"))
     if args.startup:
         out["startup"] = startup_times()
     with open(args.out, "w") as f:
         json.dump(out, f, indent=2)
-    print(f"ratio_vs_native (walker, population 256): {out['ratio_vs_native']}; wrote {args.out}")
+    print(f"walker, population 256, over raw rollout: ratio_vs_native (MJX) "
+          f"{out['ratio_vs_native']}, native_backend_ratio {out['native_backend_ratio']}; "
+          f"wrote {args.out}")
     return 0
 
 

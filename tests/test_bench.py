@@ -18,8 +18,13 @@ def test_bench_rollouts_writes_rows_and_the_ratio(tmp_path):
            "0.05", "--repeats", "1", "--envs", "walker"]
     subprocess.run(cmd, check=True, capture_output=True, timeout=600)
     r = json.loads(out.read_text())
-    assert [row["popsize"] for row in r["rows"]] == [4, 256]
-    assert r["devices"] >= 1 and r["ratio_vs_native"] > 0
-    row = r["rows"][1]
-    assert row["ours_steps_per_s"] > 0 and row["native_steps_per_s"] > 0
-    assert row["ratio"] == pytest.approx(row["ours_steps_per_s"] / row["native_steps_per_s"])
+    assert [(row["popsize"], row["backend"]) for row in r["rows"]] == [
+        (4, "mjx"), (4, "native"), (256, "mjx"), (256, "native")]
+    by = {(row["popsize"], row["backend"]): row for row in r["rows"]}
+    assert r["ratio_vs_native"] == by[256, "mjx"]["ratio"]
+    assert r["native_backend_ratio"] == by[256, "native"]["ratio"]
+    for row in r["rows"]:  # each backend against the raw rollout of its own controls
+        assert row["ratio"] == pytest.approx(row["steps_per_s"] / row["raw_steps_per_s"])
+        assert row["physics_steps"] == 10  # 0.05 s of 5 ms steps
+    # the two rows of a population size time the same raw rollout
+    assert by[256, "mjx"]["raw_steps_per_s"] == by[256, "native"]["raw_steps_per_s"]
