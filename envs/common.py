@@ -19,8 +19,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from brax.envs.base import PipelineEnv, State
-from brax.io import mjcf
+from brax.envs.base import Env, State
 from jaxdmp_envs import opengl
 from mujoco import mjx
 
@@ -62,16 +61,18 @@ class GaitConfig:
         return round(self.t_max / self.dt)
 
 
-class GaitEnv(PipelineEnv):
-    """What the walker and the quadruped share: a Brax ``PipelineEnv`` (mjx backend)
-    of a legged robot under PD position servos, with foot observations for gait
-    metrics. Subclasses set :attr:`stand` (the reset pose), :attr:`foot_radius` and
+class GaitEnv(Env):
+    """What the walker and the quadruped share: a Brax ``Env`` of a legged robot under
+    PD position servos, stepped with MuJoCo MJX directly (``mjx.put_model``,
+    ``mjx.step`` ``n_frames`` times per environment step), so Brax's trainers run on
+    it. Subclasses set :attr:`stand` (the reset pose), :attr:`foot_radius` and
     :attr:`height_qpos`, and define :meth:`fallen`.
 
     Actions are in [-1, 1]^nu and map linearly onto the servos' target ranges.
     Observation: qpos without its first ``height_qpos`` entries (the root's horizontal
     position), then qvel. Reward (for Brax's own RL algorithms): forward velocity + 1
-    while standing - 1e-3 |a|^2; ``done`` on a fall.
+    while standing - 1e-3 |a|^2; ``done`` on a fall. ``State.pipeline_state`` is the
+    ``mjx.Data``.
 
     Parameters
     ----------
@@ -86,14 +87,12 @@ class GaitEnv(PipelineEnv):
     foot_radius: float
     height_qpos: int  # qpos index of the root's height; the entries before it are x (, y)
 
-    def __init__(self, tuned: bool = True, n_frames: int = 2, reset_noise_scale: float = 5e-3,
-                 **kwargs):
+    def __init__(self, tuned: bool = True, n_frames: int = 2, reset_noise_scale: float = 5e-3):
         self.mj_model = load_mj_model(self.xml, tuned=tuned)
         # what makes one environment's programs differ from another's (jaxdmp.programs)
-        self.cache_key = (type(self).__name__, tuned, n_frames, reset_noise_scale,
-                          sorted(kwargs.items()))
-        sys = mjcf.load_model(self.mj_model)
-        super().__init__(sys=sys, backend="mjx", n_frames=n_frames, **kwargs)
+        self.cache_key = (type(self).__name__, tuned, n_frames, reset_noise_scale)
+        self.sys = mjx.put_model(self.mj_model)  # the MJX model
+        self._n_frames = n_frames
         self._noise = reset_noise_scale
         m = self.mj_model
         self._feet = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g)
@@ -105,6 +104,31 @@ class GaitEnv(PipelineEnv):
                          for i in range(m.nsensor)}
         self._low = jnp.asarray(m.actuator_ctrlrange[:, 0])
         self._high = jnp.asarray(m.actuator_ctrlrange[:, 1])
+
+    @property
+    def dt(self) -> float:
+        """Seconds per environment step."""
+        return float(self.mj_model.opt.timestep) * self._n_frames
+
+    @property
+    def action_size(self) -> int:
+        return self.mj_model.nu
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    # -- physics ---------------------------------------------------------------------
+    def pipeline_init(self, qpos: jax.Array, qvel: jax.Array, ctrl: jax.Array) -> mjx.Data:
+        """``mjx.Data`` at (qpos, qvel) with the servo targets ``ctrl``, after a forward
+        pass (so that its kinematics and sensors are those of this state)."""
+        d = mjx.make_data(self.sys).replace(qpos=qpos, qvel=qvel, ctrl=ctrl)
+        return mjx.forward(self.sys, d)
+
+    def pipeline_step(self, d: mjx.Data, ctrl: jax.Array) -> mjx.Data:
+        """``n_frames`` physics steps with the servo targets ``ctrl``."""
+        d = d.replace(ctrl=ctrl)
+        return jax.lax.fori_loop(0, self._n_frames, lambda _, d: mjx.step(self.sys, d), d)
 
     # -- actions ---------------------------------------------------------------------
     def action_from_targets(self, q: jax.Array) -> jax.Array:

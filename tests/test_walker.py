@@ -72,6 +72,16 @@ def test_brax_registry_and_interface(env):
     # actions map linearly onto the joint ranges and back
     q = jnp.asarray([0.1, -0.2, -1.0, -0.3])
     np.testing.assert_allclose(e.targets_from_action(e.action_from_targets(q)), q, atol=1e-6)
+    # Brax's trainers wrap it (vmap, episode length, auto-reset) and step it
+    from brax.envs.wrappers import training
+
+    wrapped = training.wrap(e, episode_length=2, action_repeat=1)
+    s = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(2), 2))  # raw keys, as Brax
+    wstep = jax.jit(wrapped.step)
+    for _ in range(3):  # past the episode length: truncated and reset
+        s = wstep(s, jnp.zeros((2, 4)))
+    assert s.obs.shape == (2, 13) and np.all(np.isfinite(np.asarray(s.obs)))
+    assert np.all(np.asarray(s.info["steps"]) == 1)  # reset after 2 steps, then one more
 
 
 def test_reset_puts_the_lower_foot_on_the_floor(env):
