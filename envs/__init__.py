@@ -1,6 +1,8 @@
-"""jaxdmp_envs: MuJoCo MJX environments for jaxdmp (installed from the ``envs/`` folder).
+"""jaxdmp_envs: MuJoCo environments for jaxdmp (installed from the ``envs/`` folder).
 
-Importing the package registers the Brax environments, so that
+The robots' episodes run on MuJoCo MJX (:mod:`jaxdmp_envs.common`, Brax ``Env``s) or
+on C MuJoCo's rollout (:mod:`jaxdmp_envs.native`), with the same models, records and
+metrics. Importing the package registers the Brax environments, so that
 ``brax.envs.get_environment("jaxdmp_walker")`` creates the five-link biped and
 ``"jaxdmp_quadruped"`` the cat-sized quadruped.
 """

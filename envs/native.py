@@ -27,6 +27,7 @@ from jaxdmp_envs.common import Episode, GaitEnv
 from jaxdmp.staged import Staged
 
 PHYSICS = ("mjx", "native")
+SEGMENT = 50  # control instants (0.5 s at 100 Hz) per rollout call when stopping at falls
 
 
 def check_physics(physics: str) -> None:
@@ -64,10 +65,20 @@ class Native:
     sensors of an instant are those of the last step's forward pass. C MuJoCo resets a
     simulation that goes unstable (bad accelerations); the episode's ``ok`` is False
     from there on, as MJX's is for a non-finite state.
+
+    ``segment``: run the episodes ``segment`` control instants at a time and go on
+    only with those still standing (``env.fallen`` and ``ok``); a fallen one's record
+    holds its state at the end of the segment in which it fell. The metrics end at the
+    first fall, so this changes nothing they report but the time it takes: in a
+    training run most early candidates fall within seconds. ``None`` runs every episode
+    to the end in one call (the outputs' episode, whose video shows the fall).
     """
 
-    def __init__(self, env: GaitEnv, nthread: int | None = None):
+    def __init__(self, env: GaitEnv, nthread: int | None = None,
+                 segment: int | None = SEGMENT):
         self.model = env.mj_model
+        self.fallen = env.fallen
+        self.segment = segment
         self.n_frames = env._n_frames
         self.nthread = (os.cpu_count() or 1) if nthread is None else nthread
         self._pool = mujoco.rollout.Rollout(nthread=self.nthread)
@@ -84,12 +95,12 @@ class Native:
         self._qvel = slice(1 + m.nq, 1 + m.nq + m.nv)
 
     def _buffers(self, b: int, nstep: int) -> tuple[np.ndarray, np.ndarray]:
-        """The rollout's output arrays, kept from the last call of the same size (a
-        population's 100 MB of fresh pages cost more than the copy out of them)."""
-        if self._out is None or self._out[0].shape[:2] != (b, nstep):
+        """The rollout's output arrays (b, nstep, ...), views of arrays kept from call to
+        call (a population's fresh pages cost more than the copy out of them)."""
+        if self._out is None or self._out[0].shape[0] < b or self._out[0].shape[1] != nstep:
             self._out = (np.empty((b, nstep, self._nstate)),
                          np.empty((b, nstep, self.model.nsensordata)))
-        return self._out
+        return self._out[0][:b], self._out[1][:b]
 
     def close(self) -> None:
         """Stop the thread pool (also done when the object is garbage collected)."""
@@ -103,39 +114,80 @@ class Native:
                        jax.ShapeDtypeStruct(lead + (self.model.nsensordata,), f32),
                        jax.ShapeDtypeStruct(lead, jnp.bool_))
 
-    def __call__(self, p: Plan) -> Episode:
+    def full(self, p: Plan) -> Episode:
+        """:meth:`__call__` with every episode run to its end (``segment=None``)."""
+        return self(p, segment=None)
+
+    def __call__(self, p: Plan, segment: int | None | str = "default") -> Episode:
+        segment = self.segment if segment == "default" else segment
         m = self.model
         targets = np.asarray(p.targets, np.float64)
         lead, (n1, nu) = targets.shape[:-2], targets.shape[-2:]
         targets = targets.reshape(-1, n1, nu)
         b = targets.shape[0]
-        state0 = np.tile(self._state0, (b, 1))
-        state0[:, self._qpos] = np.asarray(p.qpos0, np.float64).reshape(b, m.nq)
-        state0[:, self._qvel] = np.asarray(p.qvel0, np.float64).reshape(b, m.nv)
-        ctrl = np.repeat(targets[:, 1:], self.n_frames, axis=1)  # (b, n * n_frames, nu)
+        state = np.tile(self._state0, (b, 1))
+        state[:, self._qpos] = np.asarray(p.qpos0, np.float64).reshape(b, m.nq)
+        state[:, self._qvel] = np.asarray(p.qvel0, np.float64).reshape(b, m.nv)
+        qpos = np.empty((b, n1, m.nq))
+        sens = np.empty((b, n1, m.nsensordata))
+        ok = np.ones((b, n1), bool)
+        qpos[:, 0] = state[:, self._qpos]
+        running = np.arange(b)  # the episodes still standing
+        seg = n1 - 1 if segment is None else segment
+        for k0 in range(0, n1 - 1, seg):
+            k1 = min(k0 + seg, n1 - 1)  # this segment ends at instant k1
+            q, s_, o = self._rollout(state[running], targets[running, k0 + 1:k1 + 1])
+            if k0 == 0:
+                sens[running, 0] = s_[:, 0]
+            qpos[running, k0 + 1:k1 + 1] = q[:, 1:]
+            sens[running, k0 + 1:k1 + 1] = s_[:, 1:]
+            ok[running, k0 + 1:k1 + 1] = o & ok[running, k0:k0 + 1]
+            state[running] = self._last_state
+            if segment is None:
+                break
+            down = ~ok[running, k1] | (self.fallen(qpos[running, k1], sens[running, k1]) > 0)
+            for i in running[down]:  # hold the record at the fall instant: metrics end there
+                qpos[i, k1 + 1:], sens[i, k1 + 1:], ok[i, k1 + 1:] = qpos[i, k1], sens[i, k1], ok[i, k1]
+            running = running[~down]
+            if running.size == 0:
+                break
+        return Episode(qpos.astype(np.float32).reshape(lead + (n1, m.nq)),
+                       sens.astype(np.float32).reshape(lead + (n1, m.nsensordata)),
+                       ok.reshape(lead + (n1,)))
+
+    def _rollout(self, state0: np.ndarray, targets: np.ndarray):
+        """``targets`` (b, k, nu) from ``state0`` (b, nstate), each held ``n_frames``
+        steps: (qpos (b, k + 1, nq), sensors (b, k + 1, ns), ok (b, k)) at the k + 1
+        instants from the start; the final states go to ``self._last_state``."""
+        m = self.model
+        b = state0.shape[0]
+        ctrl = np.repeat(targets, self.n_frames, axis=1)  # (b, k * n_frames, nu)
         nstep = ctrl.shape[1]
         with self._lock:
             state, sensordata = self._buffers(b, nstep)
             self._pool.rollout(m, self._datas, state0, ctrl, state=state,
                                sensordata=sensordata)
-        # instant k >= 1 ends physics step k * n_frames; instant 0 is the initial state,
+        # instant j >= 1 ends physics step j * n_frames; instant 0 is the initial state,
         # whose sensors the first step computed
         last = np.arange(self.n_frames - 1, nstep, self.n_frames)
         qpos = np.concatenate([state0[:, None, self._qpos], state[:, last, self._qpos]], 1)
         sens = np.concatenate([sensordata[:, :1], sensordata[:, last]], 1)
         # a reset restarts the clock: the time must be the steps taken, to rounding
-        time = state[:, last, 0]
-        expected = (1 + last) * m.opt.timestep
-        ok = np.abs(time - expected) < 0.5 * m.opt.timestep
+        expected = state0[:, :1] + (1 + last) * m.opt.timestep
+        ok = np.abs(state[:, last, 0] - expected) < 0.5 * m.opt.timestep
         ok &= np.all(np.isfinite(qpos[:, 1:]), -1) & np.all(np.isfinite(sens[:, 1:]), -1)
-        ok = np.concatenate([np.ones((b, 1), bool), np.cumprod(ok, 1).astype(bool)], 1)
-        return Episode(qpos.astype(np.float32).reshape(lead + (n1, m.nq)),
-                       sens.astype(np.float32).reshape(lead + (n1, m.nsensordata)),
-                       ok.reshape(lead + (n1,)))
+        self._last_state = state[:, -1].copy()
+        return qpos, sens, np.cumprod(ok, 1).astype(bool)
 
 
 def staged(native: Native, plan_fn: Callable, finish: Callable) -> Staged:
     """A :class:`jaxdmp.staged.Staged` function over ``native``'s episodes:
     ``plan_fn(*args) -> Plan`` (any leading axes) and ``finish(*args, plan, episode)``."""
     return Staged(plan=plan_fn, simulate=native, result_shape=native.episode_shape,
+                  finish=finish)
+
+
+def staged_full(native: Native, plan_fn: Callable, finish: Callable) -> Staged:
+    """:func:`staged` with every episode run to its end (:meth:`Native.full`)."""
+    return Staged(plan=plan_fn, simulate=native.full, result_shape=native.episode_shape,
                   finish=finish)

@@ -334,7 +334,7 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
 
         cost = native.staged(sim, plan, lambda w, p, ep: scored(env.record(ep))[0])
         task_metrics = native.staged(sim, plan, lambda w, p, ep: summary(*scored(env.record(ep))))
-        run = staged.split(native.staged(sim, plan, lambda w, p, ep: (env.record(ep), p.targets)),
+        run = staged.split(native.staged_full(sim, plan, lambda w, p, ep: (env.record(ep), p.targets)),
                            lambda fn, part: programs.cached_jit(
                                fn, name=f"{name}-native-episode-{part}", key=cache_key))
 

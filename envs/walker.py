@@ -489,7 +489,7 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
         task_metrics = native.staged(
             sim, lambda w: jax.vmap(lambda v: plan(w, v))(starts),
             lambda w, p, ep: summary(*jax.vmap(scored)(env.record(ep), p.targets)))
-        run = staged.split(native.staged(sim, lambda w: plan(w, 0.0),
+        run = staged.split(native.staged_full(sim, lambda w: plan(w, 0.0),
                                          lambda w, p, ep: (env.record(ep), p.targets)),
                            lambda fn, part: programs.cached_jit(
                                fn, name=f"{name}-native-episode-{part}", key=cache_key))

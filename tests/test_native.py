@@ -42,7 +42,7 @@ def _population(x0, sigma, n, seed):
 
 @functools.cache
 def _episodes(name):
-    """(MJX records, native records, targets) of N_GAITS gaits of ``name``: half from
+    """(MJX records, native records, targets, plans) of N_GAITS gaits of ``name``: half from
     the training start's population, half from a population at a tenth of its step size
     around the gait 20 generations of native training reach."""
     env, x0, sigma, push, targets_fn, _ = _robots()[name]
@@ -69,8 +69,8 @@ def _episodes(name):
 
     rec, q = jax.jit(jax.vmap(mjx_episode))(w, vx)
     plans = jax.jit(jax.vmap(lambda w, v: native.plan(env, targets_fn(w), v)))(w, vx)
-    ep = nat(jax.device_get(plans))
-    return rec, env.record(jax.tree.map(jnp.asarray, ep)), q
+    plans = jax.device_get(plans)
+    return rec, env.record(jax.tree.map(jnp.asarray, nat(plans))), q, plans
 
 
 @pytest.mark.parametrize("name", ["walker", "quadruped"])
@@ -78,7 +78,7 @@ def test_native_and_mjx_agree_on_training_populations(robots, name):
     """Same fall outcome and distances within 0.2 m for at least 95% of 64 gaits drawn
     from training populations (MJX float32 against C MuJoCo float64, 10 s each)."""
     metrics = jax.jit(jax.vmap(robots[name][5]))
-    rec_mjx, rec_nat, q = _episodes(name)
+    rec_mjx, rec_nat, q, _ = _episodes(name)
     a, b = metrics(rec_mjx, q), metrics(rec_nat, q)
     same_fall = np.asarray(a["fell"]) == np.asarray(b["fell"])
     close = np.abs(np.asarray(a["distance_m"]) - np.asarray(b["distance_m"])) <= 0.2
@@ -86,6 +86,24 @@ def test_native_and_mjx_agree_on_training_populations(robots, name):
     assert np.mean(agree) >= 0.95, (np.mean(same_fall), np.mean(close))
     print(name, "agree", np.mean(agree), "standing", np.mean(~np.asarray(a["fell"])))
     assert np.sum(~np.asarray(a["fell"])) >= N_GAITS // 4  # not only early falls
+
+
+@pytest.mark.parametrize("name", ["walker", "quadruped"])
+def test_stopping_at_falls_changes_no_metric(robots, name):
+    """Native episodes run in segments and stop at a fall. The outcomes equal those of
+    the episodes run to the end: every fall, and the distances within 2 cm (a segment
+    restarts the solver's warm start; in the quadruped's chaotic contacts that moved 2
+    of 64 gaits by up to 9 mm)."""
+    env, *_, metrics = robots[name]
+    _, rec_seg, q, plans = _episodes(name)
+    rec_full = env.record(jax.tree.map(jnp.asarray, native.Native(env).full(plans)))
+    metrics = jax.jit(jax.vmap(metrics))
+    a, b = metrics(rec_seg, q), metrics(rec_full, q)
+    np.testing.assert_array_equal(a["fell"], b["fell"])
+    np.testing.assert_array_equal(a["diverged"], b["diverged"])
+    np.testing.assert_allclose(a["stable_time_s"], b["stable_time_s"], atol=0.02)
+    np.testing.assert_allclose(a["distance_m"], b["distance_m"], atol=0.02)
+    assert np.mean(np.abs(np.asarray(a["distance_m"] - b["distance_m"])) < 1e-4) >= 0.9
 
 
 @pytest.mark.parametrize("name", ["walker", "quadruped"])
