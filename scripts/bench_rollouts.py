@@ -43,14 +43,12 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import mujoco.rollout  # noqa: E402
 import numpy as np  # noqa: E402
 from jaxdmp_envs import common, quadruped, walker  # noqa: E402
 
 from jaxdmp import optimize  # noqa: E402
-
 
 
 def _best_of(repeats, fn, *args, **kwargs):
@@ -123,10 +121,11 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds):
             mujoco.mj_getState(mj, d, s0[i], spec)
         state_out = np.empty((pop, n_phys, nstate))
         sens_out = np.empty((pop, n_phys, mj.nsensordata))
-        raw = lambda: pool.rollout(mj, datas, s0, ctrl, state=state_out,  # noqa: E731
-                                   sensordata=sens_out)
-        raw()  # warm-up
-        t_raw = _best_of(repeats, raw)
+        def raw(s0, ctrl, state_out, sens_out):
+            pool.rollout(mj, datas, s0, ctrl, state=state_out, sensordata=sens_out)
+
+        raw(s0, ctrl, state_out, sens_out)  # warm-up
+        t_raw = _best_of(repeats, raw, s0, ctrl, state_out, sens_out)
         for backend, t, c in (("mjx", t_mjx, compile_mjx), ("native", t_native, compile_native)):
             rows.append(dict(env=name, popsize=pop, backend=backend, physics_steps=n_phys,
                              steps_per_s=pop * n_phys / t,
