@@ -12,7 +12,9 @@ metrics and cost, from the same initial states) runs through
   32 (``lax.map``) on each;
 - native: the native backend as training runs it: the DMP targets of the population
   (jitted), the episodes in ``mujoco.rollout`` on a persistent pool of one thread per
-  core, then the metrics and costs (jitted);
+  core, in segments that stop at a fall, then the metrics and costs (jitted);
+- native_full: the same with every episode run to its end (the same physics steps as
+  raw, so its ratio is the backend's overhead);
 
 each timed (best of ``--repeats``) after a first call (reported separately), beside
 - raw: ``mujoco.rollout`` alone on the same pool size, with the same controls (each
@@ -20,8 +22,9 @@ each timed (best of ``--repeats``) after a first call (reported separately), bes
   the state and sensors, on the same tuned model.
 
 It prints a table and writes JSON with the rows, ``ratio_vs_native`` (MJX over raw
-rollout, steps/s, walker, population 256) and ``native_backend_ratio`` (the native
-backend over raw rollout, the same). ``--startup`` also times ``jaxdmp-train`` from
+rollout, steps/s, walker, population 256) and ``native_backend_ratio`` (native_full
+over raw rollout, the same). Steps/s count every episode's full length, so a native
+row that stops at falls shows what stopping saves on this population. ``--startup`` also times ``jaxdmp-train`` from
 its launch to the end of its first generation, with a cold and then a warm
 compilation cache.
 """
@@ -91,9 +94,12 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds):
     plan = jax.jit(jax.vmap(stage.plan, in_axes=axes))
     finish = jax.jit(jax.vmap(stage.finish, in_axes=axes + (0, 0)))
 
-    def native_cost(w):
+    def native_cost(w, simulate=stage.simulate):
         p = plan(*args(w))
-        return finish(*args(w), p, stage.simulate(jax.device_get(p)))
+        return finish(*args(w), p, simulate(jax.device_get(p)))
+
+    def native_full_cost(w):  # every episode to its end: the same steps as raw
+        return native_cost(w, stage.simulate.full)
 
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     nstate = mujoco.mj_stateSize(mj, spec)
@@ -110,6 +116,7 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds):
         jax.block_until_ready(native_cost(w))
         compile_native = time.perf_counter() - t0
         t_native = _best_of(repeats, native_cost, w)
+        t_full = _best_of(repeats, native_full_cost, w)
         # raw: the same initial states and targets, each held for n_frames steps
         p = jax.device_get(plan(*args(w)))
         ctrl = np.repeat(np.asarray(p.targets[:, 1:], np.float64), env._n_frames, axis=1)
@@ -126,14 +133,15 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds):
 
         raw(s0, ctrl, state_out, sens_out)  # warm-up
         t_raw = _best_of(repeats, raw, s0, ctrl, state_out, sens_out)
-        for backend, t, c in (("mjx", t_mjx, compile_mjx), ("native", t_native, compile_native)):
+        for backend, t, c in (("mjx", t_mjx, compile_mjx), ("native_full", t_full, 0.0),
+                              ("native", t_native, compile_native)):
             rows.append(dict(env=name, popsize=pop, backend=backend, physics_steps=n_phys,
                              steps_per_s=pop * n_phys / t,
                              episodes_per_s=pop / t * (seconds / 10.0),
                              raw_steps_per_s=pop * n_phys / t_raw,
                              ratio=t_raw / t, compile_s=c))
             r = rows[-1]
-            print(f"{name:9s} {pop:5d} {backend:6s} | {r['steps_per_s']:9.0f} steps/s "
+            print(f"{name:9s} {pop:5d} {backend:11s} | {r['steps_per_s']:9.0f} steps/s "
                   f"({r['episodes_per_s']:6.1f} 10-s episodes/s) | raw rollout "
                   f"{r['raw_steps_per_s']:9.0f} steps/s | ratio {r['ratio']:.2f} | "
                   f"first call {c:.1f} s", flush=True)
@@ -204,7 +212,7 @@ def main(argv=None) -> int:
 
     out = dict(rows=rows, threads=threads, devices=devices, platform=jax.devices()[0].platform,
                solver=common.TUNED_OPTIONS, episode_seconds=args.seconds,
-               ratio_vs_native=at256("mjx"), native_backend_ratio=at256("native"))
+               ratio_vs_native=at256("mjx"), native_backend_ratio=at256("native_full"))
     if args.startup:
         out["startup"] = startup_times()
     with open(args.out, "w") as f:

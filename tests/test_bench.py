@@ -19,10 +19,10 @@ def test_bench_rollouts_writes_rows_and_the_ratio(tmp_path):
     subprocess.run(cmd, check=True, capture_output=True, timeout=600)
     r = json.loads(out.read_text())
     assert [(row["popsize"], row["backend"]) for row in r["rows"]] == [
-        (4, "mjx"), (4, "native"), (256, "mjx"), (256, "native")]
+        (p, b) for p in (4, 256) for b in ("mjx", "native_full", "native")]
     by = {(row["popsize"], row["backend"]): row for row in r["rows"]}
     assert r["ratio_vs_native"] == by[256, "mjx"]["ratio"]
-    assert r["native_backend_ratio"] == by[256, "native"]["ratio"]
+    assert r["native_backend_ratio"] == by[256, "native_full"]["ratio"]
     for row in r["rows"]:  # each backend against the raw rollout of its own controls
         assert row["ratio"] == pytest.approx(row["steps_per_s"] / row["raw_steps_per_s"])
         assert row["physics_steps"] == 10  # 0.05 s of 5 ms steps
