@@ -91,7 +91,9 @@ class GaitEnv(Env):
         self.mj_model = load_mj_model(self.xml, tuned=tuned)
         # what makes one environment's programs differ from another's (jaxdmp.programs)
         self.cache_key = (type(self).__name__, tuned, n_frames, reset_noise_scale)
-        self.sys = mjx.put_model(self.mj_model)  # the MJX model
+        # the MJX model, on this process's device (MJX's default, jax.devices()[0], is
+        # process 0's in a multi-process run, where other processes can't read it)
+        self.sys = mjx.put_model(self.mj_model, device=jax.local_devices()[0])
         self._n_frames = n_frames
         self._noise = reset_noise_scale
         m = self.mj_model

@@ -225,21 +225,15 @@ def _final_flat(task, state):
 
 
 def _mesh(args):
-    """The devices a population is split over: every device for MJX (one per core on a
-    CPU), none for native physics in one process (its thread pool uses the cores), one
-    per process for native physics over several processes (each process simulates its
-    share)."""
+    """The devices a population is split over: every device (one per core on a CPU),
+    but none for native physics in one process (its thread pool uses the cores). Over
+    several processes, each process's devices simulate their shares on its pool."""
     import jax
 
     from jaxdmp import optimize
 
-    if args.physics == "native":
-        if jax.process_count() == 1:
-            return None
-        firsts = {}
-        for d in jax.devices():
-            firsts.setdefault(d.process_index, d)
-        return optimize.population_mesh([firsts[i] for i in sorted(firsts)])
+    if args.physics == "native" and jax.process_count() == 1:
+        return None
     return None if args.no_shard or jax.device_count() == 1 else optimize.population_mesh()
 
 
