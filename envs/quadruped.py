@@ -29,7 +29,7 @@ import numpy as np
 from jaxdmp_envs import common, native
 
 import jaxdmp
-from jaxdmp import optimize, programs, staged
+from jaxdmp import optimize, programs
 from jaxdmp.tasks import Task
 
 XML = common.ASSETS / "quadruped.xml"
@@ -334,9 +334,8 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
 
         cost = native.staged(sim, plan, lambda w, p, ep: scored(env.record(ep))[0])
         task_metrics = native.staged(sim, plan, lambda w, p, ep: summary(*scored(env.record(ep))))
-        run = staged.split(native.staged_full(sim, plan, lambda w, p, ep: (env.record(ep), p.targets)),
-                           lambda fn, part: programs.cached_jit(
-                               fn, name=f"{name}-native-episode-{part}", key=cache_key))
+        episode_out = native.staged_full(sim, plan, lambda w, p, ep: (env.record(ep), p.targets))
+        run = programs.cached_staged(episode_out, name=f"{name}-native-episode", key=cache_key)
 
     def save_outputs(w, out_dir):
         return save_gait_outputs(env, g, w, cfg, out_dir, run=run)

@@ -23,7 +23,7 @@ import numpy as np
 from jaxdmp_envs import common, native
 
 import jaxdmp
-from jaxdmp import optimize, programs, staged
+from jaxdmp import optimize, programs
 from jaxdmp.tasks import Task
 
 XML = common.ASSETS / "walker.xml"
@@ -489,10 +489,9 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
         task_metrics = native.staged(
             sim, lambda w: jax.vmap(lambda v: plan(w, v))(starts),
             lambda w, p, ep: summary(*jax.vmap(scored)(env.record(ep), p.targets)))
-        run = staged.split(native.staged_full(sim, lambda w: plan(w, 0.0),
-                                         lambda w, p, ep: (env.record(ep), p.targets)),
-                           lambda fn, part: programs.cached_jit(
-                               fn, name=f"{name}-native-episode-{part}", key=cache_key))
+        episode_out = native.staged_full(sim, lambda w: plan(w, 0.0),
+                                         lambda w, p, ep: (env.record(ep), p.targets))
+        run = programs.cached_staged(episode_out, name=f"{name}-native-episode", key=cache_key)
 
     def save_outputs(w, out_dir):
         return save_gait_outputs(env, w, cfg, out_dir, gait=g, run=run)

@@ -268,12 +268,20 @@ def _update(opt: Optimizer, state, population, costs, k_tell) -> tuple[Any, Gene
     return state, metrics
 
 
-def _staged_cost(cost_fn: Callable):
-    """(the :class:`jaxdmp.staged.Staged` function, whether it takes a key)."""
+def host_stage(cost_fn: Callable):
+    """The :class:`jaxdmp.staged.Staged` function behind a cost (alone or in a
+    :class:`StochasticCost`), or None when the cost is plain JAX."""
     from jaxdmp.staged import Staged
 
     fn = cost_fn.fn if isinstance(cost_fn, StochasticCost) else cost_fn
-    if not isinstance(fn, Staged):
+    return fn if isinstance(fn, Staged) else None
+
+
+def _staged_cost(cost_fn: Callable):
+    """(the :class:`jaxdmp.staged.Staged` function, whether it takes a key)."""
+    fn = host_stage(cost_fn)
+    if fn is None:
+        fn = cost_fn.fn if isinstance(cost_fn, StochasticCost) else cost_fn
         raise TypeError("generation_ask/generation_tell need a Staged cost "
                         f"(jaxdmp.staged.Staged); got {type(fn).__name__}")
     return fn, isinstance(cost_fn, StochasticCost)

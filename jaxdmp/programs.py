@@ -209,6 +209,14 @@ def cached_jit(fn: Callable, *, name: str, key, mesh=None) -> Callable:
     return call
 
 
+def cached_staged(stage, *, name: str, key) -> Callable:
+    """:func:`jaxdmp.staged.split` of ``stage`` with its plan and finish programs
+    through :func:`cached_jit` (as ``{name}-plan`` and ``{name}-finish``)."""
+    from jaxdmp import staged
+
+    return staged.split(stage, lambda fn, part: cached_jit(fn, name=f"{name}-{part}", key=key))
+
+
 def _tagged(fn: Callable, source: str) -> Callable:
     def call(*args):
         return fn(*args)

@@ -276,7 +276,7 @@ def _programs(task, opt, key, mesh, config, state, keys, loaded):
     key_data = jax.random.key_data(key)
     if jax.process_count() > 1:  # an argument beside global arrays must be global too
         key_data = optimize.replicate(key_data, mesh)
-    if _is_staged(task.cost) and jax.process_count() == 1:
+    if optimize.host_stage(task.cost) is not None and jax.process_count() == 1:
         step = _staged_step(task, opt, state, key_data, config, keys, loaded)
     else:
         gen = loaded.get("generation") or programs.export(
@@ -300,20 +300,12 @@ def _programs(task, opt, key, mesh, config, state, keys, loaded):
                              task.metrics.simulate, task.metrics.result_shape,
                              lambda flat, p, r: task.criterion(task.metrics.finish(
                                  opt.es._unravel_solution(flat), p, r)))
-        check = staged.split(crit, lambda fn, part: programs.cached_jit(
-            fn, name=f"check-{part}-{config['env']}", key=keys["check"]))
+        check = programs.cached_staged(crit, name=f"check-{config['env']}", key=keys["check"])
         check.source = "staged"
         return step, check
     check = loaded.get("check") or programs.export(
         criterion, (flat0,), name=f"check-{config['env']}", key=keys["check"])
     return step, check
-
-
-def _is_staged(cost) -> bool:
-    from jaxdmp import optimize, staged
-
-    fn = cost.fn if isinstance(cost, optimize.StochasticCost) else cost
-    return isinstance(fn, staged.Staged)
 
 
 def _staged_step(task, opt, state, key_data, config, keys, loaded):
@@ -334,7 +326,7 @@ def _staged_step(task, opt, state, key_data, config, keys, loaded):
         return optimize.generation_tell(opt, task.cost, state, gkey(key_data, g), population,
                                         plans, results)
 
-    stage = task.cost.fn if isinstance(task.cost, optimize.StochasticCost) else task.cost
+    stage = optimize.host_stage(task.cost)
 
     def zeros(tree):
         return jax.tree.map(lambda s: jax.numpy.zeros(s.shape, s.dtype), tree)
@@ -370,8 +362,8 @@ def write_outputs(out, task, opt, state, rows, config, generations, wall, device
     best = opt.es._unravel_solution(_final_flat(task, state))
     key = dict(env=config["env"], init=config["init"], physics=config.get("physics"))
     if isinstance(task.metrics, staged.Staged):
-        task_metrics = staged.split(task.metrics, lambda fn, part: programs.cached_jit(
-            fn, name=f"metrics-{part}-{config['env']}", key=key))
+        task_metrics = programs.cached_staged(task.metrics, name=f"metrics-{config['env']}",
+                                              key=key)
     else:
         task_metrics = programs.cached_jit(task.metrics, name=f"metrics-{config['env']}", key=key)
     metrics = {k: float(v) for k, v in jax.device_get(task_metrics(best)).items()}

@@ -75,10 +75,6 @@ def _setups(seconds):
     ]
 
 
-def _stage(cost):
-    return cost.fn if isinstance(cost, optimize.StochasticCost) else cost
-
-
 def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds):
     """Rows (one per population size and backend) for one robot: the task's whole
     population cost (DMP targets, physics, metrics, cost) on each backend, and raw
@@ -88,7 +84,7 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds):
     key = jax.random.key(0)
     mjx_task, native_task = make_task("mjx"), make_task("native")
     mjx_cost = jax.jit(lambda w: optimize.evaluate(mjx_task.cost, w, key, mesh))
-    stage = _stage(native_task.cost)
+    stage = optimize.host_stage(native_task.cost)
     keyed = isinstance(native_task.cost, optimize.StochasticCost)
     args = (lambda w: (w, key)) if keyed else (lambda w: (w,))
     axes = (0, None) if keyed else (0,)

@@ -25,17 +25,23 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _run_two_processes(cmd, env, out, timeout):
+    """Run ``cmd`` as processes 0 and 1 of one jax.distributed run (outputs in
+    ``out/p0`` and ``out/p1``); both must exit 0."""
+    port = _free_port()
+    procs = [subprocess.Popen(cmd + ["--coordinator", f"localhost:{port}", "--num-processes",
+                                     "2", "--process-id", str(i), "--out", str(out / f"p{i}")],
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for i in range(2)]
+    outs = [p.communicate(timeout=timeout)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outs
+
+
 @pytest.mark.slow
 def test_two_processes_give_the_one_process_result(tmp_path):
     # one CPU device per process: the population of 8 is split 4 + 4 over the processes
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=1")
-    port = _free_port()
-    procs = [subprocess.Popen(CMD + ["--coordinator", f"localhost:{port}", "--num-processes",
-                                     "2", "--process-id", str(i), "--out", str(tmp_path / f"p{i}")],
-                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-             for i in range(2)]
-    outs = [p.communicate(timeout=300)[0] for p in procs]
-    assert [p.returncode for p in procs] == [0, 0], outs
+    _run_two_processes(CMD, env, tmp_path, timeout=300)
     one_env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
     one = subprocess.run(CMD + ["--out", str(tmp_path / "one")], env=one_env,
                          capture_output=True, text=True, timeout=300)
@@ -64,13 +70,7 @@ def test_native_physics_over_two_processes(tmp_path):
     # one CPU device per process, no video (it is not what this tests)
     env = dict(os.environ, MUJOCO_GL="disable",
                XLA_FLAGS="--xla_force_host_platform_device_count=1")
-    port = _free_port()
-    procs = [subprocess.Popen(cmd + ["--coordinator", f"localhost:{port}", "--num-processes",
-                                     "2", "--process-id", str(i), "--out", str(tmp_path / f"p{i}")],
-                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-             for i in range(2)]
-    outs = [p.communicate(timeout=600)[0] for p in procs]
-    assert [p.returncode for p in procs] == [0, 0], outs
+    _run_two_processes(cmd, env, tmp_path, timeout=600)
     two = json.loads((tmp_path / "p0" / "result.json").read_text())
     assert two["processes"] == 2 and two["devices"] == 2 and two["physics"] == "native"
     assert two["rollouts"] == 18 and np.isfinite(two["best_cost"])
