@@ -25,9 +25,11 @@ from mujoco import mjx
 
 ASSETS = Path(__file__).resolve().parent / "assets"
 
-# MJX's fast settings on the CPU (see the README's performance section): one Newton
-# iteration with four line-search steps; Euler damping off (our joints have no passive
-# damping, so this changes nothing but the cost of the step).
+# MJX's fast settings on the CPU (the benchmarks page measures them): the Newton solver
+# with at most four iterations of at most eight line-search steps; Euler damping off
+# (our joints have no passive damping, so this changes nothing but the cost of the
+# step). tests/test_walker.py and tests/test_quadruped.py hold the tuned model to C
+# MuJoCo's default settings.
 TUNED_OPTIONS = {"iterations": 4, "ls_iterations": 8}
 
 
@@ -111,6 +113,16 @@ class GaitEnv(Env):
     def dt(self) -> float:
         """Seconds per environment step."""
         return float(self.mj_model.opt.timestep) * self._n_frames
+
+    @property
+    def n_frames(self) -> int:
+        """Physics steps per environment step (each target is held this long)."""
+        return self._n_frames
+
+    @property
+    def feet(self) -> np.ndarray:
+        """The feet's geom ids in the MuJoCo model, (n_feet,) int."""
+        return self._feet
 
     @property
     def action_size(self) -> int:

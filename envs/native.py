@@ -79,7 +79,7 @@ class Native:
         self.model = env.mj_model
         self.fallen = env.fallen
         self.segment = segment
-        self.n_frames = env._n_frames
+        self.n_frames = env.n_frames
         self.nthread = (os.cpu_count() or 1) if nthread is None else nthread
         self._pool = mujoco.rollout.Rollout(nthread=self.nthread)
         self._datas = [mujoco.MjData(self.model) for _ in range(max(1, self.nthread))]

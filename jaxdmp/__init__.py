@@ -8,6 +8,9 @@ Pure functions over small parameter pytrees, jitted and batched:
 >>> y = jnp.stack([jnp.sin(jnp.pi * t), t**2], axis=-1)        # (200, 2)
 >>> params = jaxdmp.fit(dmp, t, y)                              # DiscreteParams
 >>> traj = jaxdmp.rollout(dmp, params, n_steps=1000, dt=1e-3)   # traj.y: (1001, 2)
+
+and trained with CMA-ES on a task (:func:`jaxdmp.train`, imported on first use so that
+``import jaxdmp`` does not load the optimizer).
 """
 
 from jaxdmp.devices import request_cpu_devices, shard_batch
@@ -45,6 +48,15 @@ __all__ = [
     "rollout",
     "shard_batch",
     "step",
+    "train",
 ]
+
+
+def __getattr__(name: str):
+    if name == "train":
+        from jaxdmp.training import train
+
+        return train
+    raise AttributeError(f"module 'jaxdmp' has no attribute {name!r}")
 
 __version__ = "0.1.0"

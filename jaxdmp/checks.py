@@ -54,6 +54,9 @@ def check_params(dmp, params):
             f"weights must have shape (..., n_dofs, n_basis={dmp.n_basis}); got {w.shape}"
         )
     n_dofs = w.shape[-2]
+    if n_dofs == 0 or 0 in w.shape[:-2]:
+        raise ValueError(f"weights must have at least one DoF and no empty batch dimension; "
+                         f"got {w.shape}")
     per_dof = {"goal": params.goal}
     if dmp.kind == "discrete":
         per_dof["start"] = params.start
@@ -80,6 +83,9 @@ def check_demo(t, y, n_basis: int, given=()):
             f"y must have shape (..., n_samples, n_dofs); got {y.shape} "
             "(for one DoF use y[:, None])"
         )
+    if y.shape[-1] == 0 or 0 in y.shape[:-2]:
+        raise ValueError(f"y must have at least one DoF and no empty batch dimension; got "
+                         f"shape {y.shape}")
     n = y.shape[-2]
     if t.ndim < 1 or t.shape[-1] != n:
         raise ValueError(
@@ -107,3 +113,25 @@ def check_demo(t, y, n_basis: int, given=()):
             raise ValueError(
                 f"t must be strictly increasing; t[{i + 1}] = {row[i + 1]} <= t[{i}] = {row[i]}"
             )
+
+
+#: The largest ``dt |lambda|`` for which each integrator's step of ``y' = lambda y``
+#: (lambda real, negative) does not grow: 2 for explicit Euler, 2.785 for RK4.
+STABLE_STEP = {"euler": 2.0, "rk4": 2.785}
+
+
+def check_step_size(dmp, tau, dt, method: str):
+    """``dt`` small enough for ``method`` to be stable on the DMP's linear systems:
+    the transformation system's (critically damped) pole ``alpha_z / (2 tau)`` and,
+    for a discrete DMP, the canonical system's ``alpha_x / tau``. A larger step
+    diverges to inf within a few steps, so it is refused (when ``dt`` and ``tau`` are
+    concrete)."""
+    t, d = _values(tau), _values(dt)
+    if t is None or d is None or not np.all(t > 0):
+        return
+    rate = max(dmp.alpha_z / 2.0, dmp.alpha_x if dmp.kind == "discrete" else 0.0)
+    worst = float(np.max(d * rate / t))
+    if worst >= STABLE_STEP[method]:
+        limit = STABLE_STEP[method] * float(np.min(t)) / rate
+        raise ValueError(f"dt = {float(np.max(d))} is too large for tau = {float(np.min(t))}: "
+                         f"{method} is unstable on this DMP for dt >= {limit:.3g} s")

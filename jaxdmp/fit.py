@@ -38,7 +38,7 @@ from jaxdmp.dmp import (
     forcing_scale,
     forcing_target,
 )
-from jaxdmp.integrate import _rollout
+from jaxdmp.integrate import rollout_unchecked
 
 Array = jnp.ndarray
 FitMethod = Literal["lwr", "ridge", "gradient"]
@@ -110,8 +110,10 @@ def _ridge(psi, s, target, ridge):
     return w + solve(jnp.einsum("dtk,dt->dk", a, residual) - lam[:, None] * w)
 
 
-def _fit_one(dmp, method, n_samples, steps, integrator, t, y, yd, ydd, params, ridge, lr):
-    """Fit one demonstration: t (n,), y (n, D); params hold goal/start/tau/etc."""
+def _demo_state(dmp, n_samples, t, y, yd, ydd, params):
+    """One demonstration on a uniform grid of ``n_samples``: ``(ys, dt, state, ydds)``,
+    the positions, the step (s), the DMP state along the demo (y, z = tau yd, phase)
+    and the accelerations (finite differences where not given)."""
     ts, ys = resample(t, y, n_samples)
     dt = ts[1] - ts[0]
     yds = finite_difference(ys, dt) if yd is None else resample(t, yd, n_samples)[1]
@@ -119,22 +121,23 @@ def _fit_one(dmp, method, n_samples, steps, integrator, t, y, yd, ydd, params, r
     tau = params.tau
     rel = (ts - ts[0]) / tau
     phase = jnp.exp(-dmp.alpha_x * rel) if dmp.kind == "discrete" else rel
-    state = DMPState(y=ys, z=tau * yds, phase=phase)
-    psi, s, target = _regression(dmp, params, state, ydds)
-    if method == "lwr":
-        return params._replace(weights=_lwr(psi, s, target))
-    weights = _ridge(psi, s, target, ridge)
-    if method == "ridge":
-        return params._replace(weights=weights)
+    return ys, dt, DMPState(y=ys, z=tau * yds, phase=phase), ydds
 
-    state0 = DMPState(y=ys[0], z=tau * yds[0], phase=phase[0])
+
+def _refine(dmp, params, state, ys, dt, steps, integrator, lr):
+    """Adam on the rollout's mean squared position error (normalised by the demo's
+    variance), from ``params.weights``, through ``steps`` rollouts of the demo's
+    length."""
+    state0 = DMPState(y=state.y[0], z=state.z[0], phase=state.phase[0])
     scale = jnp.mean((ys - jnp.mean(ys, axis=0)) ** 2) + 1e-12
+    n_samples = ys.shape[0]
 
     def loss(w):
-        traj = _rollout(dmp, params._replace(weights=w), state0, dt, n_samples - 1,
-                        integrator, None)
+        traj = rollout_unchecked(dmp, params._replace(weights=w), state0, dt, n_samples - 1,
+                                 integrator, None)
         return jnp.mean((traj.y - ys) ** 2) / scale
 
+    weights = params.weights
     opt = optax.adam(lr * (jnp.sqrt(jnp.mean(weights**2)) + 1e-3))
 
     def body(carry, _):
@@ -145,6 +148,18 @@ def _fit_one(dmp, method, n_samples, steps, integrator, t, y, yd, ydd, params, r
 
     (weights, _), _ = jax.lax.scan(body, (weights, opt.init(weights)), None, length=steps)
     return params._replace(weights=weights)
+
+
+def _fit_one(dmp, method, n_samples, steps, integrator, t, y, yd, ydd, params, ridge, lr):
+    """Fit one demonstration: t (n,), y (n, D); params hold goal/start/tau/etc."""
+    ys, dt, state, ydds = _demo_state(dmp, n_samples, t, y, yd, ydd, params)
+    psi, s, target = _regression(dmp, params, state, ydds)
+    if method == "lwr":
+        return params._replace(weights=_lwr(psi, s, target))
+    params = params._replace(weights=_ridge(psi, s, target, ridge))
+    if method == "ridge":
+        return params
+    return _refine(dmp, params, state, ys, dt, steps, integrator, lr)
 
 
 @functools.partial(
@@ -207,58 +222,17 @@ def fit(
     DiscreteParams or RhythmicParams with leading dimensions ``...`` of the batch.
     """
     checks.check_method(method, FIT_METHODS)
-    y = jnp.asarray(y)
-    if not jnp.issubdtype(y.dtype, jnp.floating):
-        y = y.astype(jnp.zeros(()).dtype)
-    t = jnp.asarray(t, y.dtype)
-    yd = None if yd is None else jnp.asarray(yd, y.dtype)
-    ydd = None if ydd is None else jnp.asarray(ydd, y.dtype)
-    checks.check_demo(t, y, dmp.n_basis, given=(("yd", yd), ("ydd", ydd)))
+    t, y, yd, ydd = _demo_arrays(dmp, t, y, yd, ydd)
     n = y.shape[-2]
     n_samples = n if n_samples is None else n_samples
     if not (isinstance(n_samples, int) and n_samples >= max(dmp.n_basis, 3)):
         raise ValueError(f"n_samples must be an int >= max(n_basis, 3); got {n_samples!r}")
     if method == "gradient" and integrator not in ("euler", "rk4"):
         raise ValueError(f"integrator must be 'euler' or 'rk4'; got {integrator!r}")
-
-    batch, n_dofs = y.shape[:-2], y.shape[-1]
+    batch = y.shape[:-2]
     t = jnp.broadcast_to(t, batch + (n,))
-
-    def per_dof(v, default):
-        v = default if v is None else jnp.asarray(v, y.dtype)
-        return jnp.broadcast_to(v, batch + (n_dofs,))
-
-    def per_demo(v, default):
-        v = default if v is None else jnp.asarray(v, y.dtype)
-        return jnp.broadcast_to(v, batch)
-
-    weights = jnp.zeros(batch + (n_dofs, dmp.n_basis), y.dtype)
-    if dmp.kind == "discrete":
-        params = DiscreteParams(
-            weights=weights,
-            start=per_dof(start, y[..., 0, :]),
-            goal=per_dof(goal, y[..., -1, :]),
-            tau=per_demo(tau, t[..., -1] - t[..., 0]),
-        )
-        if dmp.formulation == "ijspeert2013" and checks.is_concrete(params.goal):
-            span = np.asarray(params.goal - params.start)
-            tol = 1e-6 * max(1.0, float(np.max(np.abs(np.asarray(y)))))
-            if np.any(np.abs(span) <= tol):
-                raise ValueError(
-                    "goal equals start (|g - y0| <= 1e-6) for some DoF: the Ijspeert 2013 "
-                    "forcing term is scaled by (g - y0) and cannot represent this "
-                    "movement; use DiscreteDMP(formulation='pastor2009')"
-                )
-    else:
-        if tau is None:
-            raise ValueError("a rhythmic fit needs tau: the demonstration's period / (2 pi)")
-        params = RhythmicParams(
-            weights=weights,
-            goal=per_dof(goal, jnp.mean(y, axis=-2)),
-            amplitude=per_dof(amplitude, jnp.ones((), y.dtype)),
-            tau=per_demo(tau, None),
-            phase_offset=per_dof(phase_offset, jnp.zeros((), y.dtype)),
-        )
+    params = _initial_params(dmp, t, y, tau=tau, goal=goal, start=start, amplitude=amplitude,
+                             phase_offset=phase_offset)
     checks.check_params(dmp, params)
 
     def flat(a, k):
@@ -271,3 +245,58 @@ def fit(
         ridge, learning_rate,
     )
     return jax.tree.map(lambda a: a.reshape(batch + a.shape[1:]), out)
+
+
+def _demo_arrays(dmp: DMP, t, y, yd, ydd):
+    """The demonstration as arrays of one floating dtype (y's, or the default float for
+    integer input), checked (:func:`jaxdmp.checks.check_demo`)."""
+    y = jnp.asarray(y)
+    if not jnp.issubdtype(y.dtype, jnp.floating):
+        y = y.astype(jnp.zeros(()).dtype)
+    t = jnp.asarray(t, y.dtype)
+    yd = None if yd is None else jnp.asarray(yd, y.dtype)
+    ydd = None if ydd is None else jnp.asarray(ydd, y.dtype)
+    checks.check_demo(t, y, dmp.n_basis, given=(("yd", yd), ("ydd", ydd)))
+    return t, y, yd, ydd
+
+
+def _initial_params(dmp: DMP, t, y, *, tau, goal, start, amplitude, phase_offset) -> Params:
+    """Zero weights and the demonstration's defaults for every other parameter (see
+    :func:`fit`), broadcast to the batch ``y.shape[:-2]``."""
+    batch, n_dofs = y.shape[:-2], y.shape[-1]
+
+    def per_dof(v, default):
+        v = default if v is None else jnp.asarray(v, y.dtype)
+        return jnp.broadcast_to(v, batch + (n_dofs,))
+
+    def per_demo(v, default):
+        v = default if v is None else jnp.asarray(v, y.dtype)
+        return jnp.broadcast_to(v, batch)
+
+    weights = jnp.zeros(batch + (n_dofs, dmp.n_basis), y.dtype)
+    if dmp.kind == "rhythmic":
+        if tau is None:
+            raise ValueError("a rhythmic fit needs tau: the demonstration's period / (2 pi)")
+        return RhythmicParams(
+            weights=weights,
+            goal=per_dof(goal, jnp.mean(y, axis=-2)),
+            amplitude=per_dof(amplitude, jnp.ones((), y.dtype)),
+            tau=per_demo(tau, None),
+            phase_offset=per_dof(phase_offset, jnp.zeros((), y.dtype)),
+        )
+    params = DiscreteParams(
+        weights=weights,
+        start=per_dof(start, y[..., 0, :]),
+        goal=per_dof(goal, y[..., -1, :]),
+        tau=per_demo(tau, t[..., -1] - t[..., 0]),
+    )
+    if dmp.formulation == "ijspeert2013" and checks.is_concrete(params.goal):
+        span = np.asarray(params.goal - params.start)
+        tol = 1e-6 * max(1.0, float(np.max(np.abs(np.asarray(y)))))
+        if np.any(np.abs(span) <= tol):
+            raise ValueError(
+                "goal equals start (|g - y0| <= 1e-6) for some DoF: the Ijspeert 2013 "
+                "forcing term is scaled by (g - y0) and cannot represent this "
+                "movement; use DiscreteDMP(formulation='pastor2009')"
+            )
+    return params

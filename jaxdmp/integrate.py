@@ -97,6 +97,7 @@ def step(dmp: DMP, params: Params, state: DMPState, dt: float, method: Method = 
     checks.check_params(dmp, params)
     checks.check_method(method, METHODS)
     checks.check_positive("dt", dt)
+    checks.check_step_size(dmp, params.tau, dt, method)
     return _step_jit(dmp, params, state, dt, method)
 
 
@@ -166,8 +167,38 @@ def _forcing_path(dmp: DMP, params: Params, phases) -> tuple[Array, Array | None
     return path, params.goal - params.start
 
 
-def _integrate(in_place: bool, dmp: DMP, method: str, n_out: int, dt, params: Params,
-               y0, z0, inv_tau, batch_scale, xs, f_end, phase_end):
+class System(NamedTuple):
+    """What the transformation system's scan holds fixed: the step ``dt`` (s), the
+    parameters, ``1 / tau`` broadcast to (*batch, n_dofs), and the forcing's
+    per-rollout scale (*batch, n_dofs) or None (already in the forcing path)."""
+
+    dt: Array
+    params: Params
+    inv_tau: Array
+    batch_scale: Array | None
+
+
+class Path(NamedTuple):
+    """What the scan reads at each of its T steps (leading axis T): the phase and
+    forcing at the step's start, RK4's three stages' phases and forcing ((T, 3, ...),
+    None for Euler), and the push added after the step (None for none)."""
+
+    phase: Array
+    forcing: Array
+    stage_phase: Array | None
+    stage_forcing: tuple | None
+    push: Array | None
+
+
+class End(NamedTuple):
+    """The phase and forcing at the last sample (for its acceleration)."""
+
+    forcing: Array
+    phase: Array
+
+
+def _integrate(in_place: bool, dmp: DMP, method: str, n_out: int, system: System,
+               y0: Array, z0: Array, path: Path, end: End):
     """The scan of the transformation system along precomputed phases and forcing.
 
     Returns the first ``n_out`` of ``(y, yd, ydd)``, each (*batch, n_steps + 1, n_dofs).
@@ -180,14 +211,15 @@ def _integrate(in_place: bool, dmp: DMP, method: str, n_out: int, dt, params: Pa
     every step).
     """
     shape = y0.shape  # (*batch, n_dofs)
+    dt, params, inv_tau, batch_scale = system
 
     def rate(y, z, phase, f):
         f = f if batch_scale is None else batch_scale * f
         d = dmp_derivatives(dmp, params, DMPState(y, z, phase), f)
         return d.y, d.z
 
-    def advance(y, z, xs):
-        phase, f, stage_phase, stage_f, push = xs
+    def advance(y, z, at: Path):  # one step, ``at`` one step's slice of the path
+        phase, f, stage_phase, stage_f, push = at
         dy1, dz1 = rate(y, z, phase, f)
         if method == "euler":
             y_new, z_new = y + dt * dy1, z + dt * dz1
@@ -207,24 +239,24 @@ def _integrate(in_place: bool, dmp: DMP, method: str, n_out: int, dt, params: Pa
                      for b, s in zip(buffers, samples, strict=True))
 
     if in_place:
-        def body(carry, xs):
+        def body(carry, at):
             y, z, buffers, k = carry
-            y_new, z_new, samples = advance(y, z, xs)
+            y_new, z_new, samples = advance(y, z, at)
             return (y_new, z_new, write(buffers, k, samples), k + 1), None
 
-        n_samples = xs[0].shape[0] + 1
+        n_samples = path.phase.shape[0] + 1
         buffers = tuple(jnp.zeros(shape[:-1] + (n_samples, shape[-1]), y0.dtype)
                         for _ in range(n_out))
-        (y_end, z_end, buffers, k), _ = jax.lax.scan(body, (y0, z0, buffers, 0), xs)
+        (y_end, z_end, buffers, k), _ = jax.lax.scan(body, (y0, z0, buffers, 0), path)
     else:
-        def body(carry, xs):
-            y_new, z_new, samples = advance(*carry, xs)
+        def body(carry, at):
+            y_new, z_new, samples = advance(*carry, at)
             return (y_new, z_new), samples
 
-        (y_end, z_end), seqs = jax.lax.scan(body, (y0, z0), xs)
+        (y_end, z_end), seqs = jax.lax.scan(body, (y0, z0), path)
     last = (y_end,)
     if n_out == 3:
-        dz_end = rate(y_end, z_end, phase_end, f_end)[1]
+        dz_end = rate(y_end, z_end, end.phase, end.forcing)[1]
         last = (y_end, z_end * inv_tau, dz_end * inv_tau)
     if in_place:
         return write(buffers, k, last)
@@ -244,11 +276,13 @@ def _integrate_fast_jvp(dmp, method, n_out, primals, tangents):
 
 
 @functools.partial(jax.jit, static_argnames=("dmp", "n_steps", "method", "derivatives"))
-def _rollout(dmp, params, state0, dt, n_steps, method, perturbation, phase0=None,
-             derivatives=True):
-    """Open-loop rollout: forcing precomputed along the phase path, then a scan of the
-    (linear) transformation system (:func:`_integrate`). Same result as ``n_steps``
-    calls of :func:`step`.
+def rollout_unchecked(dmp, params, state0, dt, n_steps, method, perturbation, phase0=None,
+                      derivatives=True):
+    """:func:`rollout` without its argument checks, for callers that checked them (or
+    that trace it with abstract arguments): the forcing precomputed along the phase
+    path, then a scan of the (linear) transformation system (:func:`_integrate`). Same
+    result as ``n_steps`` calls of :func:`step`. ``phase0``: the initial phase, shared
+    by the whole batch, when ``state0`` is None.
     """
     if state0 is None:
         state0 = initial_state(dmp, params)
@@ -270,9 +304,9 @@ def _rollout(dmp, params, state0, dt, n_steps, method, perturbation, phase0=None
     y0, z0 = jnp.broadcast_to(y0, shape), jnp.broadcast_to(z0, shape)
     inv_tau = jnp.broadcast_to(1.0 / tau[..., None], shape)
     n_out = 3 if derivatives else 1
-    xs = (phases[:-1], f_path, stages, f_stages, perturbation)
-    outputs = _integrate_fast(dmp, method, n_out, jnp.asarray(dt, dtype), params, y0, z0,
-                              inv_tau, batch_scale, xs, f_end, phases[-1])
+    system = System(jnp.asarray(dt, dtype), params, inv_tau, batch_scale)
+    path = Path(phases[:-1], f_path, stages, f_stages, perturbation)
+    outputs = _integrate_fast(dmp, method, n_out, system, y0, z0, path, End(f_end, phases[-1]))
     outputs = outputs + (None,) * (3 - n_out)
 
     pad = (1,) * (len(shape) - phases.ndim)  # phases (T, *pb) -> (T, *batch)
@@ -318,9 +352,9 @@ def rollout(
     derivatives : bool
         ``False`` returns positions only (``yd`` and ``ydd`` are None), as
         movement_primitives' ``open_loop`` does: a third of the output memory, and
-        about a quarter of the time of a large batch on the CPU (batch 1024, 1000
-        steps: 18 ms against 65 ms). Inside a jitted function
-        unused outputs cost nothing either way (XLA drops them).
+        much less time for a large batch on the CPU (the benchmarks page has the
+        figures). Inside a jitted function unused outputs cost nothing either way
+        (XLA drops them).
 
     Returns
     -------
@@ -329,6 +363,7 @@ def rollout(
     checks.check_params(dmp, params)
     checks.check_method(method, METHODS)
     checks.check_positive("dt", dt)
+    checks.check_step_size(dmp, params.tau, dt, method)
     if not (isinstance(n_steps, int) and n_steps >= 1):
         raise ValueError(f"n_steps must be a positive int; got {n_steps!r}")
     phase0 = None
@@ -341,5 +376,5 @@ def rollout(
                 "perturbation must have shape (n_steps, ..., n_dofs) = "
                 f"({n_steps}, ..., {params.goal.shape[-1]}); got {perturbation.shape}"
             )
-    return _rollout(dmp, params, state0, dt, n_steps, method, perturbation, phase0,
+    return rollout_unchecked(dmp, params, state0, dt, n_steps, method, perturbation, phase0,
                     bool(derivatives))

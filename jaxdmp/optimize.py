@@ -8,8 +8,10 @@ checkpoint ends exactly where the uninterrupted run with the same key ends.
 Strategy constants: evosax's defaults are the tutorial's (Hansen 2016). At large
 populations its step-size adaptation (``c_std = (mu_eff + 2) / (n + mu_eff + 5)``,
 ``d_std = 1 + 2 max(0, sqrt((mu_eff - 1) / (n + 1)) - 1) + c_std``) needs more
-evaluations than pycma. ``constants="pycma"`` sets evosax's Params
-to pycma 4.x's values, computed here from its formulas (no pycma import):
+evaluations than pycma. ``constants="pycma"`` (the default, :data:`DEFAULT_CONSTANTS`,
+everywhere: :func:`cma_es`, :func:`minimize`, :func:`jaxdmp.train` and the training
+command) sets evosax's Params to pycma 4.x's values, computed here from its formulas
+(no pycma import):
 
 * ``c_std = min(1/2, (mu_eff + 2) / (n + mu_eff + 3))``
 * ``d_std = 1 + 2 max(0, a sqrt((mu_eff - 1) / (n + 1)) - 1) + c_std``,
@@ -17,8 +19,8 @@ to pycma 4.x's values, computed here from its formulas (no pycma import):
 * ``c_mu = min(1 - c_1, 2 (1/4 + mu_eff + 1/mu_eff - 2) / ((n + 2)^2 + mu_eff))``,
   and the negative recombination weights rescaled for that ``c_mu``.
 
-``constants="purecma"`` (the default) uses Hansen's purecma damping ``d_std = 2 mu_eff / lambda
-+ 0.3 + c_std`` on evosax's other constants; ``constants="evosax"`` keeps evosax's.
+``constants="purecma"`` uses Hansen's purecma damping ``d_std = 2 mu_eff / lambda + 0.3 +
+c_std`` on evosax's other constants; ``constants="evosax"`` keeps evosax's.
 """
 
 from __future__ import annotations
@@ -32,11 +34,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from evosax.algorithms import CMA_ES
+from jax.flatten_util import ravel_pytree
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 Constants = Literal["pycma", "purecma", "evosax"]
 CONSTANTS = ("pycma", "purecma", "evosax")
+DEFAULT_CONSTANTS: Constants = "pycma"
 
 
 class Generation(NamedTuple):
@@ -77,6 +81,11 @@ class CMAESResult(NamedTuple):
     state: Any
 
 
+def n_params(x0) -> int:
+    """How many numbers a parameter pytree holds."""
+    return sum(int(np.size(leaf)) for leaf in jax.tree.leaves(x0))
+
+
 def default_popsize(n_params: int) -> int:
     """pycma's default population size ``4 + floor(3 ln n)``."""
     return 4 + int(math.floor(3 * math.log(max(n_params, 1))))
@@ -90,9 +99,18 @@ class Optimizer(NamedTuple):
 
 
 def cma_es(x0, *, sigma: float, popsize: int | None = None,
-           constants: Constants = "pycma") -> Optimizer:
+           constants: Constants = DEFAULT_CONSTANTS) -> Optimizer:
     """Build evosax's CMA-ES for a parameter template ``x0`` (any pytree of arrays)."""
-    n = sum(int(jnp.size(leaf)) for leaf in jax.tree.leaves(x0))
+    from jaxdmp import checks
+
+    n = n_params(x0)
+    if n == 0:
+        raise ValueError("x0 has no parameters (every leaf is empty)")
+    for leaf in jax.tree.leaves(x0):
+        if not jnp.issubdtype(jnp.asarray(leaf).dtype, jnp.floating):
+            raise TypeError(f"x0 must hold floating-point arrays; got {jnp.asarray(leaf).dtype} "
+                            "(use float32 or float64)")
+        checks.check_finite("x0", leaf)
     popsize = default_popsize(n) if popsize is None else popsize
     if not (isinstance(popsize, int) and popsize >= 2):
         raise ValueError(f"popsize must be an int >= 2; got {popsize!r}")
@@ -107,6 +125,12 @@ def cma_es(x0, *, sigma: float, popsize: int | None = None,
     elif constants == "pycma":
         params = _pycma_constants(params, es.num_dims)
     return Optimizer(es, params.replace(std_init=jnp.asarray(sigma, params.c_std.dtype)))
+
+
+def unravel(opt: Optimizer) -> Callable:
+    """``unravel(flat) -> pytree``: a flat parameter vector (a state's mean or best
+    solution) shaped like the optimizer's parameter template."""
+    return ravel_pytree(opt.es.solution)[1]
 
 
 def _pycma_constants(params, n: int):
@@ -163,8 +187,9 @@ class StochasticCost:
     for the next generation. Wrap a function with :func:`stochastic`.
 
     ``batch_size``: evaluate the population in vmapped chunks of this many candidates
-    (``lax.map``). Physics episodes run faster in chunks that fit the CPU's caches:
-    the walker does 81k steps/s in chunks of 32 against 45k as one vmap of 256.
+    (``lax.map``). Physics episodes run faster in chunks that fit the CPU's caches
+    than as one vmap of a whole large population (the benchmarks page has the
+    walker's figures).
     """
 
     def __init__(self, fn: Callable, batch_size: int | None = None):
@@ -326,7 +351,7 @@ def minimize(
     generations: int,
     key: jax.Array,
     popsize: int | None = None,
-    constants: Constants = "purecma",
+    constants: Constants = DEFAULT_CONSTANTS,
     progress_fn: Callable[[int, Generation], None] | None = None,
     scan: bool = False,
     state=None,
@@ -343,7 +368,7 @@ def minimize(
     generations : number of generations to run (from ``start_generation``)
     key : ``jax.random`` key; same key, same result
     popsize : population size lambda; default pycma's ``4 + floor(3 ln n)``
-    constants : "purecma" (default), "pycma" or "evosax", see the module docstring
+    constants : "pycma" (default), "purecma" or "evosax", see the module docstring
     progress_fn : called as ``progress_fn(generation, metrics)`` after each generation
         (with ``scan=True``: once per generation after the scan ends)
     scan : run all generations as one ``lax.scan`` (one jitted call)
@@ -363,21 +388,15 @@ def minimize(
         if progress_fn is not None:
             for i in range(generations):
                 progress_fn(start_generation + i, jax.tree.map(lambda a, i=i: a[i], history))
-    else:
-        if state is None:
-            state = init(opt, x0, key)
-        step = make_step(opt, cost_fn, key)
-        rows = []
-        for g in range(start_generation, start_generation + generations):
-            state, metrics = step(state, g)
-            rows.append(metrics)
-            if progress_fn is not None:
-                progress_fn(g, metrics)
-        history = jax.tree.map(lambda *a: jnp.stack(a), *rows)
-    return CMAESResult(
-        best_params=opt.es._unravel_solution(state.best_solution),
-        best_cost=state.best_fitness,
-        mean=opt.es.get_mean(state),
-        history=history,
-        state=state,
-    )
+        return CMAESResult(best_params=unravel(opt)(state.best_solution),
+                           best_cost=state.best_fitness, mean=opt.es.get_mean(state),
+                           history=history, state=state)
+    from jaxdmp.tasks import Task
+    from jaxdmp.training import History, Progress, train
+
+    task = Task(name="minimize", x0=x0, cost=cost_fn, metrics=dict, sigma=sigma)
+    resume = None if state is None else Progress(start_generation, state, History.empty())
+    r = train(task, generations=start_generation + generations, key=key, opt=opt,
+              progress_fn=progress_fn, resume=resume)
+    return CMAESResult(best_params=r.best_params, best_cost=r.best_cost, mean=r.mean,
+                       history=r.history.generation, state=r.state)

@@ -37,7 +37,6 @@ from jax.sharding import NamedSharding, PartitionSpec
 from jaxdmp.cache import cache_dir
 
 PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "evosax", "numpy")
-SOURCE_PACKAGES = ("jaxdmp", "jaxdmp_envs")
 _POOL = ThreadPoolExecutor(max_workers=2, thread_name_prefix="jaxdmp-compile")
 
 
@@ -49,17 +48,24 @@ def program_dir() -> Path | None:
     return None if base is None else Path(base) / "programs"
 
 
-@functools.cache
 def source_digest() -> str:
-    """SHA-256 over this project's source and model files (jaxdmp, jaxdmp_envs)."""
+    """SHA-256 over the source and model files (.py, .xml) of jaxdmp and of every
+    package that defines a known task (:func:`jaxdmp.tasks.source_packages`)."""
+    from jaxdmp.tasks import source_packages
+
+    return hashlib.sha256("".join(map(package_digest, source_packages())).encode()).hexdigest()
+
+
+@functools.cache
+def package_digest(name: str) -> str:
+    """SHA-256 over one installed package's .py and .xml files ("" if not found)."""
     h = hashlib.sha256()
-    for name in SOURCE_PACKAGES:
-        spec = importlib.util.find_spec(name)
-        for root in (spec.submodule_search_locations or []) if spec else []:
-            for path in sorted(Path(root).rglob("*")):
-                if path.suffix in (".py", ".xml") and "__pycache__" not in path.parts:
-                    h.update(str(path.relative_to(root)).encode())
-                    h.update(path.read_bytes())
+    spec = importlib.util.find_spec(name)
+    for root in (spec.submodule_search_locations or []) if spec else []:
+        for path in sorted(Path(root).rglob("*")):
+            if path.suffix in (".py", ".xml") and "__pycache__" not in path.parts:
+                h.update(str(path.relative_to(root)).encode())
+                h.update(path.read_bytes())
     return h.hexdigest()
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import importlib.metadata
 from collections.abc import Callable
 from typing import Any
 
@@ -104,29 +105,52 @@ def toy_task(horizon: float = 2.0, dt: float = 5e-3, init: str = "imitation",
                 describe=f"toy rhythmic fit by RL, {n_steps} RK4 steps of {dt} s, init={init}")
 
 
-_REGISTRY: dict[str, Callable[..., Task] | str] = {
-    "toy": toy_task,
-    "walker": "jaxdmp_envs.walker:make_task",
-    "walker_report": "jaxdmp_envs.walker:make_report_task",
-    "quadruped": "jaxdmp_envs.quadruped:make_task",
-    "quadruped_full": "jaxdmp_envs.quadruped:make_full_task",
-}
+ENTRY_POINTS = "jaxdmp.tasks"  # the entry-point group of installed task factories
+_REGISTRY: dict[str, Callable[..., Task] | str] = {"toy": toy_task}
+
+
+def _installed() -> dict[str, str]:
+    """``{name: "module:function"}`` of the installed packages' task entry points."""
+    return {ep.name: ep.value for ep in importlib.metadata.entry_points(group=ENTRY_POINTS)}
 
 
 def register(name: str, factory: Callable[..., Task] | str) -> None:
-    """Register a task factory, or a ``"module:function"`` path imported on first use."""
+    """Register a task factory, or a ``"module:function"`` path imported on first use,
+    in this process (it takes precedence over an installed task of the same name)."""
     _REGISTRY[name] = factory
 
 
 def names() -> list[str]:
-    return sorted(_REGISTRY)
+    """Every task name: the installed entry points and the registered ones."""
+    return sorted(set(_installed()) | set(_REGISTRY))
+
+
+def _factory(name: str) -> Callable[..., Task] | str:
+    if name in _REGISTRY:
+        return _REGISTRY[name]
+    installed = _installed()
+    if name not in installed:
+        raise ValueError(f"unknown env {name!r}; known: {', '.join(names())}")
+    return installed[name]
+
+
+def source_packages() -> tuple[str, ...]:
+    """The top-level packages that define the known tasks (``jaxdmp`` first): the
+    program cache's digest covers their source."""
+    out = ["jaxdmp"]
+    for name in names():
+        f = _factory(name)
+        module = f.split(":")[0] if isinstance(f, str) else getattr(
+            getattr(f, "func", f), "__module__", "jaxdmp")
+        top = module.split(".")[0]
+        if top not in out:
+            out.append(top)
+    return tuple(out)
 
 
 def make(name: str, **kwargs) -> Task:
-    """Create a registered task; an unknown name raises a ValueError listing the known."""
-    if name not in _REGISTRY:
-        raise ValueError(f"unknown env {name!r}; known: {', '.join(names())}")
-    factory = _REGISTRY[name]
+    """Create a task by name; an unknown name raises a ValueError listing the known."""
+    factory = _factory(name)
     if isinstance(factory, str):
         module, attr = factory.split(":")
         factory = getattr(importlib.import_module(module), attr)

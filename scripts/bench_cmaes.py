@@ -69,12 +69,12 @@ def main(argv=None):
                 row[key] = float(np.mean([ours(fn, popsize, c, s) for s in range(args.seeds)]))
                 row[f"{key}_over_pycma"] = row[key] / row["pycma"]
             rows.append(row)
-    print(f"{'function':<11} {'lambda':>6} {'purecma (default)':>18} {'pycma constants':>16} "
+    print(f"{'function':<11} {'lambda':>6} {'purecma':>18} {'pycma constants (default)':>26} "
           f"{'evosax':>8} {'pycma 4.x':>10}   (mean evaluations over {args.seeds} seeds)")
     for r in rows:
         # "pycma" is pycma itself; "pycma_constants" is jaxdmp with constants="pycma"
         print(f"{r['function']:<11} {r['popsize']:>6} {r['purecma']:>18.0f} "
-              f"{r['pycma_constants']:>16.0f} {r['evosax']:>8.0f} {r['pycma']:>10.0f}")
+              f"{r['pycma_constants']:>26.0f} {r['evosax']:>8.0f} {r['pycma']:>10.0f}")
     with open(args.out, "w") as f:
         json.dump(dict(rows=rows, seeds=args.seeds), f, indent=2)
     print(f"wrote {args.out}")

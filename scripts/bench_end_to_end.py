@@ -27,7 +27,7 @@ from __future__ import annotations
 import sys
 
 if __name__ == "__main__":
-    from jaxdmp.train import cpu_devices_flag
+    from jaxdmp.cli import cpu_devices_flag
 
     cpu_devices_flag(sys.argv[1:])
     import jaxdmp_envs  # noqa: F401  (the video's OpenGL backend, before mujoco loads)
@@ -44,7 +44,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from jaxdmp_envs import common, quadruped, walker  # noqa: E402
 
-from jaxdmp import optimize, train  # noqa: E402
+from jaxdmp import cli, optimize  # noqa: E402
 
 SETTINGS = {  # env -> (popsize, sigma, generations): the 5-seed tables' budgets
     "walker": (12, 0.2, 50),
@@ -107,7 +107,7 @@ def sequential_task(name: str):
 
     score = jax.jit(score)
     reset = jax.jit(lambda q, v: (env.initial_qpos(q), env.initial_qvel(v)))
-    run = sequential_episode(env, env._n_frames)
+    run = sequential_episode(env, env.n_frames)
 
     def evaluate(w, vx=0.0):
         q = targets(jnp.asarray(w, jnp.float32))
@@ -151,7 +151,7 @@ def sequential_run(name, seed, popsize, generations, sigma):
         if name == "walker":  # the reported parameters: the mean (walker), the best (quadruped)
             w = opt.es.get_mean(state)
         elif float(state.best_fitness) < best_before:
-            w = opt.es._unravel_solution(state.best_solution)
+            w = optimize.unravel(opt)(state.best_solution)
         else:  # the training command checks only a new best
             continue
         if criterion(np.asarray(w)):
@@ -166,7 +166,7 @@ def command_run(name, physics, seed, popsize, generations, sigma):
         flags = ["--env", name, "--popsize", str(popsize), "--generations", str(generations),
                  "--sigma", str(sigma), "--seed", str(seed), "--out", tmp, "--no-progress",
                  "--physics", physics]
-        train.main(flags)
+        cli.main(flags)
         with open(os.path.join(tmp, "result.json")) as f:
             r = json.load(f)
         first_row_wall = np.loadtxt(os.path.join(tmp, "history.csv"), delimiter=",",
@@ -182,7 +182,7 @@ def command_run(name, physics, seed, popsize, generations, sigma):
 def warm_up(name, physics, popsize, sigma):
     """One generation, to fill the caches (programs, compiles) as any earlier run would."""
     with tempfile.TemporaryDirectory() as tmp:
-        train.main(["--env", name, "--popsize", str(popsize), "--generations", "1", "--sigma",
+        cli.main(["--env", name, "--popsize", str(popsize), "--generations", "1", "--sigma",
                     str(sigma), "--out", tmp, "--no-progress", "--physics", physics])
 
 

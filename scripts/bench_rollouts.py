@@ -36,7 +36,7 @@ import os
 import sys
 
 if __name__ == "__main__":  # one CPU device per core, before JAX starts (as training does)
-    from jaxdmp.train import cpu_devices_flag
+    from jaxdmp.cli import cpu_devices_flag
 
     cpu_devices_flag(sys.argv[1:])
 
@@ -79,7 +79,7 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds):
     """Rows (one per population size and backend) for one robot: the task's whole
     population cost (DMP targets, physics, metrics, cost) on each backend, and raw
     ``mujoco.rollout`` of the same controls from the same initial states."""
-    n_phys = round(seconds / float(env.dt)) * env._n_frames
+    n_phys = round(seconds / float(env.dt)) * env.n_frames
     mj = env.mj_model
     key = jax.random.key(0)
     mjx_task, native_task = make_task("mjx"), make_task("native")
@@ -114,9 +114,15 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds):
         compile_native = time.perf_counter() - t0
         t_native = _best_of(repeats, native_cost, w)
         t_full = _best_of(repeats, native_full_cost, w)
+        # where native_full's time goes: the DMP targets (JAX), C MuJoCo, the metrics (JAX)
+        plans = jax.device_get(plan(*args(w)))
+        episodes = stage.simulate.full(plans)
+        stages = dict(plan_s=_best_of(repeats, lambda a: jax.device_get(plan(*a)), args(w)),
+                      simulate_s=_best_of(repeats, stage.simulate.full, plans),
+                      finish_s=_best_of(repeats, finish, *args(w), plans, episodes))
         # raw: the same initial states and targets, each held for n_frames steps
         p = jax.device_get(plan(*args(w)))
-        ctrl = np.repeat(np.asarray(p.targets[:, 1:], np.float64), env._n_frames, axis=1)
+        ctrl = np.repeat(np.asarray(p.targets[:, 1:], np.float64), env.n_frames, axis=1)
         s0 = np.zeros((pop, nstate))
         d = mujoco.MjData(mj)
         for i in range(pop):
@@ -138,10 +144,16 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds):
                              raw_steps_per_s=pop * n_phys / t_raw,
                              ratio=t_raw / t, compile_s=c))
             r = rows[-1]
+            if backend == "native_full":
+                r.update(stages, raw_s=t_raw, total_s=t)
             print(f"{name:9s} {pop:5d} {backend:11s} | {r['steps_per_s']:9.0f} steps/s "
                   f"({r['episodes_per_s']:6.1f} 10-s episodes/s) | raw rollout "
                   f"{r['raw_steps_per_s']:9.0f} steps/s | ratio {r['ratio']:.2f} | "
                   f"first call {c:.1f} s", flush=True)
+            if backend == "native_full":
+                print(f"{'':27s}native_full {t:.3f} s = DMP targets {stages['plan_s']:.3f} s + "
+                      f"C MuJoCo {stages['simulate_s']:.3f} s + metrics "
+                      f"{stages['finish_s']:.3f} s (raw rollout {t_raw:.3f} s)", flush=True)
     pool.close()
     return rows
 
@@ -153,7 +165,7 @@ def startup_times(env="walker", popsize=16, warm_runs=5) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         for i, label in enumerate(["cold"] + ["warm"] * warm_runs):
             run = os.path.join(tmp, f"run{i}")
-            cmd = [sys.executable, "-m", "jaxdmp.train", "--env", env, "--popsize", str(popsize),
+            cmd = [sys.executable, "-m", "jaxdmp.cli", "--env", env, "--popsize", str(popsize),
                    "--generations", "1", "--no-progress", "--out", run]
             launch = time.time()
             subprocess.run(cmd, check=True, capture_output=True,

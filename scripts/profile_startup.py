@@ -17,7 +17,7 @@ import time
 
 T0 = time.perf_counter()
 if __name__ == "__main__":
-    from jaxdmp.train import cpu_devices_flag
+    from jaxdmp.cli import cpu_devices_flag
 
     cpu_devices_flag([])
 
@@ -25,7 +25,7 @@ import argparse  # noqa: E402
 
 import jax  # noqa: E402
 
-from jaxdmp import optimize, programs, tasks, train  # noqa: E402
+from jaxdmp import cli, optimize, programs, tasks, training  # noqa: E402
 from jaxdmp.cache import enable_compilation_cache  # noqa: E402
 
 
@@ -39,19 +39,20 @@ def main(argv=None) -> int:
 
     marks = [("imports", time.perf_counter())]
     mesh = optimize.population_mesh() if jax.device_count() > 1 else None
-    flags = argparse.Namespace(env=args.env, init=None, popsize=args.popsize, sigma=None)
-    keys = train._program_keys(flags, mesh)  # as jaxdmp-train: load before the task
+    flags = argparse.Namespace(env=args.env, init=None, popsize=args.popsize, sigma=None,
+                               physics="mjx", no_shard=mesh is None)
+    keys = cli.program_keys(flags, mesh)  # as jaxdmp-train: load before the task
     loaded = {name: programs.load(f"{name}-{args.env}", key, mesh if name == "generation"
                                   else None) for name, key in keys.items()}
     marks.append(("start loading the programs", time.perf_counter()))
     task = tasks.make(args.env)
     marks.append(("make the task", time.perf_counter()))
-    config = dict(env=args.env, init=None, popsize=args.popsize, sigma=task.sigma)
-    opt = train._optimizer(task, task.sigma, args.popsize, config)
+    cache = training.ProgramCache(args.env, keys, loaded)
+    opt = training.optimizer(task, popsize=args.popsize, cache=cache)
     key = jax.random.key(0)
     state = optimize.init(opt, task.x0, key)
     marks.append(("CMA-ES state", time.perf_counter()))
-    step, check = train._programs(task, opt, key, mesh, config, state, keys, loaded)
+    step, check = training.programs_for(task, opt, key, state, mesh=mesh, cache=cache)
     marks.append(("trace (cold) the programs", time.perf_counter()))
     state, m = step(state, 0)
     jax.block_until_ready(m)

@@ -2,7 +2,7 @@
 
 import sys
 
-from jaxdmp.train import main
+from jaxdmp.cli import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -16,7 +16,7 @@ import json
 import os
 import sys
 
-from jaxdmp import train
+from jaxdmp import cli
 
 
 def main(argv=None) -> int:
@@ -42,7 +42,7 @@ def main(argv=None) -> int:
             flags += ["--physics", args.physics]
         if args.init is not None:
             flags += ["--init", args.init]
-        if train.main(flags) != 0:
+        if cli.main(flags) != 0:
             return 1
         with open(os.path.join(run_dir, "result.json")) as f:
             r = json.load(f)

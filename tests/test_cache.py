@@ -20,7 +20,7 @@ def test_cache_folder_default_override_and_off(monkeypatch, tmp_path):
 def test_training_command_fills_the_cache(tmp_path):
     folder = tmp_path / "cache"
     env = dict(os.environ, JAXDMP_CACHE_DIR=str(folder))
-    cmd = [sys.executable, "-m", "jaxdmp.train", "--env", "toy", "--popsize", "8",
+    cmd = [sys.executable, "-m", "jaxdmp.cli", "--env", "toy", "--popsize", "8",
            "--generations", "1", "--no-progress", "--out", str(tmp_path / "run")]
     subprocess.run(cmd, check=True, env=env, capture_output=True, timeout=300)
     assert folder.is_dir() and any(folder.iterdir())  # compiled executables were written

@@ -15,7 +15,7 @@ import sys
 import numpy as np
 import pytest
 
-CMD = [sys.executable, "-m", "jaxdmp.train", "--env", "toy", "--popsize", "8",
+CMD = [sys.executable, "-m", "jaxdmp.cli", "--env", "toy", "--popsize", "8",
        "--generations", "4", "--seed", "3", "--no-progress"]
 
 
@@ -65,7 +65,7 @@ def test_native_physics_over_two_processes(tmp_path):
     processes' devices), and process 0 writes the run. (Its path is not the one-process
     run's: the DMP targets of a half population round differently in the last bit, and
     the walker's falls turn that into other costs.)"""
-    cmd = [sys.executable, "-m", "jaxdmp.train", "--env", "walker", "--physics", "native",
+    cmd = [sys.executable, "-m", "jaxdmp.cli", "--env", "walker", "--physics", "native",
            "--popsize", "6", "--generations", "3", "--seed", "1", "--no-progress"]
     # one CPU device per process, no video (it is not what this tests)
     env = dict(os.environ, MUJOCO_GL="disable",

@@ -320,7 +320,7 @@ def test_sharded_batch_rollout_equals_one_device():
     # initial state is made inside the jit; made outside, it ran replicated)
     from jaxdmp import integrate
 
-    hlo = integrate._rollout.lower(dmp, sharded, None, DT, 100, "euler", None, 1.0,
+    hlo = integrate.rollout_unchecked.lower(dmp, sharded, None, DT, 100, "euler", None, 1.0,
                                    True).compile().as_text()
     loops = [line for line in hlo.splitlines() if " while(" in line]
     assert loops and all("f32[3,101,3]" in line and "f32[6," not in line for line in loops)

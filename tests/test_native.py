@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from jaxdmp_envs import common, native, quadruped, walker
 
-from jaxdmp import optimize, tasks, train
+from jaxdmp import cli, optimize, tasks
 
 N_GAITS = 64
 
@@ -113,7 +113,7 @@ def test_sensor_record_reads_what_mujocos_data_holds(robots, name):
     env, x0, *_ = robots[name]
     targets_fn = robots[name][4]
     q = targets_fn(jnp.asarray(x0))[:101]  # 1 s
-    feet = env._feet
+    feet = env.feet
 
     def legacy_and_new(q):
         def snap(ps):
@@ -178,17 +178,17 @@ def test_native_training_resumes_where_the_uninterrupted_run_ends(tmp_path):
     args = ["--env", "walker_1s", "--physics", "native", "--popsize", "6", "--seed", "5",
             "--no-progress", "--checkpoint-every", "1"]
     a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
-    assert train.main([*args, "--out", str(a), "--generations", "4"]) == 0
-    assert train.main([*args, "--out", str(b), "--generations", "2"]) == 0
-    assert train.main([*args, "--out", str(b), "--generations", "4", "--resume"]) == 0
-    assert train.main([*args, "--out", str(c), "--generations", "4"]) == 0
+    assert cli.main([*args, "--out", str(a), "--generations", "4"]) == 0
+    assert cli.main([*args, "--out", str(b), "--generations", "2"]) == 0
+    assert cli.main([*args, "--out", str(b), "--generations", "4", "--resume"]) == 0
+    assert cli.main([*args, "--out", str(c), "--generations", "4"]) == 0
     for d in (b, c):  # resumed, and the same seed again
         np.testing.assert_array_equal(np.load(a / "best_params.npz")["params"],
                                       np.load(d / "best_params.npz")["params"])
     import json
 
     r = json.loads((a / "result.json").read_text())
-    assert r["physics"] == "native" and r["metrics"]["stable_time_s"] > 0
+    assert r["physics"] == "native" and 0 < r["metrics"]["stable_time_s"] <= 1.0  # t_max
     assert (a / "trajectories.npz").exists()
     mjx_args = [x if x != "native" else "mjx" for x in args]
-    assert train.main([*mjx_args, "--out", str(b), "--generations", "5", "--resume"]) == 2
+    assert cli.main([*mjx_args, "--out", str(b), "--generations", "5", "--resume"]) == 2

@@ -70,7 +70,7 @@ def test_walker_trains_on_a_machine_without_opengl(tmp_path):
             script.write_text("import os\nimport jaxdmp_envs, mujoco\nprint(os.environ['MUJOCO_GL'])\n")
             cmd = f"{py} {script}"
         else:  # the whole command, as the README gives it (its programs are cached)
-            cmd = (f"{py} -m jaxdmp.train --env walker --popsize 16 --generations 1 "
+            cmd = (f"{py} -m jaxdmp.cli --env walker --popsize 16 --generations 1 "
                    f"--no-progress --out {out}")
         r = subprocess.run(_without_opengl(cmd), shell=True, env=env, capture_output=True,
                            text=True, timeout=900)

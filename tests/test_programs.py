@@ -95,7 +95,7 @@ def test_second_training_start_loads_its_programs(tmp_path):
     results = []
     for i in range(2):
         out = tmp_path / f"run{i}"
-        cmd = [sys.executable, "-m", "jaxdmp.train", "--env", "toy", "--popsize", "8",
+        cmd = [sys.executable, "-m", "jaxdmp.cli", "--env", "toy", "--popsize", "8",
                "--generations", "3", "--no-progress", "--out", str(out)]
         subprocess.run(cmd, check=True, env=env, capture_output=True, timeout=300)
         results.append(json.loads((out / "result.json").read_text()))

@@ -108,7 +108,7 @@ def test_tuned_mjx_tracks_c_mujoco_reference(env, short_trot):
     (about 0.1 m per second, hip swings of 0.3 rad)."""
     rec, q = short_trot(jnp.asarray(quad.oscillator_weights(TROT)))
     ref = common.replay_c_mujoco(common.load_mj_model(quad.XML, tuned=False), rec.qpos[0], q,
-                                 env._n_frames)
+                                 env.n_frames)
     mjx_q = np.asarray(rec.qpos[-1])
     np.testing.assert_allclose(mjx_q[:3], ref[:3], atol=0.005)
     np.testing.assert_allclose(mjx_q[7:], ref[7:], atol=0.03)

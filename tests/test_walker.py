@@ -107,7 +107,7 @@ def test_tuned_mjx_tracks_c_mujoco_reference(env):
     w = jnp.asarray(walker.hand_tuned_weights(walker.REPORT))  # stands for 2.5 s
     rec, q = jax.jit(lambda w: walker.episode(env, w, cfg, gait=walker.REPORT))(w)
     ref = common.replay_c_mujoco(common.load_mj_model(walker.XML, tuned=False), rec.qpos[0], q,
-                                 env._n_frames)
+                                 env.n_frames)
     mjx_q = np.asarray(rec.qpos[-1])
     np.testing.assert_allclose(mjx_q[:2], ref[:2], atol=0.005)
     np.testing.assert_allclose(mjx_q[2:], ref[2:], atol=0.03)

@@ -11,13 +11,13 @@ import time
 import numpy as np
 import pytest
 
-from jaxdmp import tasks, train
+from jaxdmp import cli, tasks
 
 ARGS = ["--env", "toy", "--popsize", "6", "--seed", "3", "--no-progress", "--checkpoint-every", "2"]
 
 
 def run(out, *extra):
-    return train.main([*ARGS, "--out", str(out), *extra])
+    return cli.main([*ARGS, "--out", str(out), *extra])
 
 
 def test_writes_every_output(tmp_path):
@@ -31,8 +31,11 @@ def test_writes_every_output(tmp_path):
     rows = list(csv.DictReader((tmp_path / "history.csv").open()))
     assert len(rows) == 6 and float(rows[-1]["best_so_far"]) == pytest.approx(result["best_cost"])
     assert np.load(tmp_path / "best_params.npz")["params"].shape == (1, 20)
-    assert (tmp_path / "learning_curve.png").stat().st_size > 0
-    assert (tmp_path / "checkpoint.npz").exists()
+    png = (tmp_path / "learning_curve.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000  # a plot, not an empty file
+    with np.load(tmp_path / "checkpoint.npz") as ck:
+        assert int(ck["generation"]) == 6 and ck["history/best_so_far"].shape == (6,)
+    assert result["constants"] == "pycma"
 
 
 def test_resume_ends_where_the_uninterrupted_run_ends(tmp_path):
@@ -62,7 +65,7 @@ def test_resume_ends_where_the_uninterrupted_run_ends(tmp_path):
 ])
 def test_bad_flags_exit_with_a_message(capsys, flags, message):
     with pytest.raises(SystemExit) as e:
-        train.parse_args(flags)
+        cli.parse_args(flags)
     assert e.value.code == 2
     assert message in capsys.readouterr().err
 
@@ -74,7 +77,7 @@ def test_unknown_task_in_the_library():
 
 @pytest.mark.slow
 def test_ctrl_c_writes_a_checkpoint_and_exits_cleanly(tmp_path):
-    cmd = [sys.executable, "-m", "jaxdmp.train", *ARGS, "--generations", "100000",
+    cmd = [sys.executable, "-m", "jaxdmp.cli", *ARGS, "--generations", "100000",
            "--out", str(tmp_path)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     ck = tmp_path / "checkpoint.npz"
@@ -88,7 +91,8 @@ def test_ctrl_c_writes_a_checkpoint_and_exits_cleanly(tmp_path):
     assert "checkpoint written" in err
     with np.load(ck) as saved:
         assert int(saved["generation"]) >= 2
-        assert saved["history"].shape == (int(saved["generation"]), 7)
+        assert saved["history/best_cost"].shape == (int(saved["generation"]),)
+        assert saved["history/wall_s"].shape == (int(saved["generation"]),)
     # and it resumes from there
     assert run(tmp_path, "--generations", str(int(np.load(ck)["generation"]) + 2), "--resume") == 0
     assert os.path.exists(tmp_path / "result.json")

@@ -1,0 +1,377 @@
+"""``jaxdmp-train``: the training command, flags in and files out around :func:`jaxdmp.train`.
+
+    jaxdmp-train --env toy --popsize 8 --generations 20 --out runs/toy
+
+Writes to ``--out``: ``result.json``, ``history.csv`` (one row per generation),
+``best_params.npz``, ``learning_curve.png``, any task-specific outputs, and
+``checkpoint.npz`` every ``--checkpoint-every`` generations, at the end and on
+Ctrl-C. ``--resume`` continues from the checkpoint and ends exactly where the
+uninterrupted run with the same seed ends (generation g always uses the key
+``fold_in(seed_key, g)``).
+
+Exit codes: 0 done; 2 a usage error (a bad flag, an unknown env, a resume with other
+flags); 3 an input or output error (an output folder that is a file, read-only or in
+use by another run, a disk that fills up, an unreadable or foreign checkpoint); 4 a
+distributed failure (a peer process that never arrives or stops responding within
+``--peer-timeout`` seconds); 130 interrupted (Ctrl-C; the checkpoint is written).
+Every one of them ends with one line on stderr that says what happened.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+from jaxdmp.devices import request_cpu_devices
+
+CHECKPOINT = "checkpoint.npz"
+LOCK = ".jaxdmp-train.lock"  # held by the run that writes to an output folder
+EXIT_USAGE, EXIT_IO, EXIT_DISTRIBUTED, EXIT_INTERRUPTED = 2, 3, 4, 130
+EPILOG = ("exit codes: 0 done, 2 usage error, 3 input/output error (output folder, disk, "
+          "checkpoint), 4 distributed failure (a peer process missing or dead), "
+          "130 interrupted (checkpoint written)")
+
+
+class Failure(Exception):
+    """A failure at the command's boundary: ``code`` is the exit code, the message the
+    one line the user sees."""
+
+    def __init__(self, code: int, message: str):
+        super().__init__(message)
+        self.code = code
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    from jaxdmp import tasks
+
+    ap = argparse.ArgumentParser(prog="jaxdmp-train", description=__doc__.splitlines()[0],
+                                 epilog=EPILOG)
+    ap.add_argument("--env", default="toy", help=f"task name ({', '.join(tasks.names())})")
+    ap.add_argument("--popsize", type=int, default=None,
+                    help="population size lambda (default: pycma's 4 + floor(3 ln n))")
+    ap.add_argument("--generations", type=int, default=50, help="total generations")
+    ap.add_argument("--sigma", type=float, default=None,
+                    help="initial step size / exploration rate (default: the task's)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--init", default=None,
+                    help="initial parameters, task-specific (toy: imitation|random; "
+                         "walker: hand|imitation)")
+    ap.add_argument("--physics", default="mjx", choices=("mjx", "native"),
+                    help="the robots' physics: mjx (JAX, vectorized; GPUs) or native (C "
+                         "MuJoCo's rollout on a thread pool; the fastest on a CPU)")
+    ap.add_argument("--out", default=None, help="output folder (default runs/ENV-seedSEED)")
+    ap.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
+    ap.add_argument("--checkpoint-every", type=int, default=5, metavar="N")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ap.add_argument("--no-shard", action="store_true",
+                    help="evaluate each population on one device (default: split it over "
+                         "every device; on the CPU, one device per core)")
+    ap.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                    help="jax.distributed coordinator (process 0's address), for one run "
+                         "over several processes")
+    ap.add_argument("--num-processes", type=int, default=1, metavar="N")
+    ap.add_argument("--process-id", type=int, default=0, metavar="I")
+    ap.add_argument("--peer-timeout", type=int, default=60, metavar="S",
+                    help="seconds to wait for the other processes to arrive, and for a "
+                         "silent one before it counts as dead (default 60)")
+    args = ap.parse_args(argv)
+    if args.num_processes < 1 or not 0 <= args.process_id < args.num_processes:
+        ap.error(f"need --num-processes >= 1 and 0 <= --process-id < it; got "
+                 f"{args.num_processes}, {args.process_id}")
+    if args.num_processes > 1 and not args.coordinator:
+        ap.error("--num-processes > 1 needs --coordinator HOST:PORT")
+    if args.env not in tasks.names():
+        ap.error(f"unknown env {args.env!r}; known: {', '.join(tasks.names())}")
+    if args.popsize is not None and args.popsize < 2:
+        ap.error(f"--popsize must be >= 2; got {args.popsize}")
+    if args.sigma is not None and not args.sigma > 0:
+        ap.error(f"--sigma must be > 0; got {args.sigma}")
+    if args.generations < 1:
+        ap.error(f"--generations must be >= 1; got {args.generations}")
+    if args.checkpoint_every < 1:
+        ap.error("--checkpoint-every must be >= 1")
+    if args.peer_timeout < 1:
+        ap.error("--peer-timeout must be >= 1")
+    args.out = args.out or os.path.join("runs", f"{args.env}-seed{args.seed}")
+    if args.resume and not os.path.exists(os.path.join(args.out, CHECKPOINT)):
+        ap.error(f"--resume: no checkpoint at {os.path.join(args.out, CHECKPOINT)}")
+    return args
+
+
+def cpu_devices_flag(argv) -> None:
+    """Ask XLA for one CPU device per core (``XLA_FLAGS``), unless ``--no-shard`` is
+    given or the user set a device count. Must run before JAX starts its backends."""
+    argv = sys.argv[1:] if argv is None else argv
+    if "--no-shard" not in argv:
+        request_cpu_devices()
+
+
+def main(argv=None) -> int:
+    """The command: flags from ``argv`` (default ``sys.argv``); returns the exit code."""
+    try:
+        return _main(argv)
+    except Failure as exc:
+        print(f"jaxdmp-train: {exc}", file=sys.stderr)
+        return exc.code
+
+
+def _main(argv=None) -> int:
+    t_start = time.perf_counter()
+    cpu_devices_flag(argv)
+    args = parse_args(argv)  # every flag is checked before anything is compiled
+    # the process that writes files checks and locks the output folder first
+    lock = output_folder(args.out) if args.process_id == 0 else None
+    try:
+        return _run(args, t_start)
+    finally:
+        if lock is not None:
+            lock.close()  # releases the lock
+
+
+def _run(args, t_start: float) -> int:
+    from jaxdmp.cache import enable_compilation_cache
+
+    enable_compilation_cache()
+    import jax
+
+    if args.num_processes > 1:  # before anything starts the backends (evosax's import does)
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
+        _join(jax, args)
+
+    from jaxdmp import checkpoint, optimize, outputs, programs, tasks, training
+    lead = jax.process_index() == 0  # the process that writes files
+    mesh = _mesh(args)
+    # Start loading the cached programs now: they load while the task is being built.
+    keys = program_keys(args, mesh)
+    loaded = {name: programs.load(f"{name}-{args.env}", key, mesh if name == "generation"
+                                  else None) for name, key in keys.items()}
+
+    kwargs = {} if args.init is None else {"init": args.init}
+    if args.physics != "mjx":
+        kwargs["physics"] = args.physics
+    try:
+        task = tasks.make(args.env, **kwargs)
+    except TypeError as exc:
+        if "physics" not in str(exc):
+            raise
+        print(f"jaxdmp-train: --env {args.env} has no physics backends (it simulates no "
+              "robot); leave --physics out", file=sys.stderr)
+        return 2
+    except ValueError as exc:
+        print(f"jaxdmp-train: {exc}", file=sys.stderr)
+        return 2
+    sigma = task.sigma if args.sigma is None else args.sigma
+    n_params = optimize.n_params(task.x0)
+    popsize = args.popsize or optimize.default_popsize(n_params)
+    config = dict(env=args.env, popsize=popsize, sigma=sigma, seed=args.seed, n_params=n_params,
+                  init=args.init, physics=args.physics, constants=optimize.DEFAULT_CONSTANTS)
+    ck_path = os.path.join(args.out, CHECKPOINT)
+
+    cache = training.ProgramCache(args.env, keys, loaded)
+    opt = training.optimizer(task, sigma=sigma, popsize=popsize, cache=cache)
+    key = jax.random.key(args.seed)
+    resume = None
+    if args.resume:
+        try:
+            resume, saved = checkpoint.load(ck_path, optimize.init(opt, task.x0, key))
+        except checkpoint.CheckpointError as exc:
+            raise Failure(EXIT_IO, f"--resume: {exc}") from None
+        if saved != config:
+            print(f"jaxdmp-train: checkpoint was made with {saved}, not {config}", file=sys.stderr)
+            return 2
+
+    bar = _progress_bar(total=args.generations, initial=0 if resume is None else resume.generation,
+               disable=args.no_progress or not lead, unit="gen", dynamic_ncols=True)
+    last = [resume]  # the latest Progress: what an interrupted run writes
+    startup = {}
+    t_gen = [time.perf_counter()]
+
+    def progress(g, m):
+        now = time.perf_counter()
+        if not startup:  # start-up: from main() to the end of the first generation
+            startup.update(first_generation_s=now - t_start, first_generation_end_unix=time.time())
+        bar.update(1)
+        bar.set_postfix(best=f"{float(m.best_so_far):.4g}", sigma=f"{float(m.sigma):.3g}",
+                        rollouts_s=f"{popsize / (now - t_gen[0]):.0f}")
+        t_gen[0] = now
+
+    def keep(p):
+        if lead and p.criterion_params is not None and (
+                last[0] is None or last[0].criterion_params is None):
+            np.save(os.path.join(args.out, "criterion_params.npy"), p.criterion_params)
+        last[0] = p
+        if lead and p.generation % args.checkpoint_every == 0:
+            _write_checkpoint(ck_path, p, config, last_saved)
+
+    last_saved = [None if resume is None else resume.generation]
+    interrupted = False
+    try:
+        result = training.train(task, generations=args.generations, key=key, opt=opt,
+                                mesh=mesh, progress_fn=progress, checkpoint=keep,
+                                resume=resume, cache=cache)
+    except KeyboardInterrupt:
+        interrupted = True
+    except jax.errors.JaxRuntimeError as exc:
+        if jax.process_count() == 1:
+            raise
+        raise Failure(EXIT_DISTRIBUTED, _peer_lost(args, exc)) from None
+    finally:
+        bar.close()
+    if not lead:
+        return 130 if interrupted else 0
+    if interrupted:
+        done = 0 if last[0] is None else last[0].generation
+        if last[0] is not None:
+            _write_checkpoint(ck_path, last[0], config, last_saved)
+        print(f"interrupted at generation {done}; checkpoint written to {ck_path} "
+              "(continue with --resume)", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    _write_checkpoint(ck_path, last[0], config, last_saved)
+    startup["programs"] = result.programs
+    try:
+        r = outputs.write_outputs(args.out, task, result, config,
+                                  devices=1 if mesh is None else mesh.size,
+                                  processes=jax.process_count(), startup=startup)
+    except OSError as exc:
+        raise Failure(EXIT_IO, f"could not write the outputs to {args.out} ({exc}); the "
+                      f"checkpoint of the whole run is in {ck_path}: free the space and "
+                      "run the same command with --resume to write them") from None
+    print(f"best cost {r['best_cost']:.6g} after {r['rollouts']} rollouts, "
+          f"{r['wall_s']:.1f} s; wrote {args.out}/result.json")
+    return 0
+
+
+class _NoBar:
+    """What the command uses without tqdm (the plot extra): a bar that shows nothing."""
+
+    def update(self, n):
+        pass
+
+    def set_postfix(self, **_):
+        pass
+
+    def close(self):
+        pass
+
+
+def _progress_bar(**kwargs):
+    """tqdm's progress bar, or :class:`_NoBar` without tqdm."""
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return _NoBar()
+    return tqdm(**kwargs)
+
+
+def output_folder(out: str):
+    """Make ``out`` (or check it), check that it takes a file, and lock it for this run:
+    returns the open lock file (closing it releases the lock). Raises :class:`Failure`
+    (exit 3) for a path that is a file, a folder that cannot be made or written, or one
+    that another run holds."""
+    import fcntl
+
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise Failure(EXIT_IO, f"--out {out} is a file, not a folder")
+    try:
+        os.makedirs(out, exist_ok=True)
+        probe = os.path.join(out, f".jaxdmp-train-probe-{os.getpid()}")
+        with open(probe, "w") as f:
+            f.write("ok")
+        os.remove(probe)
+        lock = open(os.path.join(out, LOCK), "a+")  # noqa: SIM115  (held open)
+    except OSError as exc:
+        raise Failure(EXIT_IO, f"cannot write to the output folder {out} "
+                      f"({exc.strerror or exc})") from None
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        lock.seek(0)
+        holder = lock.read().strip() or "another process"
+        lock.close()
+        raise Failure(EXIT_IO, f"{out} is in use by another run ({holder}); give this one "
+                      "another --out") from None
+    lock.seek(0)
+    lock.truncate()
+    lock.write(f"pid {os.getpid()}")
+    lock.flush()
+    return lock
+
+
+def _write_checkpoint(path: str, progress, config: dict, last_saved: list) -> None:
+    """Write a checkpoint; a failed write (a full disk) keeps the last good one, leaves
+    no temporary file and ends the run with exit 3 and how to resume."""
+    from jaxdmp import checkpoint
+
+    try:
+        checkpoint.save(path, _local(progress), config)
+    except OSError as exc:
+        kept = ("no checkpoint was written before" if last_saved[0] is None else
+                f"the checkpoint of generation {last_saved[0]} is kept")
+        raise Failure(EXIT_IO, f"could not write {path} at generation {progress.generation} "
+                      f"({exc.strerror or exc}); {kept}: free the space and run the same "
+                      "command with --resume") from None
+    last_saved[0] = progress.generation
+
+
+def _join(jax, args) -> None:
+    """``jax.distributed.initialize`` within ``--peer-timeout``; raises :class:`Failure`
+    (exit 4) when the coordinator or a peer does not arrive in time."""
+    try:
+        jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id,
+                                   initialization_timeout=args.peer_timeout,
+                                   heartbeat_timeout_seconds=args.peer_timeout)
+    except Exception as exc:  # jax raises its runtime errors for a missing peer
+        others = [i for i in range(args.num_processes) if i != args.process_id]
+        raise Failure(EXIT_DISTRIBUTED, f"process {args.process_id}: the run over "
+                      f"{args.num_processes} processes did not start within "
+                      f"{args.peer_timeout} s: processes {others} or the coordinator "
+                      f"{args.coordinator} did not arrive ({_first_line(exc)})") from None
+
+
+def _peer_lost(args, exc) -> str:
+    others = [i for i in range(args.num_processes) if i != args.process_id]
+    return (f"process {args.process_id}: another process of the run (one of {others}) "
+            f"stopped responding ({_first_line(exc)}); continue the whole run with "
+            "--resume from process 0's checkpoint")
+
+
+def _first_line(exc) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0][:300] if text else type(exc).__name__
+
+
+def _local(p):
+    """A :class:`jaxdmp.training.Progress` with its state as this process's NumPy arrays."""
+    from jaxdmp import optimize
+
+    return p._replace(state=optimize.local(p.state))
+
+
+def _mesh(args):
+    """The devices a population is split over: every device (one per core on a CPU),
+    but none for native physics in one process (its thread pool uses the cores). Over
+    several processes, each process's devices simulate their shares on its pool."""
+    import jax
+
+    from jaxdmp import optimize
+
+    if args.physics == "native" and jax.process_count() == 1:
+        return None
+    return None if args.no_shard or jax.device_count() == 1 else optimize.population_mesh()
+
+
+def program_keys(args, mesh) -> dict:
+    """What the generation's and the check's programs close over, from the flags alone
+    (None: the task's default), so that they can load before the task exists."""
+    devices = 1 if mesh is None else mesh.size
+    check = dict(env=args.env, init=args.init, physics=args.physics)
+    return dict(generation=dict(check, popsize=args.popsize, sigma=args.sigma, devices=devices),
+                check=check)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,340 @@
+"""The training loop: CMA-ES generations over a :class:`jaxdmp.tasks.Task`.
+
+:func:`train` runs a task's generations (each one jitted: ask, the population's
+rollouts in one vmapped call, tell), checks the task's criterion on the reported
+parameters and returns a :class:`TrainResult`. It writes no files: the training
+command (:mod:`jaxdmp.cli`) turns its result into files, and checkpoints through the
+``checkpoint`` callback. Generation ``g`` draws its randomness from
+``jax.random.fold_in(key, g)``, so a run resumed from a :class:`Progress` ends exactly
+where the uninterrupted run with the same key ends.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import numpy as np
+from jax.sharding import Mesh
+
+from jaxdmp import optimize, programs, staged
+from jaxdmp.optimize import Generation, Optimizer
+from jaxdmp.tasks import Task
+
+
+class History(NamedTuple):
+    """Per-generation records of a run, every field with a leading (generations,) axis.
+
+    Attributes
+    ----------
+    generation : :class:`jaxdmp.optimize.Generation` of NumPy arrays (float64, the
+        costs and step sizes widened exactly from the optimizer's dtype; int64)
+    criterion_met : bool, whether the reported parameters had met the task's criterion
+        by the end of this generation (always False for a task without one)
+    wall_s : float64, seconds from the start of the run (resumed runs included) to the
+        end of this generation
+    """
+
+    generation: Generation
+    criterion_met: np.ndarray
+    wall_s: np.ndarray
+
+    @staticmethod
+    def empty() -> History:
+        return History(Generation(*[np.zeros(0)] * 4, np.zeros(0, np.int64)),
+                       np.zeros(0, bool), np.zeros(0))
+
+    def __len__(self) -> int:
+        return len(self.wall_s)
+
+    def append(self, g: Generation, criterion_met: bool, wall_s: float) -> History:
+        """This history with one more generation."""
+        gen = Generation(*[np.append(a, np.asarray(b, a.dtype)) for a, b in
+                           zip(self.generation, g, strict=True)])
+        return History(gen, np.append(self.criterion_met, bool(criterion_met)),
+                       np.append(self.wall_s, float(wall_s)))
+
+
+class Progress(NamedTuple):
+    """Where a run stands after a generation: what a checkpoint holds and what
+    :func:`train` resumes from.
+
+    Attributes
+    ----------
+    generation : int, generations done
+    state : the optimizer's state (an evosax ``State``)
+    history : :class:`History` of the generations done
+    criterion_params : flat parameters that first met the criterion, or None
+    """
+
+    generation: int
+    state: Any
+    history: History
+    criterion_params: np.ndarray | None = None
+
+
+class TrainResult(NamedTuple):
+    """What :func:`train` returns.
+
+    Attributes
+    ----------
+    params : pytree like ``task.x0``, the parameters the task reports (``task.final``:
+        the best candidate evaluated or the CMA-ES mean)
+    best_params : pytree, the best candidate evaluated
+    best_cost : float, its cost
+    mean : pytree, the final mean of the search distribution
+    history : :class:`History`
+    state : the optimizer's final state
+    criterion_params : pytree, the first reported parameters that met the criterion,
+        or None
+    criterion_generation : int, the generation (1-based) at whose end they did, or None
+    programs : where the generation's and the check's programs came from ("jit", or
+        the program cache's "loaded", "exported", "traced"; "staged" for a check with a
+        host stage; None for no check)
+    """
+
+    params: Any
+    best_params: Any
+    best_cost: float
+    mean: Any
+    history: History
+    state: Any
+    criterion_params: Any
+    criterion_generation: int | None
+    programs: dict
+
+    def criterion_rollouts(self, popsize: int) -> int | None:
+        g = self.criterion_generation
+        return None if g is None else g * popsize
+
+
+class ProgramCache(NamedTuple):
+    """Where :func:`train` keeps its compiled programs (:mod:`jaxdmp.programs`).
+
+    Attributes
+    ----------
+    name : the programs' file names' suffix (the task's name)
+    keys : ``{"generation": key, "check": key}``, descriptions of everything the
+        generation and the criterion check close over (their reprs are hashed)
+    loaded : programs already loaded for those keys (:func:`jaxdmp.programs.load`),
+        by the same names; None or missing for none
+    """
+
+    name: str
+    keys: dict
+    loaded: dict = {}
+
+
+def reported_flat(task: Task, state) -> jax.Array:
+    """The flat parameter vector a run reports: the best candidate or the CMA-ES mean."""
+    return state.mean if task.final == "mean" else state.best_solution
+
+
+def optimizer(task: Task, *, sigma: float | None = None, popsize: int | None = None,
+              constants: optimize.Constants = optimize.DEFAULT_CONSTANTS,
+              cache: ProgramCache | None = None) -> Optimizer:
+    """CMA-ES for ``task`` (``sigma`` default: the task's); through ``cache`` its
+    constants are read back from the program cache (evosax computes them in a few
+    hundred eager ops: 0.4 s of a warm start)."""
+    sigma = task.sigma if sigma is None else sigma
+
+    def make():
+        return optimize.cma_es(task.x0, sigma=sigma, popsize=popsize, constants=constants)
+
+    if cache is None:
+        return make()
+    from evosax.algorithms import CMA_ES
+
+    size = optimize.default_popsize(optimize.n_params(task.x0)) if popsize is None else popsize
+    params = programs.cached_value(lambda: make().params, name=f"cma-es-{cache.name}",
+                                   key=dict(cache.keys.get("check"), popsize=size, sigma=sigma,
+                                            constants=constants))
+    return Optimizer(CMA_ES(population_size=size, solution=task.x0), params)
+
+
+def programs_for(task: Task, opt: Optimizer, key: jax.Array, state, *,
+                 mesh: Mesh | None = None, cache: ProgramCache | None = None
+                 ) -> tuple[Callable, Callable | None]:
+    """The jitted generation ``step(state, g) -> (state, Generation)`` and criterion
+    check ``check(flat) -> bool`` (None without a criterion), through ``cache`` when
+    given (a warm start skips tracing). ``step.source`` says where the generation's
+    program came from ("loaded", "exported", "traced" or "jit")."""
+    key_data = jax.random.key_data(key)
+    if jax.process_count() > 1:  # an argument beside global arrays must be global too
+        key_data = optimize.replicate(key_data, mesh)
+    loaded = {} if cache is None else (cache.loaded or {})
+
+    def compiled(fn, args, part, mesh=None):
+        if cache is None:
+            return _tagged(jax.jit(fn), "jit")
+        return loaded.get(part) or programs.export(
+            fn, args, name=f"{part}-{cache.name}", key=cache.keys[_key_of(part)], mesh=mesh)
+
+    if optimize.host_stage(task.cost) is not None and jax.process_count() == 1:
+        step = _staged_step(task, opt, state, key_data, compiled)
+    else:
+        def generation(state, key_data, g):
+            k = jax.random.fold_in(jax.random.wrap_key_data(key_data), g)
+            return optimize.generation(opt, task.cost, state, k, mesh)
+
+        gen = compiled(generation, (state, key_data, 0), "generation", mesh)
+
+        def step(state, g):
+            return gen(state, key_data, g)
+
+        step.source = gen.source
+    return step, _check(task, opt, state, compiled, cache)
+
+
+def _key_of(part: str) -> str:
+    return "generation" if part.startswith("generation") else "check"
+
+
+def _tagged(fn: Callable, source: str) -> Callable:
+    def call(*args):
+        return fn(*args)
+
+    call.source = source
+    return call
+
+
+def _check(task: Task, opt: Optimizer, state, compiled, cache) -> Callable | None:
+    if task.criterion is None:
+        return None
+    to_tree = optimize.unravel(opt)
+    if isinstance(task.metrics, staged.Staged) and jax.process_count() == 1:
+        # the criterion without a host callback: plan, host physics, finish
+        crit = staged.Staged(lambda flat: task.metrics.plan(to_tree(flat)),
+                             task.metrics.simulate, task.metrics.result_shape,
+                             lambda flat, p, r: task.criterion(task.metrics.finish(
+                                 to_tree(flat), p, r)))
+        if cache is None:
+            check = staged.split(crit)
+        else:
+            check = programs.cached_staged(crit, name=f"check-{cache.name}",
+                                           key=cache.keys["check"])
+        check.source = "staged"
+        return check
+
+    def criterion(flat):
+        return task.criterion(task.metrics(to_tree(flat)))
+
+    return compiled(criterion, (reported_flat(task, state),), "check")
+
+
+def _staged_step(task: Task, opt: Optimizer, state, key_data, compiled) -> Callable:
+    """``step(state, g)`` for a cost whose physics runs on the host
+    (:class:`jaxdmp.staged.Staged`): the program for the population's plans, the host
+    simulation, the program for the costs and the update."""
+    stage = optimize.host_stage(task.cost)
+
+    def gkey(key_data, g):
+        return jax.random.fold_in(jax.random.wrap_key_data(key_data), g)
+
+    def ask(state, key_data, g):
+        return optimize.generation_ask(opt, task.cost, state, gkey(key_data, g))
+
+    def tell(state, key_data, g, population, plans, results):
+        return optimize.generation_tell(opt, task.cost, state, gkey(key_data, g), population,
+                                        plans, results)
+
+    def zeros(tree):
+        return jax.tree.map(lambda s: jax.numpy.zeros(s.shape, s.dtype), tree)
+
+    population, _, plans = jax.eval_shape(ask, state, key_data, 0)
+    n = jax.tree.leaves(population)[0].shape[0]
+    one = jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape[1:], s.dtype), plans)
+    # the results of one episode, with the population's axis in front
+    results = jax.tree.map(lambda s: jax.ShapeDtypeStruct((n,) + s.shape, s.dtype),
+                           stage.result_shape(staged.shapes(one)))
+    ask_p = compiled(ask, (state, key_data, 0), "generation")
+    tell_p = compiled(tell, (state, key_data, 0, zeros(population), zeros(plans),
+                             zeros(results)), "generation-tell")
+
+    def step(state, g):
+        population, state, plans = ask_p(state, key_data, g)
+        results = stage.simulate(jax.device_get(plans))
+        return tell_p(state, key_data, g, population, plans, results)
+
+    step.source = ask_p.source
+    return step
+
+
+def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None = None,
+          sigma: float | None = None, constants: optimize.Constants = optimize.DEFAULT_CONSTANTS,
+          mesh: Mesh | None = None, progress_fn: Callable[[int, Generation], None] | None = None,
+          checkpoint: Callable[[Progress], None] | None = None, resume: Progress | None = None,
+          opt: Optimizer | None = None, cache: ProgramCache | None = None) -> TrainResult:
+    """Train ``task`` with CMA-ES for ``generations`` generations in all.
+
+    Parameters
+    ----------
+    task : the :class:`jaxdmp.tasks.Task` (its cost is vmapped over each population)
+    generations : total generations, counted from the start of the run (a resumed
+        run goes on from ``resume.generation``)
+    key : ``jax.random`` key; same key, same result
+    popsize : population size lambda (default pycma's ``4 + floor(3 ln n)``)
+    sigma : initial step size (default the task's)
+    constants : CMA-ES constants ("pycma", "purecma" or "evosax";
+        :mod:`jaxdmp.optimize`)
+    mesh : split each population over the mesh's devices
+        (:func:`jaxdmp.optimize.population_mesh`)
+    progress_fn : ``progress_fn(g, metrics)`` after each generation ``g`` (0-based)
+    checkpoint : ``checkpoint(progress)`` after each generation, with the
+        :class:`Progress` to resume from; the caller decides what to keep and when to
+        write it. An exception (KeyboardInterrupt included) propagates, after the
+        generations done were handed to ``checkpoint``.
+    resume : continue from this :class:`Progress` (a checkpoint's)
+    opt : the optimizer to use instead of ``optimize.cma_es(task.x0, ...)``
+    cache : keep the programs in :mod:`jaxdmp.programs`' cache (the training command)
+
+    Returns
+    -------
+    TrainResult
+    """
+    if not (isinstance(generations, int) and generations >= 1):
+        raise ValueError(f"generations must be an int >= 1; got {generations!r}")
+    opt = opt or optimizer(task, sigma=sigma, popsize=popsize, constants=constants)
+    popsize = opt.es.population_size
+    state = optimize.init(opt, task.x0, key)
+    progress = Progress(0, state, History.empty())
+    if resume is not None:
+        progress = resume
+        state = resume.state
+    if jax.process_count() > 1:  # the state lives on every device of every process
+        state = optimize.replicate(state, mesh)
+    step, check = programs_for(task, opt, key, state, mesh=mesh, cache=cache)
+    history, criterion_params = progress.history, progress.criterion_params
+    wall_before = float(history.wall_s[-1]) if len(history) else 0.0
+    t0 = time.perf_counter()
+    for g in range(progress.generation, generations):
+        state, m = step(state, g)
+        m = optimize.local(m)
+        met = bool(history.criterion_met[-1]) if len(history) else False
+        improved = not len(history) or float(m.best_so_far) < history.generation.best_so_far[-1]
+        if check is not None and not met and (improved or task.final == "mean"):
+            flat = optimize.local(reported_flat(task, state))
+            met = bool(check(flat))
+            if met:  # keep the first parameters that pass
+                criterion_params = np.asarray(flat)
+        history = history.append(m, met, wall_before + time.perf_counter() - t0)
+        if progress_fn is not None:
+            progress_fn(g, m)
+        if checkpoint is not None:
+            checkpoint(Progress(g + 1, state, history, criterion_params))
+    state = optimize.local(state)
+    to_tree = optimize.unravel(opt)
+    hits = np.flatnonzero(history.criterion_met)
+    return TrainResult(
+        params=to_tree(reported_flat(task, state)),
+        best_params=to_tree(state.best_solution),
+        best_cost=float(state.best_fitness),
+        mean=opt.es.get_mean(state),
+        history=history,
+        state=state,
+        criterion_params=None if criterion_params is None else to_tree(criterion_params),
+        criterion_generation=int(hits[0]) + 1 if len(hits) else None,
+        programs=dict(generation=step.source, check=getattr(check, "source", None)),
+    )
