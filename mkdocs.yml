@@ -9,7 +9,12 @@ nav:
   - Home: index.md
   - Formulations: formulations.md
   - Guide: guide.md
-  - Experiments: experiments.md
+  - Experiments:
+      - experiments.md
+      - Toy fit: experiments/toy-fit.md
+      - Toy RL: experiments/toy-rl.md
+      - Five-link walker: experiments/walker.md
+      - Cat-sized quadruped: experiments/quadruped.md
   - Benchmarks: benchmarks.md
   - Faults: faults.md
   - API reference: api.md
