@@ -169,7 +169,7 @@ def programs_for(task: Task, opt: Optimizer, key: jax.Array, state, *,
     def compiled(fn, args, part, mesh=None):
         if cache is None:
             return _tagged(jax.jit(fn), "jit")
-        return loaded.get(part) or programs.export(
+        return loaded.get(part) or programs.load_or_export(
             fn, args, name=f"{part}-{cache.name}", key=cache.keys[_key_of(part)], mesh=mesh)
 
     if optimize.host_stage(task.cost) is not None and jax.process_count() == 1:
