@@ -144,7 +144,7 @@ def export(fn: Callable, args: tuple, *, name: str, key, mesh=None):
     :class:`Program`; where it can't be saved, ``jax.jit(fn)`` (source "traced")."""
     path = _path(name, key)
     if path is None:
-        return _tagged(jax.jit(fn), "traced")
+        return tagged(jax.jit(fn), "traced")
     in_tree = jax.tree.structure(args)
     trees = []
 
@@ -158,7 +158,7 @@ def export(fn: Callable, args: tuple, *, name: str, key, mesh=None):
         _write(path.with_suffix(".tree"), pickle.dumps((in_tree, trees[0])))
         _write(path.with_suffix(".stablehlo"), exported.serialize())
     except Exception:  # no flatbuffers, an unserializable program, a read-only disk
-        return _tagged(jax.jit(fn), "traced")
+        return tagged(jax.jit(fn), "traced")
     return Program(name, exported, in_tree, trees[0], mesh, "exported")
 
 
@@ -223,7 +223,8 @@ def cached_staged(stage, *, name: str, key) -> Callable:
     return staged.split(stage, lambda fn, part: cached_jit(fn, name=f"{name}-{part}", key=key))
 
 
-def _tagged(fn: Callable, source: str) -> Callable:
+def tagged(fn: Callable, source: str) -> Callable:
+    """``fn`` with a ``source`` attribute saying where its program came from."""
     def call(*args):
         return fn(*args)
 

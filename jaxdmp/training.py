@@ -168,7 +168,7 @@ def programs_for(task: Task, opt: Optimizer, key: jax.Array, state, *,
 
     def compiled(fn, args, part, mesh=None):
         if cache is None:
-            return _tagged(jax.jit(fn), "jit")
+            return programs.tagged(jax.jit(fn), "jit")
         return loaded.get(part) or programs.load_or_export(
             fn, args, name=f"{part}-{cache.name}", key=cache.keys[_key_of(part)], mesh=mesh)
 
@@ -190,14 +190,6 @@ def programs_for(task: Task, opt: Optimizer, key: jax.Array, state, *,
 
 def _key_of(part: str) -> str:
     return "generation" if part.startswith("generation") else "check"
-
-
-def _tagged(fn: Callable, source: str) -> Callable:
-    def call(*args):
-        return fn(*args)
-
-    call.source = source
-    return call
 
 
 def _check(task: Task, opt: Optimizer, state, compiled, cache) -> Callable | None:
