@@ -230,7 +230,8 @@ def _run(args, t_start: float) -> int:
         print(f"interrupted at generation {done}; checkpoint written to {ck_path} "
               "(continue with --resume)", file=sys.stderr)
         return EXIT_INTERRUPTED
-    _write_checkpoint(ck_path, last[0], config, last_saved)
+    if last_saved[0] != last[0].generation:  # the last generation's, unless keep() wrote it
+        _write_checkpoint(ck_path, last[0], config, last_saved)
     startup["programs"] = result.programs
     try:
         r = outputs.write_outputs(args.out, task, result, config,
