@@ -35,8 +35,20 @@ TUNED_OPTIONS = {"iterations": 4, "ls_iterations": 8}
 
 def load_mj_model(xml: str | Path, tuned: bool = True) -> mujoco.MjModel:
     """Load an MJCF file; ``tuned=False`` keeps MuJoCo's default solver settings
-    (the reference that the tuned model is tested against)."""
-    model = mujoco.MjModel.from_xml_path(str(xml))
+    (the reference that the tuned model is tested against).
+
+    Raises
+    ------
+    jaxdmp.tasks.TaskFilesError : the file is missing or MuJoCo cannot load it (its
+        message, with the file's path)
+    """
+    from jaxdmp.tasks import TaskFilesError
+
+    try:
+        model = mujoco.MjModel.from_xml_path(str(xml))
+    except (ValueError, OSError) as exc:  # MuJoCo raises ValueError for XML errors
+        reason = " ".join(str(exc).split())
+        raise TaskFilesError(f"cannot load the MJCF model {xml}: {reason}") from None
     if tuned:
         tune(model)
     return model
@@ -103,7 +115,10 @@ class GaitEnv(Env):
                                for g in self.foot_geoms])
         # qpos index of each actuated joint, in actuator order
         self.joint_qpos = np.asarray(m.jnt_qposadr[m.actuator_trnid[:, 0]])
-        self._qpos0 = jnp.asarray(m.qpos0, jnp.float32)
+        # the physics' dtype: float32, or float64 with jax_enable_x64 (MJX puts the
+        # model in JAX's default float)
+        self.dtype = jnp.dtype(jax.dtypes.canonicalize_dtype(np.float64))
+        self._qpos0 = jnp.asarray(m.qpos0, self.dtype)
         self._sensors = {m.sensor(i).name: (int(m.sensor_adr[i]), int(m.sensor_dim[i]))
                          for i in range(m.nsensor)}
         self._low = jnp.asarray(m.actuator_ctrlrange[:, 0])
@@ -155,14 +170,14 @@ class GaitEnv(Env):
 
     # -- reset -----------------------------------------------------------------------
     def reset(self, rng: jax.Array) -> State:
-        q = jnp.asarray(self.stand, jnp.float32) + jax.random.uniform(
+        q = jnp.asarray(self.stand, self.dtype) + jax.random.uniform(
             rng, self.stand.shape, minval=-self._noise, maxval=self._noise)
         return self.reset_to(q)
 
     def initial_qpos(self, q_joints: jax.Array) -> jax.Array:
         """The reset pose's qpos (nq,): joints at ``q_joints`` (nu,) rad, the root level
         and the lowest foot on the floor."""
-        q_joints = jnp.asarray(q_joints, jnp.float32)
+        q_joints = jnp.asarray(q_joints, self.dtype)
         qpos = self._qpos0.at[self.joint_qpos].set(q_joints)
         data = mjx.kinematics(self.sys, mjx.make_data(self.sys).replace(qpos=qpos))
         lowest = jnp.min(data.geom_xpos[self._feet, 2]) - self.foot_radius
@@ -175,10 +190,10 @@ class GaitEnv(Env):
     def reset_to(self, q_joints: jax.Array, root_vx: float = 0.0) -> State:
         """Deterministic reset: :meth:`initial_qpos` at rest except for a forward
         velocity ``root_vx`` m/s (:meth:`initial_qvel`)."""
-        q_joints = jnp.asarray(q_joints, jnp.float32)
+        q_joints = jnp.asarray(q_joints, self.dtype)
         ps = self.pipeline_init(self.initial_qpos(q_joints), self.initial_qvel(root_vx),
                                 ctrl=q_joints)
-        zero = jnp.zeros(())
+        zero = jnp.zeros((), self.dtype)
         return State(ps, self._obs(ps), zero, zero, {"forward_velocity": zero})
 
     # -- step ------------------------------------------------------------------------
@@ -190,7 +205,7 @@ class GaitEnv(Env):
         reward = vx + (1.0 - fallen) - 1e-3 * jnp.sum(action**2)
         state.metrics.update(forward_velocity=vx)
         return state.replace(pipeline_state=ps, obs=self._obs(ps), reward=reward,
-                             done=fallen.astype(jnp.float32))
+                             done=fallen.astype(self.dtype))
 
     @property
     def observation_size(self) -> int:
@@ -276,8 +291,10 @@ def run_episode(env, state, actions: jax.Array) -> Episode:
     """Step ``env`` from ``state`` through ``actions`` (n, action_size) in a scan and
     record qpos and the sensors at every control instant. The whole episode always
     runs ``n`` steps (so that it vmaps); what happens after a fall is ignored by
-    :func:`gait_metrics`.
+    :func:`gait_metrics`. The actions take the physics state's dtype (float32 DMP
+    targets with float32 physics; float64 ones, from a float64 DMP, too).
     """
+    actions = jnp.asarray(actions, state.pipeline_state.qpos.dtype)
 
     def body(s, a):
         s = env.step(s, a)

@@ -11,7 +11,8 @@ uninterrupted run with the same seed ends (generation g always uses the key
 
 Exit codes: 0 done; 2 a usage error (a bad flag, an unknown env, a resume with other
 flags); 3 an input or output error (an output folder that is a file, read-only or in
-use by another run, a disk that fills up, an unreadable or foreign checkpoint); 4 a
+use by another run, a disk that fills up, an unreadable or foreign checkpoint, an
+env's model file that does not load); 4 a
 distributed failure (a peer process that never arrives or stops responding within
 ``--peer-timeout`` seconds); 130 interrupted (Ctrl-C; the checkpoint is written).
 Every one of them ends with one line on stderr that says what happened.
@@ -32,7 +33,7 @@ CHECKPOINT = "checkpoint.npz"
 LOCK = ".jaxdmp-train.lock"  # held by the run that writes to an output folder
 EXIT_USAGE, EXIT_IO, EXIT_DISTRIBUTED, EXIT_INTERRUPTED = 2, 3, 4, 130
 EPILOG = ("exit codes: 0 done, 2 usage error, 3 input/output error (output folder, disk, "
-          "checkpoint), 4 distributed failure (a peer process missing or dead), "
+          "checkpoint, model file), 4 distributed failure (a peer process missing or dead), "
           "130 interrupted (checkpoint written)")
 
 
@@ -63,6 +64,14 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--physics", default="mjx", choices=("mjx", "native"),
                     help="the robots' physics: mjx (JAX, vectorized; GPUs) or native (C "
                          "MuJoCo's rollout on a thread pool; the fastest on a CPU)")
+    ap.add_argument("--stop-on", default="none", metavar="CONDITIONS",
+                    help="stop before --generations when one of these holds, comma-separated: "
+                         "criterion (the task's), tolx, tolfun, tolstagnation, conditioncov, "
+                         "flatfitness (pycma's definitions and tolerances), pycma (those "
+                         "five), none (default: run every generation)")
+    ap.add_argument("--x64", action="store_true",
+                    help="run the optimizer and the DMP in float64 (long or fine runs: "
+                         "float32 variances underflow below about 1e-12)")
     ap.add_argument("--out", default=None, help="output folder (default runs/ENV-seedSEED)")
     ap.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
     ap.add_argument("--checkpoint-every", type=int, default=5, metavar="N")
@@ -96,6 +105,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         ap.error("--checkpoint-every must be >= 1")
     if args.peer_timeout < 1:
         ap.error("--peer-timeout must be >= 1")
+    from jaxdmp import stopping
+
+    try:
+        args.stop_on = ",".join(stopping.parse(args.stop_on)) or "none"
+    except ValueError as exc:
+        ap.error(f"--stop-on: {exc}")
     args.out = args.out or os.path.join("runs", f"{args.env}-seed{args.seed}")
     if args.resume and not os.path.exists(os.path.join(args.out, CHECKPOINT)):
         ap.error(f"--resume: no checkpoint at {os.path.join(args.out, CHECKPOINT)}")
@@ -110,13 +125,94 @@ def cpu_devices_flag(argv) -> None:
         request_cpu_devices()
 
 
+WORKER = "JAXDMP_TRAIN_WORKER"  # set in the process that a multi-process run supervises
+
+
 def main(argv=None) -> int:
-    """The command: flags from ``argv`` (default ``sys.argv``); returns the exit code."""
+    """The command: flags from ``argv`` (default ``sys.argv``); returns the exit code.
+
+    A process of a multi-process run (``--num-processes`` > 1) runs the training in a
+    child process and watches it (:func:`supervise`): JAX ends a process whose peer
+    is lost by aborting it, and the parent turns that into exit 4 and one line that
+    names the missing process."""
     try:
+        if _num_processes(argv) > 1 and not os.environ.get(WORKER):
+            return supervise(sys.argv[1:] if argv is None else list(argv))
         return _main(argv)
     except Failure as exc:
         print(f"jaxdmp-train: {exc}", file=sys.stderr)
         return exc.code
+
+
+def _num_processes(argv) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    for i, a in enumerate(argv):
+        value = a.split("=", 1)[1] if a.startswith("--num-processes=") else (
+            argv[i + 1] if a == "--num-processes" and i + 1 < len(argv) else None)
+        if value is not None:
+            try:
+                return int(value)
+            except ValueError:
+                return 1  # parse_args reports it
+    return 1
+
+
+def _die_with_parent() -> None:
+    """In the supervised child (Linux): be killed when the supervising process dies, so
+    that a killed process of the run is gone, not left running on its own."""
+    import ctypes
+    import signal
+
+    try:
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+# what JAX's coordination service and collectives say when a peer is lost
+_PEER_MARKERS = ("DEADLINE_EXCEEDED", "UNAVAILABLE", "heartbeat", "coordination service",
+                 "Gloo", "gloo")
+
+
+def supervise(argv: list[str]) -> int:
+    """Run ``jaxdmp-train argv`` in a child process, passing its output through, and
+    return its exit code; a child that JAX aborted (a peer process lost, or one that
+    never arrived) ends with exit 4 and one line naming the missing process."""
+    import re
+    import signal
+    import subprocess
+    from collections import deque
+
+    args = parse_args(argv)  # bad flags: exit 2 here, before a child starts
+    env = dict(os.environ, **{WORKER: "1"})
+    child = subprocess.Popen([sys.executable, "-m", "jaxdmp.cli", *argv], env=env,
+                             stderr=subprocess.PIPE, text=True, errors="replace",
+                             preexec_fn=_die_with_parent)
+    tail: deque[str] = deque(maxlen=200)
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # the child handles Ctrl-C
+    try:
+        for line in child.stderr:
+            sys.stderr.write(line)
+            tail.append(line)
+        code = child.wait()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    text = "".join(tail)
+    lost = code < 0 or any(m in text for m in _PEER_MARKERS)
+    if code in (0, EXIT_USAGE, EXIT_IO, EXIT_DISTRIBUTED, EXIT_INTERRUPTED) or not lost:
+        return code
+    others = [i for i in range(args.num_processes) if i != args.process_id]
+    named = sorted({int(t) for t in re.findall(r"task:(\d+)", text)} & set(others))
+    missing = named or others
+    which = (f"process {missing[0]}" if len(missing) == 1 else
+             f"one of processes {missing}")
+    how = ("did not arrive" if "DEADLINE_EXCEEDED" in text and "heartbeat" not in text.lower()
+           else "stopped responding")
+    why = f"signal {-code}" if code < 0 else f"exit {code}"
+    raise Failure(EXIT_DISTRIBUTED, f"process {args.process_id}: {which} of the run over "
+                  f"{args.num_processes} processes {how} (JAX ended this process: {why}, "
+                  f"within --peer-timeout {args.peer_timeout} s); continue the whole run "
+                  "with --resume from process 0's checkpoint")
 
 
 def _main(argv=None) -> int:
@@ -137,6 +233,9 @@ def _run(args, t_start: float) -> int:
 
     enable_compilation_cache()
     import jax
+
+    if args.x64:  # before any array exists
+        jax.config.update("jax_enable_x64", True)
 
     if args.num_processes > 1:  # before anything starts the backends (evosax's import does)
         jax.config.update("jax_cpu_collectives_implementation", "gloo")
@@ -161,14 +260,19 @@ def _run(args, t_start: float) -> int:
         print(f"jaxdmp-train: --env {args.env} has no physics backends (it simulates no "
               "robot); leave --physics out", file=sys.stderr)
         return 2
+    except tasks.TaskFilesError as exc:
+        raise Failure(EXIT_IO, f"--env {args.env}: {exc}") from None
     except ValueError as exc:
         print(f"jaxdmp-train: {exc}", file=sys.stderr)
         return 2
+    if args.x64:
+        task = _float64(task)
     sigma = task.sigma if args.sigma is None else args.sigma
     n_params = optimize.n_params(task.x0)
     popsize = args.popsize or optimize.default_popsize(n_params)
     config = dict(env=args.env, popsize=popsize, sigma=sigma, seed=args.seed, n_params=n_params,
-                  init=args.init, physics=args.physics, constants=optimize.DEFAULT_CONSTANTS)
+                  init=args.init, physics=args.physics, constants=optimize.DEFAULT_CONSTANTS,
+                  stop_on=args.stop_on, x64=args.x64)
     ck_path = os.path.join(args.out, CHECKPOINT)
 
     cache = training.ProgramCache(args.env, keys, loaded)
@@ -212,7 +316,8 @@ def _run(args, t_start: float) -> int:
     try:
         result = training.train(task, generations=args.generations, key=key, opt=opt,
                                 mesh=mesh, progress_fn=progress, checkpoint=keep,
-                                resume=resume, cache=cache)
+                                resume=resume, cache=cache,
+                                stop_on=() if args.stop_on == "none" else args.stop_on)
     except KeyboardInterrupt:
         interrupted = True
     except jax.errors.JaxRuntimeError as exc:
@@ -241,8 +346,10 @@ def _run(args, t_start: float) -> int:
         raise Failure(EXIT_IO, f"could not write the outputs to {args.out} ({exc}); the "
                       f"checkpoint of the whole run is in {ck_path}: free the space and "
                       "run the same command with --resume to write them") from None
+    stopped = ("" if result.stop.reason == "generations" else
+               f"stopped on {', '.join(result.stop.conditions)}; ")
     print(f"best cost {r['best_cost']:.6g} after {r['rollouts']} rollouts, "
-          f"{r['wall_s']:.1f} s; wrote {args.out}/result.json")
+          f"{r['wall_s']:.1f} s; {stopped}wrote {args.out}/result.json")
     return 0
 
 
@@ -343,6 +450,18 @@ def _peer_lost(args, exc) -> str:
 def _first_line(exc) -> str:
     text = str(exc).strip().splitlines()
     return text[0][:300] if text else type(exc).__name__
+
+
+def _float64(task):
+    """``task`` with its initial parameters in float64 (the optimizer then runs in
+    float64, and so does every DMP rollout of its candidates)."""
+    import dataclasses
+
+    import jax
+    import jax.numpy as jnp
+
+    return dataclasses.replace(task, x0=jax.tree.map(lambda a: jnp.asarray(a, jnp.float64),
+                                                      task.x0))
 
 
 def _local(p):

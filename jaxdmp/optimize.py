@@ -53,6 +53,10 @@ class Generation(NamedTuple):
     sigma : step size after the update
     best_so_far : best cost of the whole run so far
     n_failed : how many candidates had a NaN or inf cost
+    median_cost : median of this generation's costs (a NaN or inf cost counts as inf)
+    worst_cost : highest of this generation's costs (inf when one failed)
+    n_tied_best : how many candidates' costs equal the best (the flat-fitness test,
+        :mod:`jaxdmp.stopping`)
     """
 
     best_cost: jax.Array
@@ -60,6 +64,9 @@ class Generation(NamedTuple):
     sigma: jax.Array
     best_so_far: jax.Array
     n_failed: jax.Array
+    median_cost: jax.Array
+    worst_cost: jax.Array
+    n_tied_best: jax.Array
 
 
 class CMAESResult(NamedTuple):
@@ -283,12 +290,17 @@ def _update(opt: Optimizer, state, population, costs, k_tell) -> tuple[Any, Gene
     finite = jnp.isfinite(costs)
     costs = jnp.where(finite, costs, jnp.nan)  # evosax ranks NaN last (and -inf is no win)
     state, _ = opt.es.tell(k_tell, population, costs, state, opt.params)
+    ranked = jnp.sort(jnp.where(finite, costs, jnp.inf))
+    n = ranked.shape[0]
     metrics = Generation(
-        best_cost=jnp.nanmin(jnp.where(finite, costs, jnp.inf)),
+        best_cost=ranked[0],
         mean_cost=jnp.sum(jnp.where(finite, costs, 0.0)) / jnp.maximum(jnp.sum(finite), 1),
         sigma=state.std,
         best_so_far=state.best_fitness,
         n_failed=jnp.sum(~finite),
+        median_cost=ranked[n // 2] if n % 2 else (ranked[n // 2 - 1] + ranked[n // 2]) / 2,
+        worst_cost=ranked[-1],
+        n_tied_best=jnp.sum(ranked == ranked[0]),
     )
     return state, metrics
 

@@ -21,7 +21,8 @@ from jaxdmp.tasks import Task
 from jaxdmp.training import History, TrainResult
 
 HISTORY_HEADER = ("generation", "rollouts", "best_cost", "mean_cost", "sigma", "best_so_far",
-                  "n_failed", "criterion_met", "wall_s")
+                  "n_failed", "median_cost", "worst_cost", "n_tied_best", "criterion_met",
+                  "wall_s")
 
 
 def task_metrics(task: Task, params, config: dict) -> dict[str, float]:
@@ -44,7 +45,9 @@ def result_record(task: Task, result: TrainResult, config: dict, *, devices: int
                   best_cost=result.best_cost, wall_s=float(h.wall_s[-1]),
                   metrics=task_metrics(task, result.params, config), describe=task.describe,
                   reported_params=task.final, devices=devices, processes=processes,
-                  startup=startup)
+                  startup=startup, stopped=dict(reason=result.stop.reason,
+                                                generation=result.stop.generation,
+                                                conditions=list(result.stop.conditions)))
     if task.criterion is not None:
         g = result.criterion_generation
         record["criterion_rollouts"] = result.criterion_rollouts(popsize)
@@ -59,10 +62,9 @@ def write_history(history: History, popsize: int, path: str) -> None:
         w = csv.writer(f)
         w.writerow(HISTORY_HEADER)
         for i in range(len(history)):
-            w.writerow([i + 1, (i + 1) * popsize, float(gen.best_cost[i]),
-                        float(gen.mean_cost[i]), float(gen.sigma[i]), float(gen.best_so_far[i]),
-                        float(gen.n_failed[i]), float(history.criterion_met[i]),
-                        float(history.wall_s[i])])
+            w.writerow([i + 1, (i + 1) * popsize]
+                       + [float(a[i]) for a in gen]
+                       + [float(history.criterion_met[i]), float(history.wall_s[i])])
 
 
 def write_params(params, path: str) -> None:

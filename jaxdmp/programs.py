@@ -81,7 +81,8 @@ def _versions() -> tuple:
 
 def entry_digest(name: str, key) -> str:
     devices = tuple((d.platform, d.device_kind) for d in jax.devices())
-    parts = (name, repr(key), devices, jax.process_count(), _versions(), source_digest())
+    parts = (name, repr(key), devices, jax.process_count(), bool(jax.config.jax_enable_x64),
+             _versions(), source_digest())
     return hashlib.sha256(repr(parts).encode()).hexdigest()[:24]
 
 

@@ -105,6 +105,11 @@ def toy_task(horizon: float = 2.0, dt: float = 5e-3, init: str = "imitation",
                 describe=f"toy rhythmic fit by RL, {n_steps} RK4 steps of {dt} s, init={init}")
 
 
+class TaskFilesError(OSError):
+    """A task that cannot be built from its files (a model file that is missing or
+    does not load); the message names the file and says why."""
+
+
 ENTRY_POINTS = "jaxdmp.tasks"  # the entry-point group of installed task factories
 _REGISTRY: dict[str, Callable[..., Task] | str] = {"toy": toy_task}
 
@@ -149,7 +154,8 @@ def source_packages() -> tuple[str, ...]:
 
 
 def make(name: str, **kwargs) -> Task:
-    """Create a task by name; an unknown name raises a ValueError listing the known."""
+    """Create a task by name; an unknown name raises a ValueError listing the known, a
+    task whose files do not load a :class:`TaskFilesError`."""
     factory = _factory(name)
     if isinstance(factory, str):
         module, attr = factory.split(":")

@@ -19,7 +19,7 @@ import jax
 import numpy as np
 from jax.sharding import Mesh
 
-from jaxdmp import optimize, programs, staged
+from jaxdmp import optimize, programs, staged, stopping
 from jaxdmp.optimize import Generation, Optimizer
 from jaxdmp.tasks import Task
 
@@ -43,7 +43,9 @@ class History(NamedTuple):
 
     @staticmethod
     def empty() -> History:
-        return History(Generation(*[np.zeros(0)] * 4, np.zeros(0, np.int64)),
+        counts = ("n_failed", "n_tied_best")
+        return History(Generation(*[np.zeros(0, np.int64 if f in counts else np.float64)
+                                    for f in Generation._fields]),
                        np.zeros(0, bool), np.zeros(0))
 
     def __len__(self) -> int:
@@ -93,6 +95,7 @@ class TrainResult(NamedTuple):
     programs : where the generation's and the check's programs came from ("jit", or
         the program cache's "loaded", "exported", "traced"; "staged" for a check with a
         host stage; None for no check)
+    stop : :class:`jaxdmp.stopping.Stop`, why and at which generation the run ended
     """
 
     params: Any
@@ -104,6 +107,7 @@ class TrainResult(NamedTuple):
     criterion_params: Any
     criterion_generation: int | None
     programs: dict
+    stop: stopping.Stop = stopping.Stop("generations", 0)
 
     def criterion_rollouts(self, popsize: int) -> int | None:
         g = self.criterion_generation
@@ -258,8 +262,10 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
           sigma: float | None = None, constants: optimize.Constants = optimize.DEFAULT_CONSTANTS,
           mesh: Mesh | None = None, progress_fn: Callable[[int, Generation], None] | None = None,
           checkpoint: Callable[[Progress], None] | None = None, resume: Progress | None = None,
-          opt: Optimizer | None = None, cache: ProgramCache | None = None) -> TrainResult:
-    """Train ``task`` with CMA-ES for ``generations`` generations in all.
+          opt: Optimizer | None = None, cache: ProgramCache | None = None,
+          stop_on=(), tolerances: stopping.Tolerances = stopping.PYCMA) -> TrainResult:
+    """Train ``task`` with CMA-ES for ``generations`` generations in all, or until one of
+    the ``stop_on`` conditions holds.
 
     Parameters
     ----------
@@ -281,6 +287,12 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
     resume : continue from this :class:`Progress` (a checkpoint's)
     opt : the optimizer to use instead of ``optimize.cma_es(task.x0, ...)``
     cache : keep the programs in :mod:`jaxdmp.programs`' cache (the training command)
+    stop_on : stop at the end of the first generation at which one of these conditions
+        holds (:mod:`jaxdmp.stopping`: "criterion", "tolx", "tolfun", "tolstagnation",
+        "conditioncov", "flatfitness"; "pycma" for the numerical five; a
+        comma-separated string or names). Default: none, run every generation. A
+        resumed run checks them first, so it stops where the uninterrupted run stopped.
+    tolerances : the numerical conditions' tolerances (pycma's defaults)
 
     Returns
     -------
@@ -288,6 +300,7 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
     """
     if not (isinstance(generations, int) and generations >= 1):
         raise ValueError(f"generations must be an int >= 1; got {generations!r}")
+    stop_on = stopping.parse(stop_on)
     opt = opt or optimizer(task, sigma=sigma, popsize=popsize, constants=constants)
     popsize = opt.es.population_size
     state = optimize.init(opt, task.x0, key)
@@ -301,7 +314,17 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
     history, criterion_params = progress.history, progress.criterion_params
     wall_before = float(history.wall_s[-1]) if len(history) else 0.0
     t0 = time.perf_counter()
+
+    def stops(state):
+        if not stop_on:
+            return ()
+        return stopping.holding(history, optimize.local(state), conditions=stop_on,
+                                lam=popsize, tol=tolerances)
+
+    held = stops(state)
     for g in range(progress.generation, generations):
+        if held:
+            break
         state, m = step(state, g)
         m = optimize.local(m)
         met = bool(history.criterion_met[-1]) if len(history) else False
@@ -314,9 +337,11 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
         history = history.append(m, met, wall_before + time.perf_counter() - t0)
         if progress_fn is not None:
             progress_fn(g, m)
+        held = stops(state)
         if checkpoint is not None:
             checkpoint(Progress(g + 1, state, history, criterion_params))
     state = optimize.local(state)
+    stop = stopping.Stop(held[0] if held else "generations", len(history), held)
     to_tree = optimize.unravel(opt)
     hits = np.flatnonzero(history.criterion_met)
     return TrainResult(
@@ -329,4 +354,5 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
         criterion_params=None if criterion_params is None else to_tree(criterion_params),
         criterion_generation=int(hits[0]) + 1 if len(hits) else None,
         programs=dict(generation=step.source, check=getattr(check, "source", None)),
+        stop=stop,
     )

@@ -40,7 +40,7 @@ def main(argv=None) -> int:
     marks = [("imports", time.perf_counter())]
     mesh = optimize.population_mesh() if jax.device_count() > 1 else None
     flags = argparse.Namespace(env=args.env, init=None, popsize=args.popsize, sigma=None,
-                               physics="mjx", no_shard=mesh is None)
+                               physics="mjx", no_shard=mesh is None, x64=False)
     keys = cli.program_keys(flags, mesh)  # as jaxdmp-train: load before the task
     loaded = {name: programs.load(f"{name}-{args.env}", key, mesh if name == "generation"
                                   else None) for name, key in keys.items()}

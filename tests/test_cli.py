@@ -96,3 +96,51 @@ def test_ctrl_c_writes_a_checkpoint_and_exits_cleanly(tmp_path):
     # and it resumes from there
     assert run(tmp_path, "--generations", str(int(np.load(ck)["generation"]) + 2), "--resume") == 0
     assert os.path.exists(tmp_path / "result.json")
+
+
+def flat_task():
+    """A constant cost: CMA-ES cannot rank it, so pycma's flat-fitness stop holds."""
+    import jax.numpy as jnp
+
+    return tasks.Task(name="flat", x0=jnp.zeros(3), cost=lambda x: 0.0 * x[0],
+                      metrics=lambda x: {"cost": 0.0 * x[0]}, sigma=0.5)
+
+
+def test_stop_on_ends_the_run_and_result_json_says_why(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(tasks._REGISTRY, "flat", flat_task)
+    flags = ["--env", "flat", "--popsize", "6", "--no-progress", "--generations", "50"]
+    assert cli.main([*flags, "--out", str(tmp_path), "--stop-on", "flatfitness,tolx"]) == 0
+    assert "stopped on flatfitness" in capsys.readouterr().out
+    r = json.loads((tmp_path / "result.json").read_text())
+    assert r["stopped"] == {"reason": "flatfitness", "generation": 2, "conditions": ["flatfitness"]}
+    assert r["generations"] == 2 and r["stop_on"] == "tolx,flatfitness"
+    assert len(list(csv.DictReader((tmp_path / "history.csv").open()))) == 2
+    # the conditions are part of the run: a resume with others is refused
+    assert cli.main([*flags, "--out", str(tmp_path), "--resume"]) == 2
+    plain = tmp_path / "plain"
+    assert cli.main([*flags, "--generations", "4", "--out", str(plain)]) == 0
+    r = json.loads((plain / "result.json").read_text())
+    assert r["stopped"]["reason"] == "generations" and r["generations"] == 4
+
+
+@pytest.mark.slow
+def test_x64_runs_in_float64_resumes_and_equals_itself(tmp_path):
+    def x64(out, *extra):  # a process of its own: float64 is a process-wide JAX setting
+        cmd = [sys.executable, "-m", "jaxdmp.cli", *ARGS, "--x64", "--out", str(out), *extra]
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+        assert p.returncode == 0, p.stderr
+
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    x64(a, "--generations", "6")
+    x64(b, "--generations", "6")
+    x64(c, "--generations", "3")
+    x64(c, "--generations", "6", "--resume")
+    params = [np.load(d / "best_params.npz")["params"] for d in (a, b, c)]
+    assert params[0].dtype == np.float64
+    np.testing.assert_array_equal(params[0], params[1])
+    np.testing.assert_array_equal(params[0], params[2])
+    with np.load(a / "checkpoint.npz") as ck:
+        assert ck["state/.mean"].dtype == np.float64 and ck["state/.C"].dtype == np.float64
+    assert json.loads((a / "result.json").read_text())["x64"] is True
+    # a float32 resume of a float64 run is refused
+    assert run(c, "--generations", "8", "--resume") == 2

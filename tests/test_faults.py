@@ -41,6 +41,28 @@ def test_physics_for_an_env_without_physics(tmp_path, capsys):
     assert "has no physics backends" in one_line(capsys.readouterr().err)
 
 
+@pytest.mark.parametrize("model", ["broken", "missing"])
+def test_an_env_whose_model_does_not_load(tmp_path, capsys, monkeypatch, model):
+    from jaxdmp_envs import walker
+
+    xml = tmp_path / "walker.xml"
+    if model == "broken":
+        xml.write_text(walker.XML.read_text().replace("</mujoco>", ""))
+    monkeypatch.setattr(walker.Walker, "xml", xml)
+    assert cli.main(["--env", "walker", "--generations", "1", "--no-progress",
+                     "--out", str(tmp_path / "run")]) == cli.EXIT_IO
+    line = one_line(capsys.readouterr().err)
+    assert f"cannot load the MJCF model {xml}" in line
+    assert ("XML parse error" in line) if model == "broken" else ("Error opening file" in line)
+
+
+def test_an_unknown_stop_condition(capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.parse_args(["--stop-on", "criterion,tolxx"])
+    assert e.value.code == cli.EXIT_USAGE
+    assert "unknown condition 'tolxx'" in capsys.readouterr().err
+
+
 def test_a_second_run_on_the_same_out_is_refused(tmp_path, capsys):
     tmp_path.mkdir(exist_ok=True)
     with open(tmp_path / cli.LOCK, "a+") as held:  # as a running jaxdmp-train holds it
@@ -142,22 +164,24 @@ def _process(i, port, out, generations, timeout=5):
 
 @pytest.mark.slow
 def test_a_peer_that_never_arrives_ends_the_run_within_the_timeout(tmp_path):
-    """JAX's coordination service ends the process itself (it aborts: no Python
-    exception reaches the command), but within --peer-timeout, not its 5-minute
-    default."""
+    """Within --peer-timeout (not JAX's 5-minute default), exit 4 and a last line that
+    names the process that never came (JAX aborts the process that waits: the
+    supervising parent says so)."""
     t = time.perf_counter()
     p = _process(0, _free_port(), tmp_path, 3, timeout=5)
     _, err = p.communicate(timeout=120)
-    assert p.returncode != 0, err[-2000:]
-    assert "DEADLINE_EXCEEDED" in err or "did not start within 5 s" in err, err[-2000:]
+    assert p.returncode == cli.EXIT_DISTRIBUTED, err[-2000:]
+    line = err.strip().splitlines()[-1]
+    assert line.startswith("jaxdmp-train: process 0:") and "process 1" in line, err[-2000:]
+    assert "did not arrive" in line or "did not start within 5 s" in line, err[-2000:]
     assert time.perf_counter() - t < 60
 
 
 @pytest.mark.slow
 def test_a_peer_that_dies_mid_run_ends_the_survivor_within_the_timeout(tmp_path):
     """Process 1 is killed once the run is under way: process 0 ends within a bounded
-    time (--peer-timeout 5: the coordination service's heartbeat), and its checkpoint
-    resumes the run."""
+    time (--peer-timeout 5: the coordination service's heartbeat) with exit 4 and a
+    last line naming process 1, and its checkpoint resumes the run."""
     port = _free_port()
     procs = [_process(i, port, tmp_path, 100000, timeout=5) for i in range(2)]
     ck = tmp_path / "p0" / cli.CHECKPOINT
@@ -170,7 +194,11 @@ def test_a_peer_that_dies_mid_run_ends_the_survivor_within_the_timeout(tmp_path)
     _, err = procs[0].communicate(timeout=180)
     waited = time.perf_counter() - t
     procs[1].communicate()
-    assert procs[0].returncode != 0, err[-2000:]
+    assert procs[0].returncode == cli.EXIT_DISTRIBUTED, err[-2000:]
+    line = err.strip().splitlines()[-1]
+    assert line.startswith("jaxdmp-train: process 0: process 1 of the run over 2 processes "
+                           "stopped responding"), err[-2000:]
+    assert "--resume" in line
     assert waited < 90, waited
     with np.load(ck) as saved:
         assert int(saved["generation"]) >= 1

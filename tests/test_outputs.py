@@ -36,8 +36,13 @@ def test_every_file_holds_what_the_result_says(run, tmp_path):
                                rtol=1e-6)
     rows = list(csv.reader(open(tmp_path / "history.csv")))
     assert tuple(rows[0]) == outputs.HISTORY_HEADER and len(rows) == 13
-    assert [float(x[5]) for x in rows[1:]] == list(result.history.generation.best_so_far)
-    assert [float(x[7]) for x in rows[1:]] == [float(m) for m in result.history.criterion_met]
+    col = {name: [float(x[i]) for x in rows[1:]] for i, name in enumerate(rows[0])}
+    gen = result.history.generation
+    for name in gen._fields:
+        assert col[name] == [float(v) for v in getattr(gen, name)], name
+    assert col["criterion_met"] == [float(m) for m in result.history.criterion_met]
+    assert col["worst_cost"][0] >= col["median_cost"][0] >= col["best_cost"][0]
+    assert r["stopped"] == dict(reason="generations", generation=12, conditions=[])
     with np.load(tmp_path / "best_params.npz") as p:
         np.testing.assert_array_equal(p["w"], result.params["w"])
     png = (tmp_path / "learning_curve.png").read_bytes()
