@@ -9,10 +9,19 @@ Pure functions over small parameter pytrees, jitted and batched:
 >>> params = jaxdmp.fit(dmp, t, y)                              # DiscreteParams
 >>> traj = jaxdmp.rollout(dmp, params, n_steps=1000, dt=1e-3)   # traj.y: (1001, 2)
 
-and trained with CMA-ES on a task (:func:`jaxdmp.train`, imported on first use so that
-``import jaxdmp`` does not load the optimizer).
+Cartesian poses (a position and a unit quaternion) have :class:`CartesianDMP` and
+:mod:`jaxdmp.cartesian`'s ``fit``, ``rollout`` and ``step``. Any of them is trained with
+CMA-ES on a task (:func:`jaxdmp.train`, imported on first use so that ``import jaxdmp``
+does not load the optimizer).
 """
 
+from jaxdmp.cartesian import (
+    CartesianDMP,
+    CartesianParams,
+    PoseState,
+    PoseTrajectory,
+    cartesian_params,
+)
 from jaxdmp.devices import request_cpu_devices, shard_batch
 from jaxdmp.dmp import (
     DMP,
@@ -30,6 +39,8 @@ from jaxdmp.fit import finite_difference, fit, resample
 from jaxdmp.integrate import Trajectory, rollout, step
 
 __all__ = [
+    "CartesianDMP",
+    "CartesianParams",
     "DMP",
     "DMPState",
     "DiscreteDMP",
@@ -38,6 +49,9 @@ __all__ = [
     "RhythmicParams",
     "Trajectory",
     "discrete_params",
+    "PoseState",
+    "PoseTrajectory",
+    "cartesian_params",
     "finite_difference",
     "fit",
     "forcing",

@@ -11,6 +11,9 @@ Ours runs on one CPU device and on one device per core (the batch split with
 (``derivatives=False``), which is what ``open_loop`` returns. The headline
 ``speedup_vs_movement_primitives`` compares like with like: our batch-1024 Euler
 rollouts/s, positions only, on every core, over their single Euler rollouts/s.
+``cartesian_speedup_vs_movement_primitives``: a batch-1024 Cartesian pose rollout
+(position and quaternion, 1000 steps) on one device against movement_primitives'
+single ``CartesianDMP`` rollout (its Cython steps).
 
     python scripts/bench_dmp.py --out bench_dmp.json
 """
@@ -124,6 +127,40 @@ def bench_reference(methods):
     return rows
 
 
+def bench_cartesian(batch: int = 1024):
+    """Cartesian pose rollouts (1000 Euler steps of 1 ms): ours batched on one device,
+    movement_primitives' ``CartesianDMP.open_loop`` one at a time (its Cython steps)."""
+    from jaxdmp import cartesian
+
+    dmp = cartesian.CartesianDMP(n_basis=N_BASIS, formulation="pastor2009")
+    key = jax.random.key(11)
+    w = 100.0 * jax.random.normal(key, (batch, 6, N_BASIS))
+    goals = cartesian.quat_exp(jax.random.uniform(key, (batch, 3), minval=-1.0, maxval=1.0))
+    p = jaxdmp.cartesian_params(w, jnp.zeros(3), jnp.ones(3), [1.0, 0.0, 0.0, 0.0], goals, 1.0)
+
+    def run():
+        return cartesian.rollout(dmp, p, n_steps=N_STEPS, dt=DT).q.block_until_ready()
+
+    sec, first = timeit(run)
+    rows = [dict(impl="jaxdmp", kind="cartesian", method="euler", batch=batch, devices=1,
+                 outputs="y, yd, q, omega", tau="shared", seconds_per_call=sec,
+                 per_second=batch / sec, first_call_s=first)]
+    try:
+        from movement_primitives.dmp import CartesianDMP
+    except ImportError:
+        return rows
+    ref = CartesianDMP(execution_time=1.0, dt=DT, n_weights_per_dim=N_BASIS, int_dt=DT,
+                       smooth_scaling=True)
+    ref.configure(start_y=np.r_[np.zeros(3), 1.0, 0, 0, 0],
+                  goal_y=np.r_[np.ones(3), np.asarray(goals[0], float)])
+    ref.set_weights(np.asarray(w[0], float).ravel())
+    sec, first = timeit(lambda: ref.open_loop(step_function="euler-cython"))
+    rows.append(dict(impl="movement_primitives", kind="cartesian", method="euler", batch=1,
+                     devices=1, outputs="y, q", tau="shared", seconds_per_call=sec,
+                     per_second=1 / sec, first_call_s=first))
+    return rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="bench_dmp.json")
@@ -137,6 +174,10 @@ def main(argv=None):
     after = bench_reference(methods)
     rows += [min(a, b, key=lambda r: r["seconds_per_call"])
              for a, b in zip(before, after, strict=True)]
+    cart = bench_cartesian()
+    rows += cart
+    cartesian_speedup = (cart[0]["per_second"] / cart[1]["per_second"]
+                         if len(cart) == 2 else None)
     n_dev = len(jax.devices())
 
     def rate(impl, kind="rollout", method="euler", batch=1, devices=1, outputs="y, yd, ydd"):
@@ -172,6 +213,9 @@ def main(argv=None):
     if speedup_full_one:
         print(f"  with y, yd and ydd: {speedup_full_one:.0f}x on one device, "
               f"{speedup_full_all or float('nan'):.0f}x on {n_dev}")
+    if cartesian_speedup:
+        print(f"cartesian_speedup_vs_movement_primitives (jaxdmp batch-1024 CartesianDMP "
+              f"Euler on one device / theirs single): {cartesian_speedup:.0f}x")
     out = dict(
         config=dict(n_dofs=N_DOFS, n_basis=N_BASIS, n_steps=N_STEPS, dt=DT),
         machine=dict(platform=platform.platform(), processor=platform.processor(),
@@ -179,6 +223,7 @@ def main(argv=None):
         rows=rows, speedup_vs_movement_primitives=speedup,
         speedup_full_output_one_device=speedup_full_one,
         speedup_full_output_all_devices=speedup_full_all,
+        cartesian_speedup_vs_movement_primitives=cartesian_speedup,
     )
     with open(args.out, "w") as f:
         json.dump(out, f, indent=2)
