@@ -325,12 +325,20 @@ def forcing_target(dmp: DMP, params: Params, state: DMPState, ydd: Array) -> Arr
     return tau**2 * ydd - dmp.alpha_z * (dmp.beta_z * (g - y) - z)
 
 
-def derivatives(dmp: DMP, params: Params, state: DMPState, f=None) -> DMPState:
-    """Time derivatives ``(dy/dt, dz/dt, dphase/dt)`` of the whole DMP (units/s)."""
+def derivatives(dmp: DMP, params: Params, state: DMPState, f=None,
+                coupling=None) -> DMPState:
+    """Time derivatives ``(dy/dt, dz/dt, dphase/dt)`` of the whole DMP (units/s).
+
+    ``coupling``: a :mod:`jaxdmp.coupling` term whose ``z`` is added to ``tau dz`` and
+    ``phase`` to ``tau dphase``."""
     tau = jnp.asarray(params.tau, state.y.dtype)
-    dz = scaled_acceleration(dmp, params, state, f) / tau[..., None]
-    dy = state.z / tau[..., None]
-    return DMPState(y=dy, z=dz, phase=phase_rate(dmp, tau, state.phase))
+    acc = scaled_acceleration(dmp, params, state, f)
+    rate = phase_rate(dmp, tau, state.phase)
+    if coupling is not None:
+        terms = coupling.terms(dmp, params, state)
+        acc = acc + terms.z
+        rate = rate + terms.phase / tau
+    return DMPState(y=state.z / tau[..., None], z=acc / tau[..., None], phase=rate)
 
 
 def phase_rate(dmp: DMP, tau: Array, phase: Array) -> Array:

@@ -54,8 +54,9 @@ def _advance(state: DMPState, rate: DMPState, dt) -> DMPState:
     return jax.tree.map(lambda s, r: s + dt * r, state, rate)
 
 
-def _step(dmp: DMP, params: Params, state: DMPState, dt, method: str) -> DMPState:
-    f = functools.partial(dmp_derivatives, dmp, params)
+def _step(dmp: DMP, params: Params, state: DMPState, dt, method: str,
+          coupling=None) -> DMPState:
+    f = functools.partial(dmp_derivatives, dmp, params, coupling=coupling)
     k1 = f(state)
     if method == "euler":
         new = _advance(state, k1, dt)
@@ -72,11 +73,12 @@ def _step(dmp: DMP, params: Params, state: DMPState, dt, method: str) -> DMPStat
 
 
 @functools.partial(jax.jit, static_argnames=("dmp", "method"))
-def _step_jit(dmp, params, state, dt, method):
-    return _step(dmp, params, state, dt, method)
+def _step_jit(dmp, params, state, dt, method, coupling=None):
+    return _step(dmp, params, state, dt, method, coupling)
 
 
-def step(dmp: DMP, params: Params, state: DMPState, dt: float, method: Method = "euler"):
+def step(dmp: DMP, params: Params, state: DMPState, dt: float, method: Method = "euler",
+         coupling=None):
     """Advance the DMP by one step of ``dt`` seconds (closed-loop use).
 
     The state may be changed between calls (a measured position, a push, a phase
@@ -89,6 +91,8 @@ def step(dmp: DMP, params: Params, state: DMPState, dt: float, method: Method = 
     state : DMPState, leading batch dims broadcastable with ``params``
     dt : float, seconds
     method : {"euler", "rk4"}
+    coupling : optional :mod:`jaxdmp.coupling` term (e.g.
+        :class:`jaxdmp.coupling.ObstacleAvoidance`), added to the dynamics
 
     Returns
     -------
@@ -98,7 +102,7 @@ def step(dmp: DMP, params: Params, state: DMPState, dt: float, method: Method = 
     checks.check_method(method, METHODS)
     checks.check_positive("dt", dt)
     checks.check_step_size(dmp, params.tau, dt, method)
-    return _step_jit(dmp, params, state, dt, method)
+    return _step_jit(dmp, params, state, dt, method, coupling)
 
 
 def _phase_path(dmp: DMP, tau, phase0, dt, n_steps: int, method: str):
@@ -331,6 +335,7 @@ def rollout(
     state0: DMPState | None = None,
     perturbation: Array | None = None,
     derivatives: bool = True,
+    coupling=None,
 ) -> Trajectory:
     """Integrate the DMP open loop for ``n_steps`` steps of ``dt`` seconds.
 
@@ -355,6 +360,9 @@ def rollout(
         much less time for a large batch on the CPU (the benchmarks page has the
         figures). Inside a jitted function unused outputs cost nothing either way
         (XLA drops them).
+    coupling : optional :mod:`jaxdmp.coupling` term (e.g.
+        :class:`jaxdmp.coupling.ObstacleAvoidance`): the rollout then steps the closed
+        loop, the state feeding the coupling at every step (:func:`step`'s dynamics)
 
     Returns
     -------
@@ -376,5 +384,37 @@ def rollout(
                 "perturbation must have shape (n_steps, ..., n_dofs) = "
                 f"({n_steps}, ..., {params.goal.shape[-1]}); got {perturbation.shape}"
             )
+    if coupling is not None:
+        state0 = initial_state(dmp, params) if state0 is None else state0
+        return _rollout_coupled(dmp, method, n_steps, bool(derivatives), params, state0,
+                                jnp.asarray(dt, state0.y.dtype), perturbation, coupling)
     return rollout_unchecked(dmp, params, state0, dt, n_steps, method, perturbation, phase0,
                     bool(derivatives))
+
+
+@functools.partial(jax.jit, static_argnames=("dmp", "method", "n_steps", "derivatives"))
+def _rollout_coupled(dmp, method, n_steps, derivatives, params, state0, dt, perturbation,
+                     coupling) -> Trajectory:
+    """The closed loop with a coupling term: ``n_steps`` of :func:`_step`."""
+    tau = jnp.asarray(params.tau, state0.y.dtype)[..., None]
+    # the batch of the parameters, the state and the coupling (obstacles) together
+    after = jax.eval_shape(lambda s: _step(dmp, params, s, dt, method, coupling), state0)
+    state0 = jax.tree.map(lambda a, b: jnp.broadcast_to(a, b.shape).astype(b.dtype), state0,
+                          after)
+
+    def body(s, k):
+        new = _step(dmp, params, s, dt, method, coupling)
+        if perturbation is not None:
+            new = new._replace(y=new.y + perturbation[k])
+        return new, new
+
+    _, path = jax.lax.scan(body, state0, jnp.arange(n_steps))
+    states = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), state0, path)
+    ydd = None
+    if derivatives:
+        ydd = jax.vmap(lambda s: dmp_derivatives(dmp, params, s, coupling=coupling).z)(states)
+        ydd = jnp.moveaxis(ydd, 0, -2)
+    y = jnp.moveaxis(states.y, 0, -2)
+    yd = jnp.moveaxis(states.z / tau, 0, -2) if derivatives else None
+    t = jnp.arange(n_steps + 1, dtype=state0.y.dtype) * dt
+    return Trajectory(t=t, y=y, yd=yd, ydd=ydd, phase=jnp.moveaxis(states.phase, 0, -1))

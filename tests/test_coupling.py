@@ -1,0 +1,130 @@
+"""Coupling terms (jaxdmp.coupling): obstacle avoidance against movement_primitives, its
+margin and goal, zero without obstacles, batching and gradients."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxdmp
+from jaxdmp import coupling
+
+DMP = jaxdmp.DiscreteDMP(n_basis=10)
+
+
+def straight(d, batch=()):
+    """Zero weights from the origin to (1, ..., 1): a straight line, 1 s."""
+    return jaxdmp.discrete_params(jnp.zeros(batch + (d, 10)), jnp.zeros(d), jnp.ones(d), 1.0)
+
+
+def min_distance(y, obstacles):
+    return np.min(np.linalg.norm(np.asarray(y)[..., :, None, :] - np.asarray(obstacles)[..., None, :, :],
+                                 axis=-1), axis=(-2, -1))
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_the_acceleration_is_movement_primitives(d):
+    from movement_primitives.dmp._coupling_terms import (
+        obstacle_avoidance_acceleration_2d,
+        obstacle_avoidance_acceleration_3d,
+    )
+
+    ref = obstacle_avoidance_acceleration_2d if d == 2 else obstacle_avoidance_acceleration_3d
+    rng = np.random.default_rng(d)
+    y, yd, o = (rng.normal(size=(64, d)) for _ in range(3))
+    ours = coupling.steering_angle(jnp.asarray(y), jnp.asarray(yd), jnp.asarray(o)[:, None],
+                                   1000.0, 20.0 / math.pi)
+    expected = np.stack([ref(*a) for a in zip(y, yd, o, strict=True)])
+    np.testing.assert_allclose(ours, expected, rtol=2e-4, atol=1e-3)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_a_coupled_rollout_is_movement_primitives(d):
+    from movement_primitives.dmp import (
+        DMP as Reference,
+    )
+    from movement_primitives.dmp import (
+        CouplingTermObstacleAvoidance2D,
+        CouplingTermObstacleAvoidance3D,
+    )
+
+    obstacle = np.array([0.5, 0.45, 0.55][:d])
+    term = (CouplingTermObstacleAvoidance2D if d == 2 else CouplingTermObstacleAvoidance3D)(obstacle)
+    ref = Reference(n_dims=d, execution_time=1.0, dt=1e-3, n_weights_per_dim=10, int_dt=1e-3)
+    ref.configure(start_y=np.zeros(d), goal_y=np.ones(d))
+    _, expected = ref.open_loop(run_t=2.0, coupling_term=term, step_function="rk4")
+    tr = jaxdmp.rollout(DMP, straight(d), n_steps=2000, dt=1e-3, method="rk4",
+                        coupling=coupling.ObstacleAvoidance(jnp.asarray(obstacle)[None]))
+    np.testing.assert_allclose(tr.y, expected, atol=1e-4)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_rollouts_keep_a_margin_and_still_reach_the_goal(d):
+    """Sixteen rollouts, each with its own two obstacles within 5 cm of the straight
+    path: the free paths pass within 5 cm, the coupled ones keep 10 cm and end at the
+    goal."""
+    key = jax.random.key(d)
+    along = jax.random.uniform(key, (16, 2, 1), minval=0.3, maxval=0.7)
+    off = jax.random.uniform(jax.random.fold_in(key, 1), (16, 2, d), minval=-0.03, maxval=0.03)
+    obstacles = along * jnp.ones(d) + off
+    params = straight(d, (16,))
+    free = jaxdmp.rollout(DMP, params, n_steps=2000, dt=1e-3)
+    tr = jaxdmp.rollout(DMP, params, n_steps=2000, dt=1e-3,
+                        coupling=coupling.ObstacleAvoidance(obstacles))
+    assert tr.y.shape == (16, 2001, d)
+    assert np.all(min_distance(free.y, obstacles) < 0.05)
+    assert np.all(min_distance(tr.y, obstacles) > 0.1)
+    np.testing.assert_allclose(tr.y[:, -1], np.ones((16, d)), atol=2e-3)
+
+
+def test_with_no_obstacle_the_coupling_is_zero():
+    none = coupling.ObstacleAvoidance(jnp.zeros((0, 2)))
+    params = jaxdmp.discrete_params(30.0 * jax.random.normal(jax.random.key(0), (2, 10)),
+                                    jnp.zeros(2), jnp.ones(2), 1.0)
+    state = jaxdmp.initial_state(DMP, params)._replace(z=jnp.asarray([0.3, -0.2]))
+    assert np.all(np.asarray(none.terms(DMP, params, state).z) == 0.0)
+    a = jaxdmp.rollout(DMP, params, n_steps=500, dt=1e-3, method="rk4")
+    b = jaxdmp.rollout(DMP, params, n_steps=500, dt=1e-3, method="rk4", coupling=none)
+    np.testing.assert_allclose(b.y, a.y, atol=1e-5)
+    np.testing.assert_allclose(b.ydd, a.ydd, rtol=1e-4, atol=1e-2)
+
+
+def test_step_takes_the_coupling_and_it_is_differentiable():
+    obstacles = jnp.asarray([[0.5, 0.45]])
+    params = straight(2)
+    state = jaxdmp.initial_state(DMP, params)._replace(z=jnp.asarray([0.5, 0.5]))
+    stepped = jaxdmp.step(DMP, params, state, 1e-3, coupling=coupling.ObstacleAvoidance(obstacles))
+    plain = jaxdmp.step(DMP, params, state, 1e-3)
+    assert float(jnp.linalg.norm(stepped.z - plain.z)) > 0  # it steers
+
+    def clearance(o):  # a smooth minimum distance of the coupled path to the obstacle
+        tr = jaxdmp.rollout(DMP, params, n_steps=1000, dt=1e-3,
+                            coupling=coupling.ObstacleAvoidance(o[None]))
+        dist = jnp.linalg.norm(tr.y - o, axis=-1)
+        return -0.01 * jax.nn.logsumexp(-dist / 0.01)
+
+    g = jax.grad(clearance)(obstacles[0])
+    assert np.all(np.isfinite(g)) and float(jnp.linalg.norm(g)) > 0
+
+
+def test_bad_obstacles_are_named():
+    with pytest.raises(ValueError, match="2-D or 3-D"):
+        coupling.steering_angle(jnp.zeros(4), jnp.ones(4), jnp.zeros((1, 4)), 1.0, 1.0)
+    with pytest.raises(ValueError, match=r"obstacles must be \(\.\.\., n_obstacles, 2\)"):
+        jaxdmp.rollout(DMP, straight(2), n_steps=10, dt=1e-3,
+                       coupling=coupling.ObstacleAvoidance(jnp.zeros((1, 3))))
+
+
+def test_the_example_script_runs_and_draws(tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "obstacle_avoidance.py"
+    spec = importlib.util.spec_from_file_location("obstacle_avoidance_example", path)
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    out = example.main(["--out", str(tmp_path / "oa.png")])
+    assert min(out["clearance"]) > 0.05 > max(out["free_clearance"]) and out["goal_error"] < 1e-3
+    assert (tmp_path / "oa.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
