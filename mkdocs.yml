@@ -15,6 +15,7 @@ nav:
       - Toy RL: experiments/toy-rl.md
       - Five-link walker: experiments/walker.md
       - Cat-sized quadruped: experiments/quadruped.md
+      - Via-point task: experiments/viapoint.md
   - Benchmarks: benchmarks.md
   - Faults: faults.md
   - API reference: api.md

@@ -60,7 +60,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--init", default=None,
                     help="initial parameters, task-specific (toy: imitation|random; "
-                         "walker: hand|imitation)")
+                         "walker: hand|imitation; viapoint: minjerk|zeros)")
     ap.add_argument("--physics", default="mjx", choices=("mjx", "native"),
                     help="the robots' physics: mjx (JAX, vectorized; GPUs) or native (C "
                          "MuJoCo's rollout on a thread pool; the fastest on a CPU)")

@@ -111,7 +111,8 @@ class TaskFilesError(OSError):
 
 
 ENTRY_POINTS = "jaxdmp.tasks"  # the entry-point group of installed task factories
-_REGISTRY: dict[str, Callable[..., Task] | str] = {"toy": toy_task}
+_REGISTRY: dict[str, Callable[..., Task] | str] = {"toy": toy_task,
+                                                   "viapoint": "jaxdmp.viapoint:make_task"}
 
 
 def _installed() -> dict[str, str]:
