@@ -232,8 +232,10 @@ def accelerations(dmp: CartesianDMP, params: CartesianParams, state: PoseState):
     return scaled_acceleration(dmp.part, pos, ps), scaled_acceleration(dmp.part, rot, rs)
 
 
+@functools.partial(jax.jit, static_argnames=("dmp",))
 def step(dmp: CartesianDMP, params: CartesianParams, state: PoseState, dt) -> PoseState:
-    """One semi-implicit Euler step of ``dt`` s (module docstring)."""
+    """One semi-implicit Euler step of ``dt`` s (module docstring), jitted; the state
+    may be changed between calls (closed-loop use)."""
     tau = jnp.asarray(params.tau, state.y.dtype)[..., None]
     acc_p, acc_r = accelerations(dmp, params, state)
     z = state.z + dt * acc_p / tau
