@@ -12,6 +12,13 @@ with a coupling steps the closed loop (the state feeds the coupling at every ste
 
 Provided:
 
+* :class:`PhaseCoupling`: Kuramoto-style coupling of the phase to a measured oscillation,
+  ``terms.phase = k sin(phi_measured - phi)``;
+* :class:`PhaseStopping` (Ijspeert et al. 2013), for discrete DMPs: the phase slows down
+  while the measured position ``y_measured`` lags the DMP's,
+  ``tau dx = -alpha_x x / (1 + alpha_e |y_measured - y|^2)``;
+* :func:`reset_phase`, an event rather than a term: at a touchdown, the phase jumps to a
+  set value;
 * :class:`ObstacleAvoidance`: the steering-angle potential of Hoffmann et al. (2009)
   and Park et al. (2008), for point obstacles in 2-D or 3-D::
 
@@ -87,6 +94,53 @@ def _safe_norm(x: Array, at_zero: float) -> Array:
     sq = jnp.sum(x * x, axis=-1, keepdims=True)
     positive = sq > 0
     return jnp.where(positive, jnp.sqrt(jnp.where(positive, sq, 1.0)), at_zero)
+
+
+class PhaseCoupling(NamedTuple):
+    """``tau dphi = 1 + k sin(phi_measured - phi)``: the phase is pulled towards a
+    measured one (a rhythmic DMP's; rad). With a measured oscillator of the same period,
+    the difference ``psi = phi - phi_measured`` follows ``tau dpsi = -k sin(psi)``, so
+    ``tan(psi / 2)`` decays as ``exp(-k t / tau)``.
+
+    Attributes
+    ----------
+    measured : (...) rad, the measured phase now (update it between steps)
+    k : gain, 1 (per unit of ``tau``)
+    """
+
+    measured: Array
+    k: Array | float = 1.0
+
+    def terms(self, dmp, params, state: DMPState) -> CouplingTerms:
+        return CouplingTerms(phase=self.k * jnp.sin(jnp.asarray(self.measured) - state.phase))
+
+
+class PhaseStopping(NamedTuple):
+    """Ijspeert et al. (2013)'s phase stopping, for a discrete DMP:
+    ``tau dx = -alpha_x x / (1 + alpha_e |y_measured - y|^2)``. While the measured
+    position lags the DMP's (a blocked arm), the phase, and with it the movement, waits.
+
+    Attributes
+    ----------
+    measured : (..., n_dofs), the measured position now
+    alpha_e : gain on the squared tracking error (1 / units^2)
+    """
+
+    measured: Array
+    alpha_e: Array | float = 100.0
+
+    def terms(self, dmp, params, state: DMPState) -> CouplingTerms:
+        error = jnp.sum((jnp.asarray(self.measured) - state.y) ** 2, axis=-1)
+        x = state.phase
+        # the canonical system's -alpha_x x, times 1 / (1 + alpha_e e^2), as an added term
+        return CouplingTerms(phase=dmp.alpha_x * x * (1.0 - 1.0 / (1.0 + self.alpha_e * error)))
+
+
+def reset_phase(state: DMPState, reset: Array, value: Array | float = 0.0) -> DMPState:
+    """The state with its phase set to ``value`` where ``reset`` (a bool, (...)) holds:
+    a phase reset at foot contact."""
+    return state._replace(phase=jnp.where(reset, jnp.asarray(value, state.phase.dtype),
+                                          state.phase))
 
 
 class ObstacleAvoidance(NamedTuple):

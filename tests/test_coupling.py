@@ -128,3 +128,48 @@ def test_the_example_script_runs_and_draws(tmp_path):
     out = example.main(["--out", str(tmp_path / "oa.png")])
     assert min(out["clearance"]) > 0.05 > max(out["free_clearance"]) and out["goal_error"] < 1e-3
     assert (tmp_path / "oa.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_phase_coupling_synchronises_at_the_closed_form_rate():
+    """A rhythmic DMP coupled to a measured oscillator of the same period:
+    tan(psi / 2) = tan(psi0 / 2) exp(-k t / tau) for the phase difference psi."""
+    dmp = jaxdmp.RhythmicDMP(n_basis=6)
+    tau, k, dt = 0.5, 2.0, 1e-3
+    params = jaxdmp.rhythmic_params(jnp.zeros((1, 6)), jnp.zeros(1), tau)
+    psi0 = jnp.asarray([0.5, 1.5, 2.5])  # three runs at once
+    state = jaxdmp.initial_state(dmp, params)._replace(phase=psi0, y=jnp.zeros((3, 1)),
+                                                       z=jnp.zeros((3, 1)))
+    step = jax.jit(lambda s, m: jaxdmp.integrate._step(dmp, params, s, dt, "rk4",
+                                                        coupling.PhaseCoupling(m, k)))
+    measured = jnp.zeros(3)
+    for _ in range(1000):  # 1 s = 2 tau; the measured phase held at each step's midpoint
+        state = step(state, measured + 0.5 * dt / tau)
+        measured = jnp.mod(measured + dt / tau, 2 * jnp.pi)
+    psi = jnp.angle(jnp.exp(1j * (state.phase - measured)))
+    expected = 2 * jnp.arctan(jnp.tan(psi0 / 2) * jnp.exp(-k * 1.0 / tau))
+    np.testing.assert_allclose(psi, expected, atol=1e-4)
+
+
+def test_phase_stopping_holds_the_phase_while_the_error_is_large():
+    dmp = jaxdmp.DiscreteDMP(n_basis=10)
+    params = straight(2)
+    state = jaxdmp.initial_state(dmp, params)
+    stuck = coupling.PhaseStopping(jnp.asarray([-1.0, -1.0]), alpha_e=1e4)  # 1.4 m behind
+    free_state, held_state = state, state
+    for _ in range(200):
+        free_state = jaxdmp.step(dmp, params, free_state, 1e-3)
+        held_state = jaxdmp.step(dmp, params, held_state, 1e-3, coupling=stuck)
+    assert float(free_state.phase) < 0.45  # x = exp(-alpha_x 0.2): 0.40
+    assert float(held_state.phase) > 0.999  # it waits (rate divided by 1 + 2e4)
+    # no error: the plain canonical system
+    exact = coupling.PhaseStopping(state.y, alpha_e=1e4).terms(dmp, params, state)
+    assert float(exact.phase) == 0.0
+
+
+def test_a_phase_reset_lands_on_its_phase():
+    dmp = jaxdmp.RhythmicDMP(n_basis=6)
+    params = jaxdmp.rhythmic_params(jnp.zeros((3, 1, 6)), jnp.zeros((3, 1)), 0.5)
+    state = jaxdmp.initial_state(dmp, params)._replace(phase=jnp.asarray([0.3, 2.0, 5.0]))
+    out = coupling.reset_phase(state, jnp.asarray([True, False, True]), jnp.pi)
+    np.testing.assert_array_equal(out.phase, [np.float32(np.pi), 2.0, np.float32(np.pi)])
+    np.testing.assert_array_equal(out.y, state.y)
