@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxdmp import basis, checks
+from jaxdmp.dmp import DiscreteDMP
 from jaxdmp.fit import _lwr, _ridge, finite_difference, resample
 
 Array = jnp.ndarray
@@ -38,9 +39,10 @@ Array = jnp.ndarray
 
 @dataclasses.dataclass(frozen=True)
 class FinalVelocityDMP:
-    """Static settings (as :class:`jaxdmp.DiscreteDMP`'s): ``n_basis`` Gaussians per
-    DoF, gains ``alpha_z`` and ``beta_z`` (default ``alpha_z / 4``), canonical decay
-    ``alpha_x`` (default ``ln 100``), ``overlap`` of neighbouring Gaussians."""
+    """Static settings (as :class:`jaxdmp.DiscreteDMP`'s, which checks them): ``n_basis``
+    Gaussians per DoF, gains ``alpha_z`` and ``beta_z`` (default ``alpha_z / 4``),
+    canonical decay ``alpha_x`` (default ``ln 100``), ``overlap`` of neighbouring
+    Gaussians."""
 
     n_basis: int = 20
     alpha_z: float = 25.0
@@ -51,22 +53,19 @@ class FinalVelocityDMP:
     kind = "final_velocity"
 
     def __post_init__(self):
-        if self.beta_z is None:
-            object.__setattr__(self, "beta_z", self.alpha_z / 4.0)
-        if not (isinstance(self.n_basis, int) and self.n_basis >= 1):
-            raise ValueError(f"n_basis must be an int >= 1; got {self.n_basis!r}")
-        if not (self.alpha_z > 0 and self.beta_z > 0 and self.alpha_x > 0):
-            raise ValueError("alpha_z, beta_z and alpha_x must be > 0")
-        if not 0 < self.overlap < 1:
-            raise ValueError(f"overlap must be in (0, 1); got {self.overlap}")
+        object.__setattr__(self, "beta_z", self._part().beta_z)
+
+    def _part(self) -> DiscreteDMP:
+        return DiscreteDMP(self.n_basis, "ijspeert2013", self.alpha_z, self.beta_z,
+                           self.alpha_x, self.overlap)
 
     @property
     def centres(self) -> np.ndarray:
-        return basis.gaussian_centres(self.n_basis, self.alpha_x)
+        return self._part().centres
 
     @property
     def widths(self) -> np.ndarray:
-        return basis.gaussian_widths(self.centres, self.overlap)
+        return self._part().widths
 
 
 class FinalVelocityParams(NamedTuple):

@@ -26,3 +26,19 @@ def x64():
     """Run a test in float64 (closed-form and finite-difference comparisons)."""
     with jax.enable_x64(True):
         yield
+
+
+@pytest.fixture
+def script():
+    """``script(name)``: the module of ``scripts/NAME.py`` (the runnable examples)."""
+    import importlib.util
+    from pathlib import Path
+
+    def load(name: str):
+        path = Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py"
+        spec = importlib.util.spec_from_file_location(f"example_{name}", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    return load

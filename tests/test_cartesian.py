@@ -163,14 +163,8 @@ def test_agrees_with_movement_primitives(new_goal):
     assert angle(same.q, expected[:, 3:]) < 6e-3
 
 
-def test_the_example_script_runs_and_draws(tmp_path):
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "scripts" / "cartesian_pose.py"
-    spec = importlib.util.spec_from_file_location("cartesian_pose", path)
-    example = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(example)
+def test_the_example_script_runs_and_draws(tmp_path, script):
+    example = script("cartesian_pose")
     err = example.main(["--out", str(tmp_path / "pose.png")])
     assert err["position_m"] < 5e-3 and err["orientation_rad"] < 5e-3 and err["goal_rad"] < 1e-2
     assert (tmp_path / "pose.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -117,14 +117,8 @@ def test_bad_obstacles_are_named():
                        coupling=coupling.ObstacleAvoidance(jnp.zeros((1, 3))))
 
 
-def test_the_example_script_runs_and_draws(tmp_path):
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "scripts" / "obstacle_avoidance.py"
-    spec = importlib.util.spec_from_file_location("obstacle_avoidance_example", path)
-    example = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(example)
+def test_the_example_script_runs_and_draws(tmp_path, script):
+    example = script("obstacle_avoidance")
     out = example.main(["--out", str(tmp_path / "oa.png")])
     assert min(out["clearance"]) > 0.05 > max(out["free_clearance"]) and out["goal_error"] < 1e-3
     assert (tmp_path / "oa.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -83,14 +83,8 @@ def test_agrees_with_movement_primitives(params, new_goal):
     assert float(np.max(np.abs(np.asarray(tr.y) - expected))) < 5e-3
 
 
-def test_the_example_script_runs_and_draws(tmp_path):
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "scripts" / "final_velocity.py"
-    spec = importlib.util.spec_from_file_location("final_velocity_example", path)
-    example = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(example)
+def test_the_example_script_runs_and_draws(tmp_path, script):
+    example = script("final_velocity")
     out = example.main(["--out", str(tmp_path / "fv.png")])
     assert out["max_velocity_error"] < 2e-2 and out["demo_error"] < 2e-3
     assert (tmp_path / "fv.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
