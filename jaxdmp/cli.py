@@ -47,7 +47,7 @@ class Failure(Exception):
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    from jaxdmp import tasks
+    from jaxdmp import strategies, tasks
 
     ap = argparse.ArgumentParser(prog="jaxdmp-train", description=__doc__.splitlines()[0],
                                  epilog=EPILOG)
@@ -57,6 +57,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--generations", type=int, default=50, help="total generations")
     ap.add_argument("--sigma", type=float, default=None,
                     help="initial step size / exploration rate (default: the task's)")
+    ap.add_argument("--optimizer", default="cma_es", choices=strategies.NAMES,
+                    help="the evolution strategy (default cma_es; the others with their own "
+                         "papers' or libraries' settings, docs/guide.md)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--init", default=None,
                     help="initial parameters, task-specific (toy: imitation|random; "
@@ -99,6 +102,9 @@ def parse_args(argv=None) -> argparse.Namespace:
         ap.error(f"--popsize must be >= 2; got {args.popsize}")
     if args.sigma is not None and not args.sigma > 0:
         ap.error(f"--sigma must be > 0; got {args.sigma}")
+    if args.optimizer in strategies.EVEN_POPSIZE and args.popsize and args.popsize % 2:
+        ap.error(f"--optimizer {args.optimizer} samples in antithetic pairs: --popsize must "
+                 f"be even; got {args.popsize}")
     if args.generations < 1:
         ap.error(f"--generations must be >= 1; got {args.generations}")
     if args.checkpoint_every < 1:
@@ -241,7 +247,7 @@ def _run(args, t_start: float) -> int:
         jax.config.update("jax_cpu_collectives_implementation", "gloo")
         _join(jax, args)
 
-    from jaxdmp import checkpoint, optimize, outputs, programs, tasks, training
+    from jaxdmp import checkpoint, optimize, outputs, programs, strategies, tasks, training
     lead = jax.process_index() == 0  # the process that writes files
     mesh = _mesh(args)
     # Start loading the cached programs now: they load while the task is being built.
@@ -272,11 +278,16 @@ def _run(args, t_start: float) -> int:
     popsize = args.popsize or optimize.default_popsize(n_params)
     config = dict(env=args.env, popsize=popsize, sigma=sigma, seed=args.seed, n_params=n_params,
                   init=args.init, physics=args.physics, constants=optimize.DEFAULT_CONSTANTS,
-                  stop_on=args.stop_on, x64=args.x64)
+                  stop_on=args.stop_on, x64=args.x64, optimizer=args.optimizer)
     ck_path = os.path.join(args.out, CHECKPOINT)
 
     cache = training.ProgramCache(args.env, keys, loaded)
-    opt = training.optimizer(task, sigma=sigma, popsize=popsize, cache=cache)
+    if args.optimizer in strategies.EVEN_POPSIZE and popsize % 2:
+        print(f"jaxdmp-train: --optimizer {args.optimizer} samples in antithetic pairs: the "
+              f"default population ({popsize}) is odd; give an even --popsize", file=sys.stderr)
+        return 2
+    opt = training.optimizer(task, sigma=sigma, popsize=popsize, cache=cache,
+                             name=args.optimizer)
     key = jax.random.key(args.seed)
     resume = None
     if args.resume:
@@ -284,6 +295,7 @@ def _run(args, t_start: float) -> int:
             resume, saved = checkpoint.load(ck_path, optimize.init(opt, task.x0, key))
         except checkpoint.CheckpointError as exc:
             raise Failure(EXIT_IO, f"--resume: {exc}") from None
+        saved.setdefault("optimizer", "cma_es")  # checkpoints from before the choice
         if saved != config:
             print(f"jaxdmp-train: checkpoint was made with {saved}, not {config}", file=sys.stderr)
             return 2
@@ -489,7 +501,8 @@ def program_keys(args, mesh) -> dict:
     (None: the task's default), so that they can load before the task exists."""
     devices = 1 if mesh is None else mesh.size
     check = dict(env=args.env, init=args.init, physics=args.physics)
-    return dict(generation=dict(check, popsize=args.popsize, sigma=args.sigma, devices=devices),
+    return dict(generation=dict(check, popsize=args.popsize, sigma=args.sigma, devices=devices,
+                                optimizer=args.optimizer),
                 check=check)
 
 

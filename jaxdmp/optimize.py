@@ -50,7 +50,7 @@ class Generation(NamedTuple):
     ----------
     best_cost : best (lowest) finite cost of this generation's population
     mean_cost : mean of this generation's finite costs
-    sigma : step size after the update
+    sigma : step size after the update (the mean of a per-coordinate one)
     best_so_far : best cost of the whole run so far
     n_failed : how many candidates had a NaN or inf cost
     median_cost : median of this generation's costs (a NaN or inf cost counts as inf)
@@ -99,15 +99,16 @@ def default_popsize(n_params: int) -> int:
 
 
 class Optimizer(NamedTuple):
-    """A configured CMA-ES: the evosax strategy (static) and its traced Params."""
+    """A configured evolution strategy: the evosax strategy (static; CMA-ES here, the
+    others in :mod:`jaxdmp.strategies`) and its traced Params."""
 
-    es: CMA_ES
+    es: Any
     params: Any
 
 
-def cma_es(x0, *, sigma: float, popsize: int | None = None,
-           constants: Constants = DEFAULT_CONSTANTS) -> Optimizer:
-    """Build evosax's CMA-ES for a parameter template ``x0`` (any pytree of arrays)."""
+def check_setup(x0, sigma: float, popsize: int | None) -> int:
+    """Check a run's parameter template, step size and population size; returns the
+    population size (default :func:`default_popsize`)."""
     from jaxdmp import checks
 
     n = n_params(x0)
@@ -123,6 +124,13 @@ def cma_es(x0, *, sigma: float, popsize: int | None = None,
         raise ValueError(f"popsize must be an int >= 2; got {popsize!r}")
     if not sigma > 0:
         raise ValueError(f"sigma must be > 0; got {sigma}")
+    return popsize
+
+
+def cma_es(x0, *, sigma: float, popsize: int | None = None,
+           constants: Constants = DEFAULT_CONSTANTS) -> Optimizer:
+    """Build evosax's CMA-ES for a parameter template ``x0`` (any pytree of arrays)."""
+    popsize = check_setup(x0, sigma, popsize)
     if constants not in CONSTANTS:
         raise ValueError(f"constants must be one of {CONSTANTS}; got {constants!r}")
     es = CMA_ES(population_size=popsize, solution=x0)
@@ -295,7 +303,7 @@ def _update(opt: Optimizer, state, population, costs, k_tell) -> tuple[Any, Gene
     metrics = Generation(
         best_cost=ranked[0],
         mean_cost=jnp.sum(jnp.where(finite, costs, 0.0)) / jnp.maximum(jnp.sum(finite), 1),
-        sigma=state.std,
+        sigma=jnp.mean(state.std),  # a per-coordinate std (SNES, PGPE) by its mean
         best_so_far=state.best_fitness,
         n_failed=jnp.sum(~finite),
         median_cost=ranked[n // 2] if n % 2 else (ranked[n // 2 - 1] + ranked[n // 2]) / 2,

@@ -16,7 +16,7 @@ import sys
 import jax
 import numpy as np
 
-from jaxdmp import programs, staged
+from jaxdmp import programs, staged, strategies
 from jaxdmp.tasks import Task
 from jaxdmp.training import History, TrainResult
 
@@ -84,7 +84,9 @@ def write_outputs(out: str, task: Task, result: TrainResult, config: dict, **rec
     write_params(result.params, os.path.join(out, "best_params.npz"))
     plot_learning_curve(result.history, config["popsize"],
                         os.path.join(out, "learning_curve.png"),
-                        title=f"{config['env']}: CMA-ES, lambda = {config['popsize']}")
+                        title=f"{config['env']}: "
+                              f"{strategies.LABELS[config.get('optimizer', 'cma_es')]}, "
+                              f"lambda = {config['popsize']}")
     if task.save_outputs is not None:
         task.save_outputs(result.params, out)
     return r

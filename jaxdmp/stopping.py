@@ -15,6 +15,10 @@ and default tolerances (``cma.CMAOptions``; ``n`` parameters, population ``lam``
   ``tolstagnation / 2`` generations ago, the medians of the recent best and median
   costs (sampled every fifth generation) no lower than those of the period before;
 * ``conditioncov``: the covariance matrix's condition number above 1e14;
+
+  for the other optimizers (:mod:`jaxdmp.strategies`), ``tolx`` reads each
+  coordinate's standard deviation from their state (and skips ``p_c`` where there is
+  none), and ``conditioncov`` their covariance (diagonal for SNES, PGPE, OpenAI-ES);
 * ``flatfitness``: more than ``tolflatfitness`` (1) generations in a row whose best
   cost equals the cost ranked ``int(0.75 lam)`` (three quarters of the population tie
   with the best: the cost cannot rank them);
@@ -100,8 +104,9 @@ def holding(history, state, *, conditions: tuple[str, ...], lam: int,
     Parameters
     ----------
     history : :class:`jaxdmp.training.History` of the run so far (at least one row)
-    state : the CMA-ES state after that generation (NumPy or JAX arrays: ``std``,
-        ``C`` (n, n), ``p_c`` (n,))
+    state : the optimizer's state after that generation (NumPy or JAX arrays; CMA-ES's
+        ``std``, ``C`` (n, n) and ``p_c`` (n,), or another strategy's
+        (:func:`jaxdmp.strategies.coordinate_std`))
     conditions : names from :data:`CONDITIONS`
     lam : the population size
     """
@@ -118,16 +123,26 @@ def holding(history, state, *, conditions: tuple[str, ...], lam: int,
     return tuple(out)
 
 
+def _n_params(state) -> int:
+    from jaxdmp import strategies
+
+    return len(strategies.coordinate_std(state))
+
+
 def _tolx(history, state, lam, tol) -> bool:
+    from jaxdmp import strategies
+
+    if not np.all(strategies.coordinate_std(state) < tol.tolx):
+        return False
+    if not hasattr(state, "p_c"):  # the CMA-ES family also checks its evolution path
+        return True
     sigma = float(np.asarray(state.std))
-    c = np.asarray(state.C, np.float64)
-    return bool(np.all(sigma * np.sqrt(np.abs(np.diag(c))) < tol.tolx)
-                and np.all(sigma * np.abs(np.asarray(state.p_c, np.float64)) < tol.tolx))
+    return bool(np.all(sigma * np.abs(np.asarray(state.p_c, np.float64)) < tol.tolx))
 
 
 def _tolfun(history, state, lam, tol) -> bool:
     g = history.generation
-    n = np.shape(state.C)[0]
+    n = _n_params(state)
     window = int(10 + 30 * n / lam)
     best = np.asarray(g.best_cost[-window:], np.float64)
     current = float(g.worst_cost[-1]) - float(g.best_cost[-1])
@@ -135,7 +150,7 @@ def _tolfun(history, state, lam, tol) -> bool:
 
 
 def _tolstagnation(history, state, lam, tol) -> bool:
-    n = np.shape(state.C)[0]
+    n = _n_params(state)
     t = tol.tolstagnation or tolstagnation(n, lam)
     g = history.generation
     count = len(history)
@@ -154,7 +169,9 @@ def _tolstagnation(history, state, lam, tol) -> bool:
 
 
 def _conditioncov(history, state, lam, tol) -> bool:
-    eig = np.linalg.eigvalsh(np.asarray(state.C, np.float64))
+    from jaxdmp import strategies
+
+    eig = np.linalg.eigvalsh(strategies.covariance(state))
     if not np.all(np.isfinite(eig)):
         return True
     return bool(eig[0] <= 0 or eig[-1] / eig[0] > tol.conditioncov)

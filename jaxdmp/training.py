@@ -19,7 +19,7 @@ import jax
 import numpy as np
 from jax.sharding import Mesh
 
-from jaxdmp import optimize, programs, staged, stopping
+from jaxdmp import optimize, programs, staged, stopping, strategies
 from jaxdmp.optimize import Generation, Optimizer
 from jaxdmp.tasks import Task
 
@@ -138,11 +138,16 @@ def reported_flat(task: Task, state) -> jax.Array:
 
 def optimizer(task: Task, *, sigma: float | None = None, popsize: int | None = None,
               constants: optimize.Constants = optimize.DEFAULT_CONSTANTS,
-              cache: ProgramCache | None = None) -> Optimizer:
-    """CMA-ES for ``task`` (``sigma`` default: the task's); through ``cache`` its
-    constants are read back from the program cache (evosax computes them in a few
-    hundred eager ops: 0.4 s of a warm start)."""
+              cache: ProgramCache | None = None, name: str = strategies.DEFAULT,
+              **options) -> Optimizer:
+    """The optimizer ``name`` for ``task`` (:mod:`jaxdmp.strategies`; default CMA-ES with
+    ``constants``), with ``sigma`` (default: the task's) and ``options`` (the
+    reward-weighted updaters' settings). Through ``cache``, CMA-ES's constants are read
+    back from the program cache (evosax computes them in a few hundred eager ops: 0.4 s
+    of a warm start)."""
     sigma = task.sigma if sigma is None else sigma
+    if name != "cma_es":
+        return strategies.build(name, task.x0, sigma=sigma, popsize=popsize, **options)
 
     def make():
         return optimize.cma_es(task.x0, sigma=sigma, popsize=popsize, constants=constants)
@@ -263,9 +268,10 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
           mesh: Mesh | None = None, progress_fn: Callable[[int, Generation], None] | None = None,
           checkpoint: Callable[[Progress], None] | None = None, resume: Progress | None = None,
           opt: Optimizer | None = None, cache: ProgramCache | None = None,
-          stop_on=(), tolerances: stopping.Tolerances = stopping.PYCMA) -> TrainResult:
-    """Train ``task`` with CMA-ES for ``generations`` generations in all, or until one of
-    the ``stop_on`` conditions holds.
+          stop_on=(), tolerances: stopping.Tolerances = stopping.PYCMA,
+          optimizer_name: str = strategies.DEFAULT) -> TrainResult:
+    """Train ``task`` with CMA-ES (or ``optimizer_name``) for ``generations``
+    generations in all, or until one of the ``stop_on`` conditions holds.
 
     Parameters
     ----------
@@ -293,6 +299,9 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
         comma-separated string or names). Default: none, run every generation. A
         resumed run checks them first, so it stops where the uninterrupted run stopped.
     tolerances : the numerical conditions' tolerances (pycma's defaults)
+    optimizer_name : the optimizer (:data:`jaxdmp.strategies.NAMES`: "cma_es",
+        "sep_cma_es", "snes", "pgpe", "openai_es", "pibb", "cem", "rank"), with its
+        defaults; ``opt`` sets one with other settings
 
     Returns
     -------
@@ -301,7 +310,8 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
     if not (isinstance(generations, int) and generations >= 1):
         raise ValueError(f"generations must be an int >= 1; got {generations!r}")
     stop_on = stopping.parse(stop_on)
-    opt = opt or optimizer(task, sigma=sigma, popsize=popsize, constants=constants)
+    opt = opt or optimizer(task, sigma=sigma, popsize=popsize, constants=constants,
+                           name=optimizer_name)
     popsize = opt.es.population_size
     state = optimize.init(opt, task.x0, key)
     progress = Progress(0, state, History.empty())
