@@ -77,7 +77,7 @@ PERIOD = 0.6  # s, one gait cycle (two steps)
 TAU = PERIOD / (2.0 * math.pi)
 GOAL = np.array([0.45, 0.45, -0.2, -0.2])  # rad, the report's centres of oscillation (Table II)
 PHASE_OFFSET = np.array([0.0, math.pi, 0.0, math.pi])  # right leg half a cycle behind
-START_PHASE = math.pi  # episodes start here: legs together, right knee bending
+START_PHASE = math.pi  # episodes start here: legs together (both hips at g)
 TARGET_MARGIN = 0.05  # rad: squashed targets stay this far inside the joint ranges
 KNEE_BEND = 0.15  # rad: the least knee flexion a squashed target asks for
 TARGET_SOFTNESS = 0.05  # rad: width of the squash's bend near each bound
@@ -108,6 +108,8 @@ class Gait:
     n_basis : K, von Mises basis functions per DMP
     goal : g, each joint's centre of oscillation (4,) rad, in :data:`JOINTS` order
     hand : (hip, knee) of the hand-tuned start (:func:`hand_tuned_weights`), rad
+    knee_lead : rad, the phase by which the start's knee flexion leads the hip's
+        sinusoid (0: the knee bends while the hip is forward of g)
     """
 
     name: str
@@ -116,6 +118,7 @@ class Gait:
     n_basis: int = 4
     goal: tuple[float, ...] = tuple(GOAL)
     hand: tuple[float, float] = (0.2, 0.2)
+    knee_lead: float = 0.0
 
     @property
     def dmp(self) -> jaxdmp.RhythmicDMP:
@@ -136,7 +139,13 @@ class Gait:
         return self.dmp.alpha_z * self.dmp.beta_z
 
 
-SYMMETRIC = Gait("symmetric", symmetric=True, squash=True, n_basis=8)
+# The symmetric gait's start walks. With the report's g (hips at 0.45 rad), each of 48
+# hand-tuned starts (hip swings of 0.1-0.3 rad, knee bends of 0.2-0.6 rad, knee leads of
+# 0 and +-pi/2) falls backwards within 1.2 s. With the hips at 0.2 rad, a 0.25 rad swing
+# and knees bending by up to 0.3 rad a quarter cycle behind the hip, it walks 10 s at
+# 0.87 m/s from rest (python scripts/walker_starts.py).
+SYMMETRIC = Gait("symmetric", symmetric=True, squash=True, n_basis=8,
+                 goal=(0.2, 0.2, -0.2, -0.2), hand=(0.25, 0.15), knee_lead=-math.pi / 2)
 REPORT = Gait("report", symmetric=False, squash=False, n_basis=4)
 GAITS = {g.name: g for g in (SYMMETRIC, REPORT)}
 DEFAULT_GAIT = SYMMETRIC
@@ -164,13 +173,13 @@ DEFAULT_CONFIG = GaitConfig()  # 10 s episodes at 100 Hz
 def hand_tuned_weights(gait: Gait = DEFAULT_GAIT, hip: float | None = None,
                        knee: float | None = None) -> np.ndarray:
     """The hand-tuned start, ``gait.weight_shape``: hips swing ``hip`` rad either side
-    of g as sin(phi), knees flex by up to ``2 knee`` rad during the first half of each
-    leg's cycle (its swing); by default ``gait.hand``."""
+    of g as sin(phi), knees flex by up to ``2 knee`` rad as ``max(sin(phi +
+    gait.knee_lead), 0)``, half of each leg's cycle; by default ``gait.hand``."""
     hip = gait.hand[0] if hip is None else hip
     knee = gait.hand[1] if knee is None else knee
     c = gait.dmp.centres
     hip_w = hip * np.sin(c)
-    knee_w = -2.0 * knee * np.maximum(np.sin(c), 0.0)
+    knee_w = -2.0 * knee * np.maximum(np.sin(c + gait.knee_lead), 0.0)
     rows = [hip_w, knee_w] if gait.symmetric else [hip_w, hip_w, knee_w, knee_w]
     return np.stack(rows).astype(np.float32)
 
@@ -178,10 +187,10 @@ def hand_tuned_weights(gait: Gait = DEFAULT_GAIT, hip: float | None = None,
 def reference_gait(t, gait: Gait = DEFAULT_GAIT) -> np.ndarray:
     """A reference joint trajectory for imitation, (len(t), 4) rad: the same gait as
     :func:`hand_tuned_weights` drawn as continuous curves (hip sinusoid, knee flexion
-    during swing), right leg half a cycle behind."""
+    half a cycle), right leg half a cycle behind."""
     phi = 2 * math.pi * np.asarray(t)[:, None] / PERIOD - PHASE_OFFSET[:2]  # (n, legs)
     hips = gait.goal[0] + gait.hand[0] * np.sin(phi)
-    knees = gait.goal[2] - 2.0 * gait.hand[1] * np.maximum(np.sin(phi), 0.0)
+    knees = gait.goal[2] - 2.0 * gait.hand[1] * np.maximum(np.sin(phi + gait.knee_lead), 0.0)
     return np.concatenate([hips, knees], axis=-1)
 
 

@@ -197,12 +197,20 @@ def test_population_of_episodes_in_one_jitted_call(env):
 
 
 def test_hand_tuned_start_does_not_meet_the_criterion(env):
-    cfg = walker.GaitConfig(t_max=4.0)  # it falls well before 4 s
-    for gait in (walker.SYMMETRIC, walker.REPORT):
-        w = jnp.asarray(walker.hand_tuned_weights(gait))
-        m = walker.metrics(*jax.jit(lambda w, g=gait: walker.episode(env, w, cfg, gait=g))(w), cfg)
-        assert bool(m["fell"]) and float(m["stable_time_s"]) < 4.0, gait.name
-        assert not bool(walker.walks(m))
+    """The report's start falls within 4 s. The symmetric gait's start walks from rest
+    (it is chosen so, scripts/walker_starts.py), but not from every pushed start, so the
+    criterion still needs training."""
+    cfg = walker.GaitConfig(t_max=4.0)
+    w = jnp.asarray(walker.hand_tuned_weights(walker.REPORT))
+    m = walker.metrics(*jax.jit(lambda w: walker.episode(env, w, cfg, gait=walker.REPORT))(w),
+                       cfg)
+    assert bool(m["fell"]) and float(m["stable_time_s"]) < 4.0
+    assert not bool(walker.walks(m))
+    task = tasks.make("walker", physics="native")
+    m = task.metrics(task.x0)
+    assert bool(m["walks"]) and float(m["speed_mps"]) >= 0.4
+    assert float(m["walks_pushed_fraction"]) < 1.0
+    assert not bool(task.criterion(m))
 
 
 def _record(x, fallen_at=None, n=100, nan_at=None, lead=(0.1, 0.1), period=25, hips=0.3,
