@@ -16,6 +16,7 @@ nav:
       - Five-link walker: experiments/walker.md
       - Cat-sized quadruped: experiments/quadruped.md
       - Via-point task: experiments/viapoint.md
+      - Optimizers compared: experiments/optimizers.md
   - Benchmarks: benchmarks.md
   - Faults: faults.md
   - API reference: api.md

@@ -133,6 +133,10 @@ class RewardWeighted(DistributionBasedAlgorithm):
     """Reward-weighted averaging (PI^BB, CEM, rank weighting) with covariance decay or
     adaptation, as an evosax strategy.
 
+    Its defaults (:attr:`default_params`): h = 10 for PI^BB (dmpbbo's and Stulp & Sigaud's),
+    mu = lambda / 2 for CEM and rank weighting (CMA-ES's), and dmpbbo's
+    ``covar_decay = 0.8`` and ``learning_rate = 1``.
+
     Parameters
     ----------
     population_size : lambda
@@ -142,9 +146,6 @@ class RewardWeighted(DistributionBasedAlgorithm):
     structure : "full", "diagonal" or "block" (one block per DoF,
         :func:`default_blocks`, or ``blocks``); off-structure entries are zero
     blocks : block sizes, summing to the number of parameters (``structure="block"``)
-
-    Defaults (:attr:`default_params`): h = 10 for PI^BB, mu = lambda / 2 for CEM and
-    rank weighting, ``covar_decay = 0.8`` and ``learning_rate = 1`` (dmpbbo's).
     """
 
     def __init__(self, population_size: int, solution, weighting: Weighting = "pibb",
