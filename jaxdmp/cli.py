@@ -47,7 +47,7 @@ class Failure(Exception):
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    from jaxdmp import strategies, tasks
+    from jaxdmp import optimizers, tasks
 
     ap = argparse.ArgumentParser(prog="jaxdmp-train", description=__doc__.splitlines()[0],
                                  epilog=EPILOG)
@@ -57,7 +57,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--generations", type=int, default=50, help="total generations")
     ap.add_argument("--sigma", type=float, default=None,
                     help="initial step size / exploration rate (default: the task's)")
-    ap.add_argument("--optimizer", default="cma_es", choices=strategies.NAMES,
+    ap.add_argument("--optimizer", default="cma_es", choices=optimizers.NAMES,
                     help="the evolution strategy (default cma_es; the others with their own "
                          "papers' or libraries' settings, docs/guide.md)")
     ap.add_argument("--seed", type=int, default=0)
@@ -102,7 +102,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         ap.error(f"--popsize must be >= 2; got {args.popsize}")
     if args.sigma is not None and not args.sigma > 0:
         ap.error(f"--sigma must be > 0; got {args.sigma}")
-    if args.optimizer in strategies.EVEN_POPSIZE and args.popsize and args.popsize % 2:
+    if args.optimizer in optimizers.EVEN_POPSIZE and args.popsize and args.popsize % 2:
         ap.error(f"--optimizer {args.optimizer} samples in antithetic pairs: --popsize must "
                  f"be even; got {args.popsize}")
     if args.generations < 1:

@@ -46,12 +46,8 @@ from evosax.core.optimizer import clipup
 from flax import struct
 
 from jaxdmp import optimize
+from jaxdmp.optimizers import DEFAULT, EVEN_POPSIZE, LABELS, NAMES  # noqa: F401
 
-NAMES = ("cma_es", "sep_cma_es", "snes", "pgpe", "openai_es", "pibb", "cem", "rank")
-DEFAULT = "cma_es"
-EVEN_POPSIZE = ("pgpe", "openai_es")  # symmetric (antithetic) sampling
-LABELS = dict(cma_es="CMA-ES", sep_cma_es="Sep-CMA-ES", snes="SNES", pgpe="PGPE",
-              openai_es="OpenAI-ES", pibb="PI^BB", cem="CEM", rank="rank-weighted")
 Weighting = Literal["pibb", "cem", "rank"]
 Covariance = Literal["adapt", "decay", "fixed"]
 Structure = Literal["full", "diagonal", "block"]
