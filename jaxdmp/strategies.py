@@ -235,10 +235,8 @@ def build(name: str, x0, *, sigma: float, popsize: int | None = None, **options)
         fields = set(Params.__dataclass_fields__) - set(BaseParams.__dataclass_fields__)
         settings = {k: options.pop(k) for k in list(options) if k in fields}
         es = RewardWeighted(popsize, x0, weighting=name, **options)
-        params = es.default_params.replace(std_init=sigma)
-        dtype = sigma.dtype
-        params = params.replace(**{k: jnp.asarray(v, dtype) for k, v in settings.items()})
-        params = jax.tree.map(lambda a: jnp.asarray(a, dtype), params)
+        params = es.default_params.replace(std_init=sigma, **settings)
+        params = jax.tree.map(lambda a: jnp.asarray(a, sigma.dtype), params)
         return optimize.Optimizer(es, params)
     if options:
         raise TypeError(f"{name} takes no options; got {sorted(options)}")
