@@ -17,6 +17,7 @@ nav:
       - Cat-sized quadruped: experiments/quadruped.md
       - Via-point task: experiments/viapoint.md
       - Optimizers compared: experiments/optimizers.md
+      - Robustness: experiments/robustness.md
   - Benchmarks: benchmarks.md
   - Faults: faults.md
   - API reference: api.md

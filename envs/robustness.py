@@ -1,0 +1,293 @@
+"""Perturbations and terrain for the robots: pushes, slopes, rough ground, mass and
+friction changes, and the fixed, seeded suite that measures a gait's robustness.
+
+A :class:`Condition` is a pytree of arrays, one episode's physics changes, so a batch of
+them (a leading axis on every leaf) runs as one vmapped MJX call:
+
+* ``gravity`` (3,) m/s^2: a slope of angle theta is the flat floor under gravity
+  tilted by theta (``g (-sin theta, 0, -cos theta)`` for an uphill slope in +x), so
+  distances and the fall tests are measured along the slope;
+* ``mass_scale`` (nbody,): each body's mass and inertia are multiplied by it;
+* ``friction`` (npair,): the tangential friction coefficient of each foot-floor
+  contact pair (1.0 in the models);
+* ``push`` (3,) N, ``push_window`` (2,) int: a force on the trunk's centre of mass
+  during the control steps ``[start, stop)``, a push of impulse ``push * (stop -
+  start) * dt``;
+* ``hfield`` (nhfielddata,): the heights of the rough-ground model's heightfield,
+  normalized to [0, 1] of :data:`TERRAIN_RANGE` (empty for the flat model).
+
+Rough ground is a second model, the robot's with its floor replaced by a heightfield
+(:func:`terrain_model`): smooth random ground (:func:`rough_heights`) of a set RMS
+roughness, flat within :data:`FLAT_START` m of the start. Every other condition runs on
+the robot's own model, so the suite's nominal condition is the training episode.
+
+:func:`suite` lists the robot's fixed conditions; :func:`evaluate` runs a gait's servo
+targets over a batch of them and returns its survival, speed and distance in each.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from jaxdmp_envs import common
+from mujoco import mjx
+
+TERRAIN_RANGE = 0.3  # m: the heightfield spans heights -0.15 .. +0.15 m about the floor
+FLAT_START = 0.6  # m: the ground is flat within this distance of the start (x = 0)
+RAMP = 0.5  # m: beyond it the roughness ramps in over this distance
+PUSH_DURATION = 0.1  # s
+
+
+class Condition(NamedTuple):
+    """One episode's physics changes (see the module docstring for the units)."""
+
+    gravity: jax.Array
+    mass_scale: jax.Array
+    friction: jax.Array
+    push: jax.Array
+    push_window: jax.Array
+    hfield: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotSuite:
+    """A robot's perturbation sizes.
+
+    trunk : the body that pushes act on
+    pushes : the pushes' sizes as the whole robot's velocity change, m/s (each is
+        applied forward and backward)
+    push_times : when pushes start, s (spread over one gait cycle)
+    slopes_deg : slope angles, degrees (positive: uphill)
+    mass_scales : whole-robot mass factors
+    trunk_mass_scales : trunk-only mass factors (a payload)
+    frictions : friction coefficients
+    roughness : RMS heights of the rough ground, m
+    terrain_seeds : seeds of the evaluation's rough grounds
+    correlation : the rough ground's correlation length, m
+    extent : (x_min, x_max, half_width) of the heightfield, m
+    cell : the heightfield's grid spacing, m
+    planar : the ground varies along x only (the planar walker)
+    """
+
+    trunk: str
+    pushes: tuple[float, ...]
+    push_times: tuple[float, ...]
+    slopes_deg: tuple[float, ...] = (-6.0, -3.0, 3.0, 6.0)
+    mass_scales: tuple[float, ...] = (0.8, 1.2)
+    trunk_mass_scales: tuple[float, ...] = (0.8, 1.2)
+    frictions: tuple[float, ...] = (0.5, 0.75, 1.25, 1.5)
+    roughness: tuple[float, ...] = (0.01, 0.02)
+    terrain_seeds: tuple[int, ...] = (0, 1, 2)
+    correlation: float = 0.3
+    extent: tuple[float, float, float] = (-2.0, 18.0, 0.5)
+    cell: float = 0.05
+    planar: bool = True
+
+
+# the walker: 32 kg, a 0.6 s cycle, 0.8 m legs; the quadruped: 5.1 kg, a 2 s cycle,
+# 0.26 m legs (its pushes and roughness scaled to its size)
+SUITES = {
+    "walker": RobotSuite(trunk="torso", pushes=(0.15, 0.3),
+                         push_times=tuple(3.0 + k * 0.15 for k in range(4))),
+    "quadruped": RobotSuite(trunk="trunk", pushes=(0.15, 0.3),
+                            push_times=tuple(3.0 + k * 0.5 for k in range(4)),
+                            roughness=(0.005, 0.01), correlation=0.1,
+                            extent=(-1.0, 7.0, 1.0), cell=0.04, planar=False),
+}
+
+
+def body_id(mj_model: mujoco.MjModel, name: str) -> int:
+    return mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_BODY, name)
+
+
+def terrain_model(env: common.GaitEnv, s: RobotSuite) -> mujoco.MjModel:
+    """The robot's model (tuned as ``env``'s) with the feet's contact pairs moved from
+    the floor plane to a heightfield ``terrain`` covering ``s.extent``, flat at 0 until
+    :func:`rough_heights` fills it."""
+    spec = mujoco.MjSpec.from_file(str(env.xml))
+    x0, x1, half = s.extent
+    ncol = round((x1 - x0) / s.cell) + 1
+    nrow = 3 if s.planar else round(2 * half / s.cell) + 1
+    h = spec.add_hfield(name="terrain", size=[(x1 - x0) / 2, half, TERRAIN_RANGE, 0.1],
+                        nrow=nrow, ncol=ncol)
+    h.userdata = list(np.linspace(0.0, 1.0, nrow * ncol))  # replaced below
+    spec.worldbody.add_geom(name="terrain", type=mujoco.mjtGeom.mjGEOM_HFIELD,
+                            hfieldname="terrain",
+                            pos=[(x0 + x1) / 2, 0.0, -TERRAIN_RANGE / 2])
+    for pair in spec.pairs:
+        pair.geomname2 = "terrain"
+    m = spec.compile()
+    m.hfield_data[:] = 0.5  # flat, at z = 0
+    if env.mj_model.opt.iterations != m.opt.iterations:  # the env's tuned solver
+        common.tune(m)
+    return m
+
+
+def rough_heights(mj_model: mujoco.MjModel, s: RobotSuite, roughness: float,
+                  seed: int) -> np.ndarray:
+    """Heightfield data (nrow * ncol,) of smooth random ground: white noise from
+    ``seed`` smoothed by a Gaussian of ``s.correlation`` m, scaled to an RMS height of
+    ``roughness`` m, faded in beyond :data:`FLAT_START` m of the start and normalized
+    to [0, 1] of :data:`TERRAIN_RANGE` (0.5 is the floor's height)."""
+    nrow, ncol = int(mj_model.hfield_nrow[0]), int(mj_model.hfield_ncol[0])
+    x0, x1, half = s.extent
+    rng = np.random.default_rng(seed)
+    sd = s.correlation / s.cell  # cells
+    k = np.exp(-0.5 * (np.arange(-math.ceil(3 * sd), math.ceil(3 * sd) + 1) / sd) ** 2)
+
+    def smooth(a, axis):
+        return np.apply_along_axis(lambda v: np.convolve(v, k, "same"), axis, a)
+
+    if s.planar:
+        z = smooth(rng.standard_normal(ncol), 0)[None, :].repeat(nrow, 0)
+    else:
+        z = smooth(smooth(rng.standard_normal((nrow, ncol)), 0), 1)
+    z *= roughness / z.std()
+    x = np.linspace(x0, x1, ncol)
+    y = np.linspace(-half, half, nrow)
+    r = np.hypot(x[None, :], 0.0 if s.planar else y[:, None])
+    z *= np.clip((r - FLAT_START) / RAMP, 0.0, 1.0)
+    return np.clip(0.5 + z / TERRAIN_RANGE, 0.0, 1.0).ravel().astype(np.float32)
+
+
+def nominal(mj_model: mujoco.MjModel, hfield: np.ndarray | None = None) -> Condition:
+    """The model as it is: gravity, masses, friction unchanged, no push."""
+    g = np.asarray(mj_model.opt.gravity, np.float32)
+    return Condition(g, np.ones(mj_model.nbody, np.float32),
+                     np.asarray(mj_model.pair_friction[:, 0], np.float32),
+                     np.zeros(3, np.float32), np.zeros(2, np.int32),
+                     np.zeros(0, np.float32) if hfield is None else hfield)
+
+
+def slope_gravity(g: float, degrees: float) -> np.ndarray:
+    """Gravity (3,) that makes the flat floor a slope of ``degrees`` (uphill in +x)."""
+    t = math.radians(degrees)
+    return np.array([-g * math.sin(t), 0.0, -g * math.cos(t)], np.float32)
+
+
+def push_condition(mj_model, s: RobotSuite, dv: float, t: float, dt: float) -> Condition:
+    """A push on ``s.trunk`` that changes the whole robot's velocity by ``dv`` m/s
+    (impulse ``M dv``, over :data:`PUSH_DURATION` s) starting at ``t`` s."""
+    c = nominal(mj_model)
+    force = float(np.sum(mj_model.body_mass)) * dv / PUSH_DURATION
+    start = round(t / dt)
+    stop = start + round(PUSH_DURATION / dt)
+    return c._replace(push=np.array([force, 0.0, 0.0], np.float32),
+                      push_window=np.array([start, stop], np.int32))
+
+
+def stack(conditions: list[Condition]) -> Condition:
+    """A batch (leading axis) of conditions."""
+    return jax.tree.map(lambda *a: np.stack(a), *conditions)
+
+
+def suite(env: common.GaitEnv, name: str) -> tuple[list[tuple[str, str]], Condition,
+                                                    list[tuple[str, str]], Condition,
+                                                    mujoco.MjModel]:
+    """The robot's fixed evaluation suite.
+
+    Returns ``(flat_names, flat, rough_names, rough, rough_model)``: the conditions on
+    the robot's own model (nominal, pushes forward and backward at each size and time,
+    slopes, whole-robot and trunk mass changes, frictions) and on the rough-ground
+    model (each roughness with each of ``terrain_seeds``), as (group, label) names and
+    stacked :class:`Condition` batches."""
+    s = SUITES[name]
+    m = env.mj_model
+    g = float(np.linalg.norm(m.opt.gravity))
+    names, flat = [("nominal", "nominal")], [nominal(m)]
+    for dv in s.pushes:
+        for sign, word in ((1.0, "forward"), (-1.0, "backward")):
+            for t in s.push_times:
+                names.append(("push", f"{word} {dv:g} m/s at {t:g} s"))
+                flat.append(push_condition(m, s, sign * dv, t, env.dt))
+    for deg in s.slopes_deg:
+        names.append(("slope", f"{deg:+g} deg"))
+        flat.append(nominal(m)._replace(gravity=slope_gravity(g, deg)))
+    trunk = body_id(m, s.trunk)
+    for f in s.mass_scales:
+        names.append(("mass", f"robot x{f:g}"))
+        flat.append(nominal(m)._replace(mass_scale=np.full(m.nbody, f, np.float32)))
+    for f in s.trunk_mass_scales:
+        names.append(("mass", f"trunk x{f:g}"))
+        flat.append(nominal(m)._replace(mass_scale=_scaled_body(m.nbody, trunk, f)))
+    for mu in s.frictions:
+        names.append(("friction", f"mu {mu:g}"))
+        flat.append(nominal(m)._replace(friction=np.full(m.npair, mu, np.float32)))
+    tm = terrain_model(env, s)
+    rough_names, rough = [], []
+    for r in s.roughness:
+        for seed in s.terrain_seeds:
+            rough_names.append(("rough", f"{100 * r:g} cm, ground {seed}"))
+            rough.append(nominal(tm, rough_heights(tm, s, r, seed)))
+    return names, stack(flat), rough_names, stack(rough), tm
+
+
+def _scaled_body(nbody: int, body: int, f: float) -> np.ndarray:
+    a = np.ones(nbody, np.float32)
+    a[body] = f
+    return a
+
+
+# --- episodes under a condition -----------------------------------------------------------
+
+def apply(sys: mjx.Model, c: Condition) -> mjx.Model:
+    """The MJX model ``sys`` with the condition's gravity, masses, friction and (when
+    ``c.hfield`` is not empty) heightfield; traceable, so it vmaps over conditions."""
+    dtype = sys.body_mass.dtype
+    mu = jnp.asarray(c.friction, dtype)[:, None]
+    sys = sys.replace(opt=sys.opt.replace(gravity=jnp.asarray(c.gravity, dtype)),
+                      body_mass=sys.body_mass * c.mass_scale,
+                      body_inertia=sys.body_inertia * c.mass_scale[:, None],
+                      pair_friction=sys.pair_friction.at[:, :2].set(mu))
+    if c.hfield.shape[-1]:
+        sys = sys.replace(hfield_data=jnp.asarray(c.hfield, sys.hfield_data.dtype))
+    return sys
+
+
+def episode(env: common.GaitEnv, sys: mjx.Model, targets: jax.Array, c: Condition,
+            trunk: int, root_vx: jax.Array | float = 0.0) -> common.Episode:
+    """The open-loop episode of the servo ``targets`` (n + 1, nu) rad under condition
+    ``c``, on the MJX model ``sys`` (``env.sys`` or a :func:`terrain_model`): as the
+    tasks' episodes (:func:`jaxdmp_envs.common.run_episode` from ``env.reset_to
+    (targets[0], root_vx)``), with the push on body ``trunk``. Returns the
+    :class:`jaxdmp_envs.common.Episode` of the ``n + 1`` control instants."""
+    m = apply(sys, c)
+    targets = jnp.asarray(targets, env.dtype)
+    d = mjx.make_data(m).replace(qpos=env.initial_qpos(targets[0]),
+                                 qvel=env.initial_qvel(root_vx), ctrl=targets[0])
+    d = mjx.forward(m, d)
+    ctrl = env.targets_from_action(env.action_from_targets(targets[1:]))  # as env.step
+    push = jnp.asarray(c.push, env.dtype)
+
+    def body(d, inp):
+        i, u = inp
+        on = (i >= c.push_window[0]) & (i < c.push_window[1])
+        xfrc = jnp.zeros((m.nbody, 6), env.dtype).at[trunk, :3].set(jnp.where(on, push, 0.0))
+        d = d.replace(ctrl=u, xfrc_applied=xfrc)
+        d = jax.lax.fori_loop(0, env.n_frames, lambda _, d: mjx.step(m, d), d)
+        return d, common.snapshot(d)
+
+    _, rec = jax.lax.scan(body, d, (jnp.arange(ctrl.shape[0]), ctrl))
+    first = common.snapshot(d)
+    return jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first, rec)
+
+
+def evaluate(env: common.GaitEnv, sys: mjx.Model, targets: jax.Array, conditions: Condition,
+             trunk: int) -> dict[str, jax.Array]:
+    """Run ``targets`` (n + 1, nu) under each of a batch of ``conditions``: returns
+    ``survived`` (batch,) bool (no fall in the episode), ``speed_mps`` and
+    ``distance_m`` (batch,) (:func:`jaxdmp_envs.common.gait_metrics`'s, along the
+    floor or slope)."""
+    t_max = (targets.shape[0] - 1) * env.dt
+
+    def one(c):
+        m = common.gait_metrics(env.record(episode(env, sys, targets, c, trunk)), env.dt, t_max)
+        return dict(survived=~m["fell"], speed_mps=m["speed_mps"], distance_m=m["distance_m"])
+
+    return jax.vmap(one)(conditions)

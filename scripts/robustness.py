@@ -1,0 +1,133 @@
+"""How robust a trained gait is: its survival, speed and distance over the robot's fixed,
+seeded suite of pushes, slopes, rough ground, mass and friction changes.
+
+    python scripts/robustness.py --env walker --params runs/walker/best_params.npz --out robustness.json
+
+``--params`` takes one or more files: a run's ``best_params.npz`` (or its directory), or
+a ``.npy`` of the weights. Every gait runs every condition of
+:func:`jaxdmp_envs.robustness.suite` (open loop, the servo targets of the DMP gait, on
+MJX), in one vmapped call per model: the robot's own (nominal, pushes, slopes, masses,
+frictions) and its rough-ground model. It prints a table (per condition: the fraction
+of the gaits that did not fall in the episode, their mean speed and distance), the
+survival per group of conditions and overall, and writes them as JSON; the overall
+survival, over every gait and condition, is under ``overall_survival``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxdmp_envs import quadruped, robustness, walker
+from mujoco import mjx
+
+ENVS = ("walker", "walker_report", "quadruped", "quadruped_full")
+
+
+def robot(env_name: str):
+    """``(robot, env, targets(weights (G, P), n_steps) -> (G, n + 1, nu))``."""
+    if env_name.startswith("walker"):
+        g = walker.REPORT if env_name == "walker_report" else walker.DEFAULT_GAIT
+        env = walker.Walker()
+        return "walker", env, lambda w, n: walker.gait_targets(w, n, env.dt, g)
+    g = quadruped.gait("full" if env_name == "quadruped_full" else "trot")
+    env = quadruped.Quadruped()
+    return "quadruped", env, lambda w, n: quadruped.gait_targets(g, w, n, env.dt)
+
+
+def load_params(path: str, env_name: str) -> np.ndarray:
+    """The weights in ``path``: a run directory (its ``best_params.npz``, whose
+    ``result.json`` must be of ``env_name``), an ``.npz`` or an ``.npy``."""
+    if os.path.isdir(path):
+        with open(os.path.join(path, "result.json")) as f:
+            trained = json.load(f)["env"]
+        if trained != env_name:
+            raise SystemExit(f"robustness.py: {path} is a run of {trained!r}, not {env_name!r}")
+        path = os.path.join(path, "best_params.npz")
+    if path.endswith(".npz"):
+        with np.load(path) as z:
+            return np.asarray(z["params"], np.float32)
+    return np.asarray(np.load(path), np.float32)
+
+
+def run_suite(env_name: str, weights: np.ndarray, t_max: float = 10.0) -> dict:
+    """Every gait of ``weights`` (G, P) over the suite: per condition (C,) the group, the
+    label and, per gait (G, C), survived, speed and distance."""
+    name, env, targets_of = robot(env_name)
+    flat_names, flat, rough_names, rough, terrain = robustness.suite(env, name)
+    trunk = robustness.body_id(env.mj_model, robustness.SUITES[name].trunk)
+    n = round(t_max / env.dt)
+    q = jax.vmap(lambda w: targets_of(w, n))(jnp.asarray(weights))
+
+    def batch(sys, conditions):
+        per_gait = jax.vmap(lambda qi: robustness.evaluate(env, sys, qi, conditions, trunk))
+        return jax.tree.map(np.asarray, jax.jit(per_gait)(q))
+
+    flat_r = batch(env.sys, flat)
+    rough_r = batch(mjx.put_model(terrain), rough)
+    out = {k: np.concatenate([flat_r[k], rough_r[k]], axis=1) for k in flat_r}
+    names = flat_names + rough_names
+    return dict(groups=[g for g, _ in names], labels=[label for _, label in names], **out)
+
+
+def summarize(r: dict) -> dict:
+    survived = r["survived"]
+    rows = [dict(group=g, condition=c, survival=float(np.mean(survived[:, i])),
+                 speed_mps=float(np.mean(r["speed_mps"][:, i])),
+                 distance_m=float(np.mean(r["distance_m"][:, i])))
+            for i, (g, c) in enumerate(zip(r["groups"], r["labels"], strict=True))]
+    groups = list(dict.fromkeys(r["groups"]))
+    by_group = {g: float(np.mean([row["survival"] for row in rows if row["group"] == g]))
+                for g in groups}
+    return dict(conditions=rows, survival_by_group=by_group,
+                overall_survival=float(np.mean(survived)),
+                per_gait_survival=np.mean(survived, axis=1).tolist())
+
+
+def table(s: dict, n_gaits: int) -> str:
+    lines = [f"| group | condition | survival ({n_gaits} gaits) | speed (m/s) | distance (m) |",
+             "|---|---|---|---|---|"]
+    for row in s["conditions"]:
+        lines.append(f"| {row['group']} | {row['condition']} | {row['survival']:.2f} | "
+                     f"{row['speed_mps']:.2f} | {row['distance_m']:.2f} |")
+    lines.append("")
+    lines.append("| group | survival |")
+    lines.append("|---|---|")
+    for g, v in s["survival_by_group"].items():
+        lines.append(f"| {g} | {v:.2f} |")
+    lines.append(f"| overall | {s['overall_survival']:.3f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--env", default="walker", choices=ENVS)
+    ap.add_argument("--params", nargs="+", required=True,
+                    help="best_params.npz files, run directories or .npy weights")
+    ap.add_argument("--out", default="robustness.json")
+    ap.add_argument("--t-max", type=float, default=10.0, help="episode length, s")
+    args = ap.parse_args(argv)
+    weights = np.stack([load_params(p, args.env) for p in args.params])
+    t0 = time.perf_counter()
+    r = run_suite(args.env, weights, args.t_max)
+    s = summarize(r)
+    print(table(s, len(weights)))
+    result = dict(env=args.env, params=args.params, t_max=args.t_max,
+                  wall_s=time.perf_counter() - t0, **s,
+                  per_gait=dict(survived=r["survived"].tolist(),
+                                speed_mps=r["speed_mps"].tolist(),
+                                distance_m=r["distance_m"].tolist()))
+    with open(args.out, "w") as f:
+        json.dump(result, f, indent=1)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,156 @@
+"""The perturbation and terrain suite: conditions against closed forms (a push's impulse,
+a slope's gravity, a mass change), the nominal condition against the tasks' episode,
+the rough ground's statistics, and the robustness script end to end."""
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+pytest.importorskip("brax.envs")
+from jaxdmp_envs import common, robustness, walker  # noqa: E402
+from mujoco import mjx  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+import robustness as robustness_script  # noqa: E402
+
+N = 60  # control steps (0.6 s): quick compiles
+MU = 0.002  # nearly frictionless feet (float32 pyramidal cones turn NaN below about 1e-3)
+
+
+@pytest.fixture(scope="module")
+def env():
+    return walker.Walker()
+
+
+@pytest.fixture(scope="module")
+def trunk(env):
+    return robustness.body_id(env.mj_model, "torso")
+
+
+@pytest.fixture(scope="module")
+def run(env, trunk):
+    """``run(sys, targets, conditions) -> Episode`` batched over the conditions."""
+    f = jax.jit(jax.vmap(lambda s, q, c: robustness.episode(env, s, q, c, trunk),
+                         in_axes=(None, None, 0)))
+    return lambda sys, q, c: jax.tree.map(np.asarray, f(sys, q, c))
+
+
+def standing(n: int = N) -> jnp.ndarray:
+    return jnp.tile(jnp.asarray(walker.STAND, jnp.float32), (n + 1, 1))
+
+
+def com_velocity(env, ep, k: int) -> float:
+    """The centre of mass's x velocity (m/s) over control step k, from the ``com``
+    sensor."""
+    x = env.sensor(ep.sensordata, "com")[..., 0]
+    return (x[..., k + 1] - x[..., k]) / env.dt
+
+
+@pytest.fixture(scope="module")
+def conditions(env):
+    """Nominal; nearly frictionless (mu = :data:`MU`) with a push, with the push at 1.2
+    times the mass, and on a 6 degree slope."""
+    m = env.mj_model
+    slippery = np.full(m.npair, MU, np.float32)
+    push = robustness.push_condition(m, robustness.SUITES["walker"], 0.3, 0.2, env.dt)
+    push = push._replace(friction=slippery)
+    slope = robustness.nominal(m)._replace(gravity=robustness.slope_gravity(9.81, 6.0))
+    return [robustness.nominal(m), push,
+            push._replace(mass_scale=np.full(m.nbody, 1.2, np.float32)),
+            slope._replace(friction=slippery)]
+
+
+@pytest.fixture(scope="module")
+def episodes(env, run, conditions):
+    """The hand-tuned gait under the nominal condition, the others standing still."""
+    q = walker.gait_targets(jnp.asarray(walker.hand_tuned_weights()), N, env.dt)
+    gait = run(env.sys, q, robustness.stack(conditions))
+    still = run(env.sys, standing(), robustness.stack(conditions))
+    return q, gait, still
+
+
+def test_nominal_condition_is_the_tasks_episode(env, episodes):
+    q, gait, _ = episodes
+    ref = common.run_episode(env, env.reset_to(q[0]), env.action_from_targets(q[1:]))
+    np.testing.assert_allclose(gait.qpos[0], ref.qpos, atol=1e-4)
+    np.testing.assert_allclose(gait.sensordata[0], ref.sensordata, atol=1e-4)
+
+
+def test_push_slope_and_mass_follow_newton_without_friction(env, conditions, episodes):
+    """With sliding feet on a flat floor, the horizontal forces on the robot are the
+    push (or gravity's component along a slope) and Coulomb friction, so the centre
+    of mass's x velocity changes by ``(F / M - mu g) T`` during a push, by ``(F / (1.2
+    M) - mu g) T`` at 1.2 times the mass, and by ``-g (sin(theta) - mu cos(theta)) t``
+    on a slope (a block sliding down an incline)."""
+    ep = episodes[2]
+    start, stop = conditions[1].push_window
+    assert stop - start == round(robustness.PUSH_DURATION / env.dt)
+    before, after = com_velocity(env, ep, start - 2), com_velocity(env, ep, stop + 1)
+    friction = MU * 9.81 * robustness.PUSH_DURATION
+    np.testing.assert_allclose((after - before)[1:3], [0.3 - friction, 0.3 / 1.2 - friction],
+                               rtol=0.02)
+    v = com_velocity(env, ep, 40)
+    t = 40.5 * env.dt  # the step's midpoint
+    theta = math.radians(6.0)
+    np.testing.assert_allclose(v[3], -9.81 * (math.sin(theta) - MU * math.cos(theta)) * t,
+                               rtol=0.02)
+
+
+def test_rough_ground_has_its_roughness_and_a_flat_start(env):
+    s = robustness.SUITES["walker"]
+    tm = robustness.terrain_model(env, s)
+    assert tm.npair == env.mj_model.npair
+    terrain = mjx.put_model(tm)  # MJX takes the heightfield pairs
+    assert terrain.hfield_data.shape == (int(tm.hfield_nrow[0] * tm.hfield_ncol[0]),)
+    a = robustness.rough_heights(tm, s, 0.02, seed=0)
+    np.testing.assert_array_equal(a, robustness.rough_heights(tm, s, 0.02, seed=0))
+    assert not np.array_equal(a, robustness.rough_heights(tm, s, 0.02, seed=1))
+    z = (a.reshape(tm.hfield_nrow[0], tm.hfield_ncol[0]) - 0.5) * robustness.TERRAIN_RANGE
+    x = np.linspace(s.extent[0], s.extent[1], tm.hfield_ncol[0])
+    np.testing.assert_array_equal(z[:, np.abs(x) < robustness.FLAT_START], 0.0)
+    far = z[:, np.abs(x) > robustness.FLAT_START + robustness.RAMP]
+    np.testing.assert_allclose(np.sqrt(np.mean(far**2)), 0.02, rtol=0.15)
+    assert np.all((a > 0.0) & (a < 1.0))  # never clipped
+    np.testing.assert_array_equal(z[0], z[-1])  # the walker's ground is planar
+
+
+def test_terrain_model_flat_ground_holds_the_robot_like_the_floor(env, run, episodes):
+    tm = robustness.terrain_model(env, robustness.SUITES["walker"])
+    c = robustness.nominal(tm, np.full(tm.hfield_data.shape, 0.5, np.float32))
+    on_field = run(mjx.put_model(tm), standing(), robustness.stack([c]))
+    on_floor = episodes[2]
+    com = env.sensor(on_field.sensordata, "com")[0, -1]
+    np.testing.assert_allclose(com, env.sensor(on_floor.sensordata, "com")[0, -1], atol=5e-3)
+
+
+def test_suite_lists_every_group(env):
+    names, flat, rough_names, rough, tm = robustness.suite(env, "walker")
+    s = robustness.SUITES["walker"]
+    assert names[0] == ("nominal", "nominal")
+    groups = [g for g, _ in names + rough_names]
+    n_push = 2 * len(s.pushes) * len(s.push_times)
+    assert groups.count("push") == n_push and groups.count("slope") == len(s.slopes_deg)
+    assert groups.count("rough") == len(s.roughness) * len(s.terrain_seeds)
+    assert flat.gravity.shape == (len(names), 3) and rough.hfield.shape[0] == len(rough_names)
+    assert np.all(flat.push_window[:, 1] <= round(10.0 / env.dt))
+
+
+def test_script_reports_survival_per_condition(tmp_path):
+    w = tmp_path / "w.npy"
+    np.save(w, walker.hand_tuned_weights())
+    out = tmp_path / "r.json"
+    assert robustness_script.main(["--env", "walker", "--params", str(w), str(w),
+                                   "--out", str(out), "--t-max", "0.5"]) == 0
+    r = json.loads(out.read_text())
+    assert len(r["conditions"]) == 35 and 0.0 <= r["overall_survival"] <= 1.0
+    assert np.asarray(r["per_gait"]["survived"]).shape == (2, 35)
+    # the same gait twice: the same outcome
+    assert r["per_gait"]["distance_m"][0] == r["per_gait"]["distance_m"][1]
+    assert set(r["survival_by_group"]) == {"nominal", "push", "slope", "mass", "friction",
+                                           "rough"}
