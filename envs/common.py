@@ -287,6 +287,12 @@ def snapshot(ps) -> Episode:
     return Episode(ps.qpos, ps.sensordata, ok)
 
 
+def stack_instants(first, rest):
+    """One pytree of ``n + 1`` instants from the first (no time axis) and the ``n`` after
+    it (a scan's stacked outputs)."""
+    return jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first, rest)
+
+
 def run_episode(env, state, actions: jax.Array) -> Episode:
     """Step ``env`` from ``state`` through ``actions`` (n, action_size) in a scan and
     record qpos and the sensors at every control instant. The whole episode always
@@ -301,8 +307,7 @@ def run_episode(env, state, actions: jax.Array) -> Episode:
         return s, snapshot(s.pipeline_state)
 
     _, rec = jax.lax.scan(body, state, actions)
-    first = snapshot(state.pipeline_state)
-    return jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first, rec)
+    return stack_instants(snapshot(state.pipeline_state), rec)
 
 
 def replay_c_mujoco(mj_model: mujoco.MjModel, qpos0, targets, n_frames: int) -> np.ndarray:

@@ -20,6 +20,7 @@ functions per DoF, period :data:`PERIOD`):
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import jax
@@ -27,6 +28,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from jaxdmp_envs import common, native
+from jaxdmp_envs import feedback as closed_loop
 
 import jaxdmp
 from jaxdmp import optimize, programs
@@ -169,23 +171,52 @@ def check_weights(g: Gait, weights) -> None:
                          f"K = {GAIT_DMP.n_basis}); got {shape}")
 
 
+def gait_params(g: Gait, weights: jax.Array) -> jaxdmp.RhythmicParams:
+    """The gait's DMP parameters from weights (..., n_dofs, 8)."""
+    check_weights(g, weights)
+    batch = weights.shape[:-2]
+    return jaxdmp.rhythmic_params(
+        weights, jnp.broadcast_to(jnp.asarray(g.goal, weights.dtype), batch + (g.n_dofs,)),
+        jnp.full(batch, TAU, weights.dtype), AMPLITUDE, jnp.asarray(g.phase_offset, weights.dtype))
+
+
+def joint_targets(g: Gait, y: jax.Array) -> jax.Array:
+    """The 12 joints' targets (..., 12) rad from the DMP's positions (..., n_dofs): each
+    joint its DoF's, an ab/adduction the trot holds at 0."""
+    held = jnp.zeros_like(y[..., :1])
+    return jnp.concatenate([y, held], axis=-1)[..., jnp.asarray(np.where(g.joint_dof < 0, g.n_dofs,
+                                                                          g.joint_dof))]
+
+
+def warm_steps(dt: float) -> int:
+    """DMP steps before an episode: one cycle plus :data:`START_PHASE`, from g."""
+    return round((1.0 + START_PHASE / (2.0 * math.pi)) * PERIOD / dt)
+
+
 def gait_targets(g: Gait, weights: jax.Array, n_steps: int, dt: float) -> jax.Array:
     """Joint targets (..., n_steps + 1, 12) rad from weights (..., n_dofs, 8).
 
     The DMP starts at g and runs one cycle plus :data:`START_PHASE` first (discarded),
     so that the targets start on its limit cycle.
     """
-    check_weights(g, weights)
-    batch = weights.shape[:-2]
-    params = jaxdmp.rhythmic_params(
-        weights, jnp.broadcast_to(jnp.asarray(g.goal, weights.dtype), batch + (g.n_dofs,)),
-        jnp.full(batch, TAU, weights.dtype), AMPLITUDE, jnp.asarray(g.phase_offset, weights.dtype))
-    warm = round((1.0 + START_PHASE / (2.0 * math.pi)) * PERIOD / dt)
+    params = gait_params(g, weights)
+    warm = warm_steps(dt)
     y = jaxdmp.rollout(GAIT_DMP, params, n_steps=warm + n_steps, dt=dt, method="rk4").y
-    y = y[..., warm:, :]
-    held = jnp.zeros_like(y[..., :1])
-    return jnp.concatenate([y, held], axis=-1)[..., jnp.asarray(np.where(g.joint_dof < 0, g.n_dofs,
-                                                                          g.joint_dof))]
+    return joint_targets(g, y[..., warm:, :])
+
+
+def gait_loop(env: Quadruped, g: Gait, kind: str = "phase_reset",
+              cfg: GaitConfig | None = None) -> closed_loop.Loop:
+    """The closed-loop form of gait ``g`` (:mod:`jaxdmp_envs.feedback`) with feedback
+    ``kind``: a touchdown of LF or RH sets the phase at which the start gait
+    (:func:`oscillator_weights`) touches down, one of RF or LH that plus pi
+    (:data:`LEG_PHASE`)."""
+    closed_loop.check_feedback(kind)
+    cfg = cfg or DEFAULT_CONFIG
+    loop = closed_loop.Loop(GAIT_DMP, functools.partial(gait_params, g),
+                            functools.partial(joint_targets, g), cfg.dt, warm_steps(cfg.dt),
+                            (math.nan,) * len(LEGS), kind)
+    return closed_loop.with_foot_phase(env, loop, oscillator_weights(g), LEG_PHASE, cfg.n_steps)
 
 
 # --- episode, metrics and cost ----------------------------------------------------------
@@ -284,17 +315,23 @@ def criterion(task_metrics: dict) -> jax.Array:
 
 
 def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
-              tuned: bool = True, physics: str = "mjx") -> Task:
+              tuned: bool = True, physics: str = "mjx", feedback: str = "none") -> Task:
     """The ``quadruped`` (trot, 32 weights) or ``quadruped_full`` (96) training task.
 
     ``init``: "sinusoid", the DMP fit of :func:`oscillator_targets` (the report's
     initial solution). ``physics``: "mjx" (the episodes in JAX) or "native" (C MuJoCo,
-    :mod:`jaxdmp_envs.native`), with the same cost and metrics.
+    :mod:`jaxdmp_envs.native`), with the same cost and metrics. ``feedback``: "none"
+    (the open-loop gait), "phase_reset" or "phase_coupling" (closed loop, on MJX:
+    :func:`gait_loop`, :mod:`jaxdmp_envs.feedback`).
     """
     g = gait(mode)
     if init != "sinusoid":
         raise ValueError(f"quadruped init must be 'sinusoid'; got {init!r}")
     native.check_physics(physics)
+    closed_loop.check_feedback(feedback)
+    if feedback != "none" and physics != "mjx":
+        raise ValueError(f"closed-loop gaits (feedback {feedback!r}) run on MJX physics; "
+                         f"got physics {physics!r}")
     env = Quadruped(tuned=tuned)
     cfg = GaitConfig(t_max=t_max)
     h_des = desired_height(env)
@@ -314,9 +351,20 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
 
     name = "quadruped" if mode == "trot" else "quadruped_full"
     cache_key = (env.cache_key, g.mode, cfg, physics)
+    loop = None
+    if feedback != "none":
+        loop = gait_loop(env, g, feedback, cfg)
+        cache_key += (feedback, loop.foot_phase, loop.gain)
+
+    def run_episode(w):  # (EpisodeRecord, targets (n + 1, 12))
+        if loop is None:
+            return episode(env, g, w, cfg)
+        ep, q, _, _ = closed_loop.episode(env, env.sys, loop, w, cfg.n_steps)
+        return env.record(ep), q
+
     if physics == "mjx":
         def evaluate(w):
-            return scored(episode(env, g, w, cfg)[0])
+            return scored(run_episode(w)[0])
 
         # deterministic (the key is unused), evaluated in chunks of EVAL_BATCH like the walker
         cost = optimize.stochastic(lambda w, key: evaluate(w)[0], batch_size=EVAL_BATCH)
@@ -324,8 +372,7 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
         def task_metrics(w):
             return summary(*evaluate(w))
 
-        run = programs.cached_jit(lambda w: episode(env, g, w, cfg), name=f"{name}-episode",
-                                  key=cache_key)
+        run = programs.cached_jit(run_episode, name=f"{name}-episode", key=cache_key)
     else:
         sim = native.Native(env)
 
@@ -343,14 +390,16 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
     return Task(name=name, x0=jnp.asarray(x0), cost=cost,
                 metrics=task_metrics, sigma=0.05, final="best",
                 describe=f"quadruped ({physics} physics), {mode} mode, {g.n_params} DMP "
-                         f"weights, {t_max} s episodes, init={init}",
+                         f"weights, {t_max} s episodes, init={init}"
+                         + ("" if loop is None else f", closed loop ({feedback})"),
                 save_outputs=save_outputs, criterion=criterion)
 
 
 def make_full_task(init: str = "sinusoid", t_max: float = 10.0, tuned: bool = True,
-                   physics: str = "mjx") -> Task:
+                   physics: str = "mjx", feedback: str = "none") -> Task:
     """:func:`make_task` in ``full`` mode (96 weights)."""
-    return make_task("full", init=init, t_max=t_max, tuned=tuned, physics=physics)
+    return make_task("full", init=init, t_max=t_max, tuned=tuned, physics=physics,
+                     feedback=feedback)
 
 
 def save_gait_outputs(env: Quadruped, g: Gait, weights, cfg: GaitConfig, out_dir,

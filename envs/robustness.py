@@ -21,8 +21,9 @@ Rough ground is a second model, the robot's with its floor replaced by a heightf
 roughness, flat within :data:`FLAT_START` m of the start. Every other condition runs on
 the robot's own model, so the suite's nominal condition is the training episode.
 
-:func:`suite` lists the robot's fixed conditions; :func:`evaluate` runs a gait's servo
-targets over a batch of them and returns its survival, speed and distance in each.
+:func:`suite` lists the robot's fixed conditions; :func:`evaluate` runs a gait (open
+loop, or closed loop with :mod:`jaxdmp_envs.feedback`) over a batch of them and returns
+its survival, speed and distance in each.
 """
 
 from __future__ import annotations
@@ -250,6 +251,26 @@ def apply(sys: mjx.Model, c: Condition) -> mjx.Model:
     return sys
 
 
+def start(env: common.GaitEnv, m: mjx.Model, q0: jax.Array,
+          root_vx: jax.Array | float = 0.0) -> mjx.Data:
+    """The episode's first state on model ``m``: ``env.reset_to(q0, root_vx)``'s."""
+    d = mjx.make_data(m).replace(qpos=env.initial_qpos(q0), qvel=env.initial_qvel(root_vx),
+                                 ctrl=q0)
+    return mjx.forward(m, d)
+
+
+def advance(env: common.GaitEnv, m: mjx.Model, d: mjx.Data, q: jax.Array, c: Condition,
+            i: jax.Array, trunk: int) -> mjx.Data:
+    """Control step ``i`` on model ``m``: the servo targets ``q`` (nu,) rad, clipped as
+    ``env.step`` clips them, held for ``env.n_frames`` physics steps, with the
+    condition's push on body ``trunk`` while ``i`` is in its window."""
+    u = env.targets_from_action(env.action_from_targets(q))
+    on = (i >= c.push_window[0]) & (i < c.push_window[1])
+    push = jnp.where(on, jnp.asarray(c.push, env.dtype), 0.0)
+    d = d.replace(ctrl=u, xfrc_applied=jnp.zeros((m.nbody, 6), env.dtype).at[trunk, :3].set(push))
+    return jax.lax.fori_loop(0, env.n_frames, lambda _, d: mjx.step(m, d), d)
+
+
 def episode(env: common.GaitEnv, sys: mjx.Model, targets: jax.Array, c: Condition,
             trunk: int, root_vx: jax.Array | float = 0.0) -> common.Episode:
     """The open-loop episode of the servo ``targets`` (n + 1, nu) rad under condition
@@ -259,35 +280,27 @@ def episode(env: common.GaitEnv, sys: mjx.Model, targets: jax.Array, c: Conditio
     :class:`jaxdmp_envs.common.Episode` of the ``n + 1`` control instants."""
     m = apply(sys, c)
     targets = jnp.asarray(targets, env.dtype)
-    d = mjx.make_data(m).replace(qpos=env.initial_qpos(targets[0]),
-                                 qvel=env.initial_qvel(root_vx), ctrl=targets[0])
-    d = mjx.forward(m, d)
-    ctrl = env.targets_from_action(env.action_from_targets(targets[1:]))  # as env.step
-    push = jnp.asarray(c.push, env.dtype)
+    d = start(env, m, targets[0], root_vx)
 
     def body(d, inp):
-        i, u = inp
-        on = (i >= c.push_window[0]) & (i < c.push_window[1])
-        xfrc = jnp.zeros((m.nbody, 6), env.dtype).at[trunk, :3].set(jnp.where(on, push, 0.0))
-        d = d.replace(ctrl=u, xfrc_applied=xfrc)
-        d = jax.lax.fori_loop(0, env.n_frames, lambda _, d: mjx.step(m, d), d)
+        i, q = inp
+        d = advance(env, m, d, q, c, i, trunk)
         return d, common.snapshot(d)
 
-    _, rec = jax.lax.scan(body, d, (jnp.arange(ctrl.shape[0]), ctrl))
-    first = common.snapshot(d)
-    return jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first, rec)
+    _, rec = jax.lax.scan(body, d, (jnp.arange(targets.shape[0] - 1), targets[1:]))
+    return common.stack_instants(common.snapshot(d), rec)
 
 
-def evaluate(env: common.GaitEnv, sys: mjx.Model, targets: jax.Array, conditions: Condition,
-             trunk: int) -> dict[str, jax.Array]:
-    """Run ``targets`` (n + 1, nu) under each of a batch of ``conditions``: returns
-    ``survived`` (batch,) bool (no fall in the episode), ``speed_mps`` and
-    ``distance_m`` (batch,) (:func:`jaxdmp_envs.common.gait_metrics`'s, along the
-    floor or slope)."""
-    t_max = (targets.shape[0] - 1) * env.dt
+def evaluate(env: common.GaitEnv, run, conditions: Condition, t_max: float
+             ) -> dict[str, jax.Array]:
+    """Run ``run(c) -> Episode`` (an open-loop :func:`episode` or a closed-loop
+    :func:`jaxdmp_envs.feedback.episode`) under each of a batch of ``conditions``:
+    returns ``survived`` (batch,) bool (no fall in the ``t_max`` s episode),
+    ``speed_mps`` and ``distance_m`` (batch,) (:func:`jaxdmp_envs.common.gait_metrics`'s,
+    along the floor or slope)."""
 
     def one(c):
-        m = common.gait_metrics(env.record(episode(env, sys, targets, c, trunk)), env.dt, t_max)
+        m = common.gait_metrics(env.record(run(c)), env.dt, t_max)
         return dict(survived=~m["fell"], speed_mps=m["speed_mps"], distance_m=m["distance_m"])
 
     return jax.vmap(one)(conditions)

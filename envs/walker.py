@@ -14,6 +14,7 @@ our fall condition on the torso pitch (positive pitch leans the torso back).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import NamedTuple
 
@@ -21,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxdmp_envs import common, native
+from jaxdmp_envs import feedback as closed_loop
 
 import jaxdmp
 from jaxdmp import optimize, programs
@@ -247,12 +249,42 @@ def gait_targets(weights: jax.Array, n_steps: int, dt: float, gait: Gait = DEFAU
     start on its limit cycle at phase :data:`START_PHASE`. A squashing gait maps the
     DMP output into the joint ranges (:func:`squash`).
     """
-    warm = round((1.0 + START_PHASE / (2.0 * math.pi)) * PERIOD / dt)
+    warm = warm_steps(dt)
     traj = jaxdmp.rollout(gait.dmp, gait_params(weights, gait), n_steps=warm + n_steps,
                           dt=dt, method="rk4", derivatives=False)
     y = traj.y[..., warm:, :]
     if gait.squash:
         y = squash(y, jnp.asarray(TARGET_LOW, y.dtype), jnp.asarray(TARGET_HIGH, y.dtype))
+    return y
+
+
+def warm_steps(dt: float) -> int:
+    """DMP steps before an episode: 1.5 cycles from g, to :data:`START_PHASE`."""
+    return round((1.0 + START_PHASE / (2.0 * math.pi)) * PERIOD / dt)
+
+
+def gait_loop(env: Walker, gait: Gait = DEFAULT_GAIT, kind: str = "phase_reset",
+              cfg: GaitConfig | None = None) -> closed_loop.Loop:
+    """The closed-loop form of ``gait`` (:mod:`jaxdmp_envs.feedback`) with feedback
+    ``kind``: the left foot's touchdown sets the phase at which the start gait
+    (:func:`hand_tuned_weights`) touches down, the right foot's that plus pi."""
+    closed_loop.check_feedback(kind)
+    cfg = cfg or DEFAULT_CONFIG
+    if gait.squash:
+        to_targets = functools.partial(_squashed, low=tuple(TARGET_LOW), high=tuple(TARGET_HIGH))
+    else:
+        to_targets = _identity
+    loop = closed_loop.Loop(gait.dmp, functools.partial(gait_params, gait=gait), to_targets,
+                            cfg.dt, warm_steps(cfg.dt), (math.nan, math.nan), kind)
+    return closed_loop.with_foot_phase(env, loop, hand_tuned_weights(gait), PHASE_OFFSET[:2],
+                                       cfg.n_steps)
+
+
+def _squashed(y, low, high):
+    return squash(y, jnp.asarray(low, y.dtype), jnp.asarray(high, y.dtype))
+
+
+def _identity(y):
     return y
 
 
@@ -431,7 +463,8 @@ REPORTED = ("distance_m", "speed_mps", "fell", "stable_time_s", "step_length_m",
 
 
 def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
-              gait: str = DEFAULT_GAIT.name, physics: str = "mjx") -> Task:
+              gait: str = DEFAULT_GAIT.name, physics: str = "mjx",
+              feedback: str = "none") -> Task:
     """The ``walker`` training task: the report's cost over a DMP gait.
 
     ``gait``: "symmetric" (the default: the left leg's hip and knee, K = 8, so 16
@@ -440,11 +473,17 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
     servos); see :class:`Gait`. ``init``: "hand" (the hand-tuned start) or
     "imitation" (a ridge fit of :func:`reference_gait`). ``physics``: "mjx" (the
     episodes in JAX) or "native" (C MuJoCo, :mod:`jaxdmp_envs.native`); the cost and
-    metrics are the same JAX functions of the recorded episode.
+    metrics are the same JAX functions of the recorded episode. ``feedback``: "none"
+    (the open-loop gait), "phase_reset" or "phase_coupling" (closed loop, on MJX:
+    :func:`gait_loop`, :mod:`jaxdmp_envs.feedback`).
     """
     if gait not in GAITS:
         raise ValueError(f"walker gait must be one of {sorted(GAITS)}; got {gait!r}")
     native.check_physics(physics)
+    closed_loop.check_feedback(feedback)
+    if feedback != "none" and physics != "mjx":
+        raise ValueError(f"closed-loop gaits (feedback {feedback!r}) run on MJX physics; "
+                         f"got physics {physics!r}")
     g = GAITS[gait]
     env = Walker(tuned=tuned)
     cfg = GaitConfig(t_max=t_max)
@@ -474,9 +513,20 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
 
     name = "walker" if g is DEFAULT_GAIT else f"walker_{g.name}"
     cache_key = (env.cache_key, cfg, g, physics)
+    loop = None
+    if feedback != "none":
+        loop = gait_loop(env, g, feedback, cfg)
+        cache_key += (feedback, loop.foot_phase, loop.gain)
+
+    def run_episode(w, root_vx=0.0):  # (EpisodeRecord, targets (n + 1, 4))
+        if loop is None:
+            return episode(env, w, cfg, root_vx, g)
+        ep, q, _, _ = closed_loop.episode(env, env.sys, loop, w, cfg.n_steps, root_vx=root_vx)
+        return env.record(ep), q
+
     if physics == "mjx":
         def evaluate(w, root_vx=0.0):
-            return scored(*episode(env, w, cfg, root_vx, g))
+            return scored(*run_episode(w, root_vx))
 
         cost = optimize.stochastic(lambda w, key: evaluate(w, push(key))[0],
                                    batch_size=EVAL_BATCH)
@@ -484,8 +534,7 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
         def task_metrics(w):
             return summary(*jax.vmap(lambda v: evaluate(w, v))(starts))
 
-        run = programs.cached_jit(lambda w: episode(env, w, cfg, gait=g),
-                                  name=f"{name}-episode", key=cache_key)
+        run = programs.cached_jit(run_episode, name=f"{name}-episode", key=cache_key)
     else:
         sim = native.Native(env)
 
@@ -508,7 +557,8 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
     return Task(name=name, x0=jnp.asarray(x0), cost=cost,
                 metrics=task_metrics, sigma=0.2, final="mean",
                 describe=f"five-link walker ({physics} physics), {g.name} gait, "
-                         f"{g.n_params} DMP weights, {t_max} s episodes, init={init}",
+                         f"{g.n_params} DMP weights, {t_max} s episodes, init={init}"
+                         + ("" if loop is None else f", closed loop ({feedback})"),
                 save_outputs=save_outputs, criterion=criterion)
 
 

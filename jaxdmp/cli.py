@@ -67,6 +67,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--physics", default="mjx", choices=("mjx", "native"),
                     help="the robots' physics: mjx (JAX, vectorized; GPUs) or native (C "
                          "MuJoCo's rollout on a thread pool; the fastest on a CPU)")
+    ap.add_argument("--feedback", default="none",
+                    choices=("none", "phase_reset", "phase_coupling"),
+                    help="the robots' gaits: none (open loop, default), or closed loop on "
+                         "MJX: phase_reset (a touchdown resets the DMP's phase) or "
+                         "phase_coupling (the phase is pulled towards the stepping's)")
     ap.add_argument("--stop-on", default="none", metavar="CONDITIONS",
                     help="stop before --generations when one of these holds, comma-separated: "
                          "criterion (the task's), tolx, tolfun, tolstagnation, conditioncov, "
@@ -258,13 +263,17 @@ def _run(args, t_start: float) -> int:
     kwargs = {} if args.init is None else {"init": args.init}
     if args.physics != "mjx":
         kwargs["physics"] = args.physics
+    if args.feedback != "none":
+        kwargs["feedback"] = args.feedback
     try:
         task = tasks.make(args.env, **kwargs)
     except TypeError as exc:
-        if "physics" not in str(exc):
+        flag = next((f for f in ("physics", "feedback") if f in str(exc)), None)
+        if flag is None:
             raise
-        print(f"jaxdmp-train: --env {args.env} has no physics backends (it simulates no "
-              "robot); leave --physics out", file=sys.stderr)
+        what = "physics backends" if flag == "physics" else "closed-loop gaits"
+        print(f"jaxdmp-train: --env {args.env} has no {what} (it simulates no robot); "
+              f"leave --{flag} out", file=sys.stderr)
         return 2
     except tasks.TaskFilesError as exc:
         raise Failure(EXIT_IO, f"--env {args.env}: {exc}") from None
@@ -278,7 +287,8 @@ def _run(args, t_start: float) -> int:
     popsize = args.popsize or optimize.default_popsize(n_params)
     config = dict(env=args.env, popsize=popsize, sigma=sigma, seed=args.seed, n_params=n_params,
                   init=args.init, physics=args.physics, constants=optimize.DEFAULT_CONSTANTS,
-                  stop_on=args.stop_on, x64=args.x64, optimizer=args.optimizer)
+                  stop_on=args.stop_on, x64=args.x64, optimizer=args.optimizer,
+                  feedback=args.feedback)
     ck_path = os.path.join(args.out, CHECKPOINT)
 
     cache = training.ProgramCache(args.env, keys, loaded)
@@ -295,7 +305,8 @@ def _run(args, t_start: float) -> int:
             resume, saved = checkpoint.load(ck_path, optimize.init(opt, task.x0, key))
         except checkpoint.CheckpointError as exc:
             raise Failure(EXIT_IO, f"--resume: {exc}") from None
-        saved.setdefault("optimizer", "cma_es")  # checkpoints from before the choice
+        saved.setdefault("optimizer", "cma_es")  # checkpoints from before the choices
+        saved.setdefault("feedback", "none")
         if saved != config:
             print(f"jaxdmp-train: checkpoint was made with {saved}, not {config}", file=sys.stderr)
             return 2
@@ -500,7 +511,7 @@ def program_keys(args, mesh) -> dict:
     """What the generation's and the check's programs close over, from the flags alone
     (None: the task's default), so that they can load before the task exists."""
     devices = 1 if mesh is None else mesh.size
-    check = dict(env=args.env, init=args.init, physics=args.physics)
+    check = dict(env=args.env, init=args.init, physics=args.physics, feedback=args.feedback)
     return dict(generation=dict(check, popsize=args.popsize, sigma=args.sigma, devices=devices,
                                 optimizer=args.optimizer),
                 check=check)

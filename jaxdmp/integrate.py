@@ -72,6 +72,13 @@ def _step(dmp: DMP, params: Params, state: DMPState, dt, method: str,
     return new
 
 
+def step_unchecked(dmp: DMP, params: Params, state: DMPState, dt, method: Method = "rk4",
+                   coupling=None) -> DMPState:
+    """:func:`step` without its argument checks or its own jit: for a closed loop traced
+    inside another scan (a physics episode), where ``tau`` and ``dt`` may be traced."""
+    return _step(dmp, params, state, dt, method, coupling)
+
+
 @functools.partial(jax.jit, static_argnames=("dmp", "method"))
 def _step_jit(dmp, params, state, dt, method, coupling=None):
     return _step(dmp, params, state, dt, method, coupling)

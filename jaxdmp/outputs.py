@@ -27,7 +27,8 @@ HISTORY_HEADER = ("generation", "rollouts", "best_cost", "mean_cost", "sigma", "
 
 def task_metrics(task: Task, params, config: dict) -> dict[str, float]:
     """``task.metrics(params)`` as floats, its programs through the program cache."""
-    key = dict(env=config["env"], init=config["init"], physics=config.get("physics"))
+    key = dict(env=config["env"], init=config["init"], physics=config.get("physics"),
+               feedback=config.get("feedback", "none"))
     name = f"metrics-{config['env']}"
     if isinstance(task.metrics, staged.Staged):
         fn = programs.cached_staged(task.metrics, name=name, key=key)

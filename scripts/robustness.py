@@ -5,8 +5,9 @@ seeded suite of pushes, slopes, rough ground, mass and friction changes.
 
 ``--params`` takes one or more files: a run's ``best_params.npz`` (or its directory), or
 a ``.npy`` of the weights. Every gait runs every condition of
-:func:`jaxdmp_envs.robustness.suite` (open loop, the servo targets of the DMP gait, on
-MJX), in one vmapped call per model: the robot's own (nominal, pushes, slopes, masses,
+:func:`jaxdmp_envs.robustness.suite` on MJX, open loop (the servo targets of the DMP
+gait) or, with ``--feedback``, closed loop (:mod:`jaxdmp_envs.feedback`), in one vmapped
+call per model: the robot's own (nominal, pushes, slopes, masses,
 frictions) and its rough-ground model. It prints a table (per condition: the fraction
 of the gaits that did not fall in the episode, their mean speed and distance), the
 survival per group of conditions and overall, and writes them as JSON; the overall
@@ -24,21 +25,24 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxdmp_envs import feedback as feedback_module
 from jaxdmp_envs import quadruped, robustness, walker
 from mujoco import mjx
 
 ENVS = ("walker", "walker_report", "quadruped", "quadruped_full")
 
 
-def robot(env_name: str):
-    """``(robot, env, targets(weights (G, P), n_steps) -> (G, n + 1, nu))``."""
+def robot(env_name: str, feedback: str = "none"):
+    """``(robot, env, targets(weights, n_steps) -> (n + 1, nu), loop or None)``."""
     if env_name.startswith("walker"):
         g = walker.REPORT if env_name == "walker_report" else walker.DEFAULT_GAIT
         env = walker.Walker()
-        return "walker", env, lambda w, n: walker.gait_targets(w, n, env.dt, g)
+        loop = None if feedback == "none" else walker.gait_loop(env, g, feedback)
+        return "walker", env, lambda w, n: walker.gait_targets(w, n, env.dt, g), loop
     g = quadruped.gait("full" if env_name == "quadruped_full" else "trot")
     env = quadruped.Quadruped()
-    return "quadruped", env, lambda w, n: quadruped.gait_targets(g, w, n, env.dt)
+    loop = None if feedback == "none" else quadruped.gait_loop(env, g, feedback)
+    return "quadruped", env, lambda w, n: quadruped.gait_targets(g, w, n, env.dt), loop
 
 
 def load_params(path: str, env_name: str) -> np.ndarray:
@@ -56,18 +60,26 @@ def load_params(path: str, env_name: str) -> np.ndarray:
     return np.asarray(np.load(path), np.float32)
 
 
-def run_suite(env_name: str, weights: np.ndarray, t_max: float = 10.0) -> dict:
-    """Every gait of ``weights`` (G, P) over the suite: per condition (C,) the group, the
-    label and, per gait (G, C), survived, speed and distance."""
-    name, env, targets_of = robot(env_name)
+def run_suite(env_name: str, weights: np.ndarray, t_max: float = 10.0,
+              feedback: str = "none") -> dict:
+    """Every gait of ``weights`` (G, ...) over the suite, open loop or closed loop
+    (``feedback``): per condition (C,) the group, the label and, per gait (G, C),
+    survived, speed and distance."""
+    name, env, targets_of, loop = robot(env_name, feedback)
     flat_names, flat, rough_names, rough, terrain = robustness.suite(env, name)
     trunk = robustness.body_id(env.mj_model, robustness.SUITES[name].trunk)
     n = round(t_max / env.dt)
-    q = jax.vmap(lambda w: targets_of(w, n))(jnp.asarray(weights))
 
     def batch(sys, conditions):
-        per_gait = jax.vmap(lambda qi: robustness.evaluate(env, sys, qi, conditions, trunk))
-        return jax.tree.map(np.asarray, jax.jit(per_gait)(q))
+        def per_gait(w):
+            if loop is None:
+                q = targets_of(w, n)
+                run = lambda c: robustness.episode(env, sys, q, c, trunk)  # noqa: E731
+            else:
+                run = lambda c: feedback_module.episode(env, sys, loop, w, n, c, trunk)[0]  # noqa: E731
+            return robustness.evaluate(env, run, conditions, n * env.dt)
+
+        return jax.tree.map(np.asarray, jax.jit(jax.vmap(per_gait))(jnp.asarray(weights)))
 
     flat_r = batch(env.sys, flat)
     rough_r = batch(mjx.put_model(terrain), rough)
@@ -112,13 +124,15 @@ def main(argv=None) -> int:
                     help="best_params.npz files, run directories or .npy weights")
     ap.add_argument("--out", default="robustness.json")
     ap.add_argument("--t-max", type=float, default=10.0, help="episode length, s")
+    ap.add_argument("--feedback", default="none", choices=feedback_module.FEEDBACKS,
+                    help="run the gaits closed loop (as trained with jaxdmp-train --feedback)")
     args = ap.parse_args(argv)
     weights = np.stack([load_params(p, args.env) for p in args.params])
     t0 = time.perf_counter()
-    r = run_suite(args.env, weights, args.t_max)
+    r = run_suite(args.env, weights, args.t_max, args.feedback)
     s = summarize(r)
     print(table(s, len(weights)))
-    result = dict(env=args.env, params=args.params, t_max=args.t_max,
+    result = dict(env=args.env, feedback=args.feedback, params=args.params, t_max=args.t_max,
                   wall_s=time.perf_counter() - t0, **s,
                   per_gait=dict(survived=r["survived"].tolist(),
                                 speed_mps=r["speed_mps"].tolist(),
