@@ -60,11 +60,19 @@ def load_params(path: str, env_name: str) -> np.ndarray:
     return np.asarray(np.load(path), np.float32)
 
 
+def select(names: list, batch, groups: set | None):
+    """The conditions of ``groups`` (all for None): (names, batch) or None if none."""
+    keep = [i for i, (g, _) in enumerate(names) if groups is None or g in groups]
+    if not keep:
+        return None
+    return [names[i] for i in keep], jax.tree.map(lambda a: a[np.asarray(keep)], batch)
+
+
 def run_suite(env_name: str, weights: np.ndarray, t_max: float = 10.0,
-              feedback: str = "none") -> dict:
-    """Every gait of ``weights`` (G, ...) over the suite, open loop or closed loop
-    (``feedback``): per condition (C,) the group, the label and, per gait (G, C),
-    survived, speed and distance."""
+              feedback: str = "none", groups: set | None = None) -> dict:
+    """Every gait of ``weights`` (G, ...) over the suite (or its ``groups``), open loop
+    or closed loop (``feedback``): per condition (C,) the group, the label and, per gait
+    (G, C), survived, speed and distance."""
     name, env, targets_of, loop = robot(env_name, feedback)
     flat_names, flat, rough_names, rough, terrain = robustness.suite(env, name)
     trunk = robustness.body_id(env.mj_model, robustness.SUITES[name].trunk)
@@ -81,10 +89,13 @@ def run_suite(env_name: str, weights: np.ndarray, t_max: float = 10.0,
 
         return jax.tree.map(np.asarray, jax.jit(jax.vmap(per_gait))(jnp.asarray(weights)))
 
-    flat_r = batch(env.sys, flat)
-    rough_r = batch(mjx.put_model(terrain), rough)
-    out = {k: np.concatenate([flat_r[k], rough_r[k]], axis=1) for k in flat_r}
-    names = flat_names + rough_names
+    names, parts = [], []
+    for model, chosen in ((lambda: env.sys, select(flat_names, flat, groups)),
+                          (lambda: mjx.put_model(terrain), select(rough_names, rough, groups))):
+        if chosen is not None:
+            names += chosen[0]
+            parts.append(batch(model(), chosen[1]))
+    out = {k: np.concatenate([p[k] for p in parts], axis=1) for k in parts[0]}
     return dict(groups=[g for g, _ in names], labels=[label for _, label in names], **out)
 
 
@@ -124,12 +135,19 @@ def main(argv=None) -> int:
                     help="best_params.npz files, run directories or .npy weights")
     ap.add_argument("--out", default="robustness.json")
     ap.add_argument("--t-max", type=float, default=10.0, help="episode length, s")
+    ap.add_argument("--groups", default=None,
+                    help="comma-separated groups to run (nominal, push, slope, mass, "
+                         "friction, rough; default all)")
     ap.add_argument("--feedback", default="none", choices=feedback_module.FEEDBACKS,
                     help="run the gaits closed loop (as trained with jaxdmp-train --feedback)")
     args = ap.parse_args(argv)
     weights = np.stack([load_params(p, args.env) for p in args.params])
     t0 = time.perf_counter()
-    r = run_suite(args.env, weights, args.t_max, args.feedback)
+    groups = None if args.groups is None else set(args.groups.split(","))
+    known = {"nominal", "push", "slope", "mass", "friction", "rough"}
+    if groups is not None and not groups <= known:
+        ap.error(f"unknown groups {sorted(groups - known)}; known: {', '.join(sorted(known))}")
+    r = run_suite(args.env, weights, args.t_max, args.feedback, groups)
     s = summarize(r)
     print(table(s, len(weights)))
     result = dict(env=args.env, feedback=args.feedback, params=args.params, t_max=args.t_max,

@@ -4,8 +4,6 @@ the rough ground's statistics, and the robustness script end to end."""
 
 import json
 import math
-import sys
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -15,9 +13,6 @@ import pytest
 pytest.importorskip("brax.envs")
 from jaxdmp_envs import common, robustness, walker  # noqa: E402
 from mujoco import mjx  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
-import robustness as robustness_script  # noqa: E402
 
 N = 60  # control steps (0.6 s): quick compiles
 MU = 0.002  # nearly frictionless feet (float32 pyramidal cones turn NaN below about 1e-3)
@@ -77,7 +72,8 @@ def episodes(env, run, conditions):
 
 def test_nominal_condition_is_the_tasks_episode(env, episodes):
     q, gait, _ = episodes
-    ref = common.run_episode(env, env.reset_to(q[0]), env.action_from_targets(q[1:]))
+    ref = jax.jit(lambda q: common.run_episode(env, env.reset_to(q[0]),
+                                               env.action_from_targets(q[1:])))(q)
     np.testing.assert_allclose(gait.qpos[0], ref.qpos, atol=1e-4)
     np.testing.assert_allclose(gait.sensordata[0], ref.sensordata, atol=1e-4)
 
@@ -141,16 +137,17 @@ def test_suite_lists_every_group(env):
     assert np.all(flat.push_window[:, 1] <= round(10.0 / env.dt))
 
 
-def test_script_reports_survival_per_condition(tmp_path):
+def test_script_reports_survival_per_condition(tmp_path, script):
     w = tmp_path / "w.npy"
     np.save(w, walker.hand_tuned_weights())
     out = tmp_path / "r.json"
-    assert robustness_script.main(["--env", "walker", "--params", str(w), str(w),
-                                   "--out", str(out), "--t-max", "0.5"]) == 0
+    assert script("robustness").main(["--env", "walker", "--params", str(w), str(w),
+                                      "--groups", "nominal,slope", "--out", str(out),
+                                      "--t-max", "0.5"]) == 0
     r = json.loads(out.read_text())
-    assert len(r["conditions"]) == 35 and 0.0 <= r["overall_survival"] <= 1.0
-    assert np.asarray(r["per_gait"]["survived"]).shape == (2, 35)
+    assert [c["group"] for c in r["conditions"]] == ["nominal"] + ["slope"] * 4
+    assert 0.0 <= r["overall_survival"] <= 1.0
+    assert np.asarray(r["per_gait"]["survived"]).shape == (2, 5)
     # the same gait twice: the same outcome
     assert r["per_gait"]["distance_m"][0] == r["per_gait"]["distance_m"][1]
-    assert set(r["survival_by_group"]) == {"nominal", "push", "slope", "mass", "friction",
-                                           "rough"}
+    assert set(r["survival_by_group"]) == {"nominal", "slope"}
