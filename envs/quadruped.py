@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from jaxdmp_envs import common, native
+from jaxdmp_envs import common, native, robustness
 from jaxdmp_envs import feedback as closed_loop
 
 import jaxdmp
@@ -315,14 +315,18 @@ def criterion(task_metrics: dict) -> jax.Array:
 
 
 def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
-              tuned: bool = True, physics: str = "mjx", feedback: str = "none") -> Task:
+              tuned: bool = True, physics: str = "mjx", feedback: str = "none",
+              randomize: bool = False) -> Task:
     """The ``quadruped`` (trot, 32 weights) or ``quadruped_full`` (96) training task.
 
     ``init``: "sinusoid", the DMP fit of :func:`oscillator_targets` (the report's
     initial solution). ``physics``: "mjx" (the episodes in JAX) or "native" (C MuJoCo,
     :mod:`jaxdmp_envs.native`), with the same cost and metrics. ``feedback``: "none"
     (the open-loop gait), "phase_reset" or "phase_coupling" (closed loop, on MJX:
-    :func:`gait_loop`, :mod:`jaxdmp_envs.feedback`).
+    :func:`gait_loop`, :mod:`jaxdmp_envs.feedback`). ``randomize``: each generation's
+    episodes run under one random condition of the robustness suite's distribution
+    (:func:`jaxdmp_envs.robustness.sample`, MJX only); the metrics and the criterion stay
+    those of the nominal model.
     """
     g = gait(mode)
     if init != "sinusoid":
@@ -332,6 +336,8 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
     if feedback != "none" and physics != "mjx":
         raise ValueError(f"closed-loop gaits (feedback {feedback!r}) run on MJX physics; "
                          f"got physics {physics!r}")
+    if randomize and physics != "mjx":
+        raise ValueError(f"randomized conditions run on MJX physics; got physics {physics!r}")
     env = Quadruped(tuned=tuned)
     cfg = GaitConfig(t_max=t_max)
     h_des = desired_height(env)
@@ -355,6 +361,8 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
     if feedback != "none":
         loop = gait_loop(env, g, feedback, cfg)
         cache_key += (feedback, loop.foot_phase, loop.gain)
+    if randomize:
+        cache_key += ("randomize",)
 
     def run_episode(w):  # (EpisodeRecord, targets (n + 1, 12))
         if loop is None:
@@ -368,6 +376,20 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
 
         # deterministic (the key is unused), evaluated in chunks of EVAL_BATCH like the walker
         cost = optimize.stochastic(lambda w, key: evaluate(w)[0], batch_size=EVAL_BATCH)
+        if randomize:
+            conditions = robustness.randomized(env, "quadruped", t_max)
+
+            def under(w):  # the episode on the model and condition drawn
+                def on(sys, c, trunk):
+                    if loop is None:
+                        q = gait_targets(g, w, cfg.n_steps, cfg.dt)
+                        return env.record(robustness.episode(env, sys, q, c, trunk))
+                    return env.record(closed_loop.episode(env, sys, loop, w, cfg.n_steps, c,
+                                                          trunk)[0])
+                return on
+
+            cost = optimize.stochastic(lambda w, key: scored(conditions(key, under(w)))[0],
+                                       batch_size=EVAL_BATCH)
 
         def task_metrics(w):
             return summary(*evaluate(w))
@@ -391,15 +413,17 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
                 metrics=task_metrics, sigma=0.05, final="best",
                 describe=f"quadruped ({physics} physics), {mode} mode, {g.n_params} DMP "
                          f"weights, {t_max} s episodes, init={init}"
-                         + ("" if loop is None else f", closed loop ({feedback})"),
+                         + ("" if loop is None else f", closed loop ({feedback})")
+                         + (", randomized conditions" if randomize else ""),
                 save_outputs=save_outputs, criterion=criterion)
 
 
 def make_full_task(init: str = "sinusoid", t_max: float = 10.0, tuned: bool = True,
-                   physics: str = "mjx", feedback: str = "none") -> Task:
+                   physics: str = "mjx", feedback: str = "none", randomize: bool = False
+                   ) -> Task:
     """:func:`make_task` in ``full`` mode (96 weights)."""
     return make_task("full", init=init, t_max=t_max, tuned=tuned, physics=physics,
-                     feedback=feedback)
+                     feedback=feedback, randomize=randomize)
 
 
 def save_gait_outputs(env: Quadruped, g: Gait, weights, cfg: GaitConfig, out_dir,

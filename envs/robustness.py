@@ -304,3 +304,104 @@ def evaluate(env: common.GaitEnv, run, conditions: Condition, t_max: float
         return dict(survived=~m["fell"], speed_mps=m["speed_mps"], distance_m=m["distance_m"])
 
     return jax.vmap(one)(conditions)
+
+
+# --- random conditions, for training ---------------------------------------------------------
+
+GROUPS = ("nominal", "push", "slope", "mass", "friction", "rough")
+
+
+def sample(key: jax.Array, s: RobotSuite, mj_model: mujoco.MjModel,
+           terrain: mujoco.MjModel, dt: float, t_max: float) -> tuple[Condition, jax.Array]:
+    """One random condition from the suite's distribution: a group drawn uniformly from
+    :data:`GROUPS`, then its size uniformly within the suite's range (a push of up to
+    ``max(s.pushes)`` m/s either way at a time in [1, t_max - 1] s; a slope of up to
+    ``max |s.slopes_deg|``; robot and trunk masses x0.8-1.2; friction 0.5-1.5; rough
+    ground of RMS height up to ``max(s.roughness)``, from ``key``).
+
+    Returns ``(condition, rough)``: the condition with the heightfield of ``terrain``
+    (flat unless ``rough``), and whether it is rough ground (then it runs on the
+    terrain model; otherwise on the robot's own, without the ``hfield``). jax.random
+    draws training's grounds; the evaluation's come from NumPy seeds
+    (:func:`rough_heights`), so training never sees them.
+    """
+    kg, k1, k2, k3, k4 = jax.random.split(key, 5)
+    group = jax.random.randint(kg, (), 0, len(GROUPS))
+    u = jax.random.uniform(k1, (4,), minval=-1.0, maxval=1.0)
+    base = nominal(mj_model)
+    g = float(np.linalg.norm(mj_model.opt.gravity))
+    is_ = {name: group == i for i, name in enumerate(GROUPS)}
+    # push
+    total = float(np.sum(mj_model.body_mass))
+    force = jnp.where(is_["push"], total * max(s.pushes) * u[0] / PUSH_DURATION, 0.0)
+    start = jnp.round(jax.random.uniform(k2, (), minval=1.0, maxval=t_max - 1.0) / dt)
+    start = start.astype(jnp.int32)
+    window = jnp.stack([start, start + round(PUSH_DURATION / dt)])
+    # slope
+    theta = jnp.where(is_["slope"], jnp.deg2rad(max(abs(a) for a in s.slopes_deg)) * u[1], 0.0)
+    gravity = jnp.stack([-g * jnp.sin(theta), 0.0, -g * jnp.cos(theta)])
+    # masses
+    trunk = body_id(mj_model, s.trunk)
+    robot = 1.0 + 0.2 * u[2]
+    payload = 1.0 + 0.2 * jax.random.uniform(k3, (), minval=-1.0, maxval=1.0)
+    scale = jnp.full(mj_model.nbody, robot).at[trunk].mul(payload)
+    scale = jnp.where(is_["mass"], scale, 1.0)
+    # friction
+    mu = jnp.where(is_["friction"], 1.0 + 0.5 * u[3], jnp.asarray(base.friction))
+    # rough ground
+    roughness = jax.random.uniform(k4, (), maxval=max(s.roughness))
+    heights = random_heights(jax.random.fold_in(k4, 1), terrain, s, roughness)
+    hfield = jnp.where(is_["rough"], heights, 0.5).astype(jnp.float32)
+    c = Condition(gravity.astype(jnp.float32), scale.astype(jnp.float32),
+                  jnp.broadcast_to(mu, base.friction.shape).astype(jnp.float32),
+                  jnp.stack([force, 0.0, 0.0]).astype(jnp.float32),
+                  jnp.where(is_["push"], window, 0), hfield)
+    return c, is_["rough"]
+
+
+def random_heights(key: jax.Array, terrain: mujoco.MjModel, s: RobotSuite,
+                   roughness: jax.Array) -> jax.Array:
+    """:func:`rough_heights` in JAX, from ``key``: (nrow * ncol,) in [0, 1]."""
+    nrow, ncol = int(terrain.hfield_nrow[0]), int(terrain.hfield_ncol[0])
+    x0, x1, half = s.extent
+    sd = s.correlation / s.cell
+    k = np.exp(-0.5 * (np.arange(-math.ceil(3 * sd), math.ceil(3 * sd) + 1) / sd) ** 2)
+    k = jnp.asarray(k, jnp.float32)
+
+    def smooth(a, axis):
+        return jnp.apply_along_axis(lambda v: jnp.convolve(v, k, mode="same"), axis, a)
+
+    if s.planar:
+        z = jnp.repeat(smooth(jax.random.normal(key, (ncol,)), 0)[None, :], nrow, 0)
+    else:
+        z = smooth(smooth(jax.random.normal(key, (nrow, ncol)), 0), 1)
+    z = z * roughness / jnp.std(z)
+    x = np.linspace(x0, x1, ncol)
+    y = np.linspace(-half, half, nrow)
+    r = np.hypot(x[None, :], 0.0 if s.planar else y[:, None])
+    z = z * jnp.asarray(np.clip((r - FLAT_START) / RAMP, 0.0, 1.0), jnp.float32)
+    return jnp.clip(0.5 + z / TERRAIN_RANGE, 0.0, 1.0).ravel()
+
+
+def flat_part(c: Condition) -> Condition:
+    """The condition without its heightfield (for the robot's own model)."""
+    return c._replace(hfield=jnp.zeros(c.hfield.shape[:-1] + (0,), jnp.float32))
+
+
+def randomized(env: common.GaitEnv, name: str, t_max: float):
+    """``run(key, on) -> on(sys, condition, trunk)``: a random condition from ``key``
+    (:func:`sample`, with the suite of robot ``name``) and ``on`` called with the MJX
+    model it runs on (the rough-ground model for rough ground, else ``env.sys``), the
+    condition and the trunk's body id. ``key`` must be the same for a whole population
+    (common random numbers); the two models are then a ``lax.cond``, and only one runs."""
+    s = SUITES[name]
+    terrain = terrain_model(env, s)
+    terrain_sys = mjx.put_model(terrain, device=jax.local_devices()[0])
+    trunk = body_id(env.mj_model, s.trunk)
+
+    def run(key, on):
+        c, rough = sample(key, s, env.mj_model, terrain, env.dt, t_max)
+        return jax.lax.cond(rough, lambda: on(terrain_sys, c, trunk),
+                            lambda: on(env.sys, flat_part(c), trunk))
+
+    return run

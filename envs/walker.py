@@ -21,7 +21,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxdmp_envs import common, native
+from jaxdmp_envs import common, native, robustness
 from jaxdmp_envs import feedback as closed_loop
 
 import jaxdmp
@@ -464,7 +464,7 @@ REPORTED = ("distance_m", "speed_mps", "fell", "stable_time_s", "step_length_m",
 
 def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
               gait: str = DEFAULT_GAIT.name, physics: str = "mjx",
-              feedback: str = "none") -> Task:
+              feedback: str = "none", randomize: bool = False) -> Task:
     """The ``walker`` training task: the report's cost over a DMP gait.
 
     ``gait``: "symmetric" (the default: the left leg's hip and knee, K = 8, so 16
@@ -475,7 +475,11 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
     episodes in JAX) or "native" (C MuJoCo, :mod:`jaxdmp_envs.native`); the cost and
     metrics are the same JAX functions of the recorded episode. ``feedback``: "none"
     (the open-loop gait), "phase_reset" or "phase_coupling" (closed loop, on MJX:
-    :func:`gait_loop`, :mod:`jaxdmp_envs.feedback`).
+    :func:`gait_loop`, :mod:`jaxdmp_envs.feedback`). ``randomize``: each generation's
+    episodes run under one random condition of the robustness suite's distribution
+    (:func:`jaxdmp_envs.robustness.sample`: a push, a slope, mass, friction or rough
+    ground, drawn from the generation's key, MJX only); the metrics and the criterion
+    stay those of the nominal model.
     """
     if gait not in GAITS:
         raise ValueError(f"walker gait must be one of {sorted(GAITS)}; got {gait!r}")
@@ -484,6 +488,8 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
     if feedback != "none" and physics != "mjx":
         raise ValueError(f"closed-loop gaits (feedback {feedback!r}) run on MJX physics; "
                          f"got physics {physics!r}")
+    if randomize and physics != "mjx":
+        raise ValueError(f"randomized conditions run on MJX physics; got physics {physics!r}")
     g = GAITS[gait]
     env = Walker(tuned=tuned)
     cfg = GaitConfig(t_max=t_max)
@@ -524,12 +530,31 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
         ep, q, _, _ = closed_loop.episode(env, env.sys, loop, w, cfg.n_steps, root_vx=root_vx)
         return env.record(ep), q
 
+    if randomize:
+        cache_key += ("randomize",)
     if physics == "mjx":
         def evaluate(w, root_vx=0.0):
             return scored(*run_episode(w, root_vx))
 
         cost = optimize.stochastic(lambda w, key: evaluate(w, push(key))[0],
                                    batch_size=EVAL_BATCH)
+        if randomize:
+            conditions = robustness.randomized(env, "walker", t_max)
+
+            def under(w, root_vx):  # the episode on the model and condition drawn
+                def on(sys, c, trunk):
+                    if loop is None:
+                        q = gait_targets(w, cfg.n_steps, cfg.dt, g)
+                        return env.record(robustness.episode(env, sys, q, c, trunk, root_vx)), q
+                    ep, q, _, _ = closed_loop.episode(env, sys, loop, w, cfg.n_steps, c, trunk,
+                                                      root_vx)
+                    return env.record(ep), q
+                return on
+
+            cost = optimize.stochastic(
+                lambda w, key: scored(*conditions(jax.random.fold_in(key, 1),
+                                                  under(w, push(key))))[0],
+                batch_size=EVAL_BATCH)
 
         def task_metrics(w):
             return summary(*jax.vmap(lambda v: evaluate(w, v))(starts))
@@ -558,7 +583,8 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
                 metrics=task_metrics, sigma=0.2, final="mean",
                 describe=f"five-link walker ({physics} physics), {g.name} gait, "
                          f"{g.n_params} DMP weights, {t_max} s episodes, init={init}"
-                         + ("" if loop is None else f", closed loop ({feedback})"),
+                         + ("" if loop is None else f", closed loop ({feedback})")
+                         + (", randomized conditions" if randomize else ""),
                 save_outputs=save_outputs, criterion=criterion)
 
 

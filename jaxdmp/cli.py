@@ -72,6 +72,10 @@ def parse_args(argv=None) -> argparse.Namespace:
                     help="the robots' gaits: none (open loop, default), or closed loop on "
                          "MJX: phase_reset (a touchdown resets the DMP's phase) or "
                          "phase_coupling (the phase is pulled towards the stepping's)")
+    ap.add_argument("--randomize", action="store_true",
+                    help="train the robots under random pushes, slopes, masses, friction "
+                         "and rough ground, one draw per generation (MJX; the robustness "
+                         "suite's distribution)")
     ap.add_argument("--stop-on", default="none", metavar="CONDITIONS",
                     help="stop before --generations when one of these holds, comma-separated: "
                          "criterion (the task's), tolx, tolfun, tolstagnation, conditioncov, "
@@ -265,13 +269,16 @@ def _run(args, t_start: float) -> int:
         kwargs["physics"] = args.physics
     if args.feedback != "none":
         kwargs["feedback"] = args.feedback
+    if args.randomize:
+        kwargs["randomize"] = True
     try:
         task = tasks.make(args.env, **kwargs)
     except TypeError as exc:
-        flag = next((f for f in ("physics", "feedback") if f in str(exc)), None)
+        flag = next((f for f in ("physics", "feedback", "randomize") if f in str(exc)), None)
         if flag is None:
             raise
-        what = "physics backends" if flag == "physics" else "closed-loop gaits"
+        what = dict(physics="physics backends", feedback="closed-loop gaits",
+                    randomize="random conditions")[flag]
         print(f"jaxdmp-train: --env {args.env} has no {what} (it simulates no robot); "
               f"leave --{flag} out", file=sys.stderr)
         return 2
@@ -288,7 +295,7 @@ def _run(args, t_start: float) -> int:
     config = dict(env=args.env, popsize=popsize, sigma=sigma, seed=args.seed, n_params=n_params,
                   init=args.init, physics=args.physics, constants=optimize.DEFAULT_CONSTANTS,
                   stop_on=args.stop_on, x64=args.x64, optimizer=args.optimizer,
-                  feedback=args.feedback)
+                  feedback=args.feedback, randomize=args.randomize)
     ck_path = os.path.join(args.out, CHECKPOINT)
 
     cache = training.ProgramCache(args.env, keys, loaded)
@@ -307,6 +314,7 @@ def _run(args, t_start: float) -> int:
             raise Failure(EXIT_IO, f"--resume: {exc}") from None
         saved.setdefault("optimizer", "cma_es")  # checkpoints from before the choices
         saved.setdefault("feedback", "none")
+        saved.setdefault("randomize", False)
         if saved != config:
             print(f"jaxdmp-train: checkpoint was made with {saved}, not {config}", file=sys.stderr)
             return 2
@@ -511,7 +519,8 @@ def program_keys(args, mesh) -> dict:
     """What the generation's and the check's programs close over, from the flags alone
     (None: the task's default), so that they can load before the task exists."""
     devices = 1 if mesh is None else mesh.size
-    check = dict(env=args.env, init=args.init, physics=args.physics, feedback=args.feedback)
+    check = dict(env=args.env, init=args.init, physics=args.physics, feedback=args.feedback,
+                 randomize=args.randomize)
     return dict(generation=dict(check, popsize=args.popsize, sigma=args.sigma, devices=devices,
                                 optimizer=args.optimizer),
                 check=check)

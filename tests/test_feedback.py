@@ -116,3 +116,6 @@ def test_closed_loop_tasks_and_the_command(tmp_path):
                      "--out", out, "--no-progress"]) == 2
     assert cli.main(["--env", "toy", "--feedback", "phase_reset", "--out", out,
                      "--no-progress"]) == 2
+    assert cli.main(["--env", "quadruped", "--physics", "native", "--randomize", "--out", out,
+                     "--no-progress"]) == 2
+    assert cli.main(["--env", "toy", "--randomize", "--out", out, "--no-progress"]) == 2

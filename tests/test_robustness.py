@@ -14,6 +14,8 @@ pytest.importorskip("brax.envs")
 from jaxdmp_envs import common, robustness, walker  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
+from jaxdmp import tasks  # noqa: E402
+
 N = 60  # control steps (0.6 s): quick compiles
 MU = 0.002  # nearly frictionless feet (float32 pyramidal cones turn NaN below about 1e-3)
 
@@ -151,3 +153,48 @@ def test_script_reports_survival_per_condition(tmp_path, script):
     # the same gait twice: the same outcome
     assert r["per_gait"]["distance_m"][0] == r["per_gait"]["distance_m"][1]
     assert set(r["survival_by_group"]) == {"nominal", "slope"}
+
+
+def test_random_conditions_stay_in_the_suites_ranges(env):
+    s = robustness.SUITES["walker"]
+    tm = robustness.terrain_model(env, s)
+    draw = jax.jit(jax.vmap(lambda k: robustness.sample(k, s, env.mj_model, tm, env.dt, 10.0)))
+    c, rough = jax.tree.map(np.asarray, draw(jax.random.split(jax.random.key(0), 300)))
+    again = jax.tree.map(np.asarray, draw(jax.random.split(jax.random.key(0), 300)))
+    np.testing.assert_array_equal(c.hfield, again[0].hfield)  # same key, same condition
+    m = env.mj_model
+    g = float(np.linalg.norm(m.opt.gravity))
+    slope = np.degrees(np.arctan2(-c.gravity[:, 0], -c.gravity[:, 2]))
+    np.testing.assert_allclose(np.linalg.norm(c.gravity, axis=1), g, rtol=1e-5)
+    assert np.all(np.abs(slope) <= 6.0 + 1e-4)
+    assert np.all((c.mass_scale >= 0.8**2 - 1e-6) & (c.mass_scale <= 1.2**2 + 1e-6))
+    assert np.all((c.friction >= 0.5) & (c.friction <= 1.5))
+    assert np.all(np.abs(c.push[:, 0]) <= np.sum(m.body_mass) * 0.3 / 0.1 + 1e-3)
+    assert np.all(c.push_window[:, 1] <= round(9.0 / env.dt) + 10)
+    # one group per draw: each changes one thing, and every group is drawn
+    changed = np.stack([np.abs(slope) > 1e-6, np.any(c.mass_scale != 1.0, axis=1),
+                        np.any(c.friction != 1.0, axis=1), c.push[:, 0] != 0.0, rough], 1)
+    assert np.all(changed.sum(1) <= 1) and np.all(changed.sum(0) > 30)
+    assert np.all(c.hfield[~rough] == 0.5) and np.all((c.hfield >= 0) & (c.hfield <= 1))
+    # rough grounds have the drawn roughness (up to the suite's largest)
+    z = (c.hfield[rough] - 0.5) * robustness.TERRAIN_RANGE
+    assert 0.0 < np.max(np.sqrt(np.mean(z**2, axis=1))) <= 1.3 * max(s.roughness)
+
+
+def test_randomized_training_cost(env):
+    task = tasks.make("walker", t_max=0.3, randomize=True)
+    assert "randomized" in task.describe
+    cost = jax.jit(jax.vmap(task.cost, in_axes=(0, None)))
+    x = jnp.stack([task.x0, 0.9 * task.x0])
+    keys = [jax.random.key(i) for i in range(12)]
+    draws = [bool(robustness.sample(jax.random.fold_in(k, 1), robustness.SUITES["walker"],
+                                    env.mj_model, robustness.terrain_model(
+                                        env, robustness.SUITES["walker"]), env.dt, 0.3)[1])
+             for k in keys]
+    rough, flat = keys[draws.index(True)], keys[draws.index(False)]
+    for k in (rough, flat):
+        j = np.asarray(cost(x, k))
+        assert j.shape == (2,) and np.all(np.isfinite(j))
+        np.testing.assert_array_equal(j, np.asarray(cost(x, k)))  # common random numbers
+    with pytest.raises(ValueError, match="MJX"):
+        tasks.make("quadruped", physics="native", randomize=True)
