@@ -1,7 +1,8 @@
-"""The outside reference: Brax's PPO on the walker's Brax environment, to the walker's
-speed criterion, beside CMA-ES with the DMP gait.
+"""The outside reference: Brax's PPO on the robots' Brax environments, to the same
+criteria as CMA-ES with the DMP gaits.
 
-    python scripts/ppo_reference.py --steps 20000000 --out ppo_walker.json
+    python scripts/ppo_reference.py --env walker --steps 2000000 --evals 16 --out ppo_walker.json
+    python scripts/ppo_reference.py --env quadruped --steps 2000000 --evals 16 --out ppo_quadruped.json
 
 Brax 0.14.2, the newest release, calls ``jax.device_put_replicated``, which jax 0.10
 removed (brax issue #671; the fix is on brax's main branch, unreleased). This script
@@ -9,16 +10,26 @@ alone installs a replacement before it imports Brax's trainer: the same copies o
 pytree, one per device, stacked on a leading axis and placed with one shard per
 device (what the removed function returned). Nothing in the library changes.
 
-PPO trains on ``jaxdmp_envs.walker.Walker`` (MJX physics, 100 Hz control, actions in
-[-1, 1] onto the joint ranges, reward ``v_x + 1 (alive) - 1e-3 |a|^2``, done at a
-fall, random standing starts), with Brax's MuJoCo-locomotion PPO settings scaled to a
-2-core CPU (``--envs`` parallel environments). At every evaluation the deterministic
-policy runs 10 s episodes from the standing start at rest and from the four pushed
-starts of the DMP criterion (-0.15 .. 0.15 m/s); it meets the criterion when it does
-not fall and moves at 0.4 m/s or more from the start at rest (``nominal``), and also
-from every pushed start (``pushed``). It prints each evaluation and writes JSON: the
-environment steps and wall time at the first evaluation that met each, and the best
-speed without a fall.
+PPO trains on ``jaxdmp_envs.walker.Walker`` or ``jaxdmp_envs.quadruped.Quadruped``
+(MJX physics, 100 Hz control, actions in [-1, 1] onto the joint ranges, reward
+``v_x + 1 (alive) - 1e-3 |a|^2``, done at a fall, random standing starts), with
+Brax's MuJoCo-locomotion PPO settings scaled to a 2-core CPU (``--envs`` parallel
+environments). At every evaluation the deterministic policy runs 10 s episodes, and
+the robot's own metrics (those of the DMP task) score them:
+
+- walker, from the standing start at rest and from the four pushed starts of the
+  DMP criterion (-0.15 .. 0.15 m/s). ``speed``: no fall and at least 0.4 m/s, from
+  rest (``nominal``) and also from every pushed start (``pushed``). ``walks``: the
+  DMP task's whole criterion (:func:`jaxdmp_envs.walker.walks` from every start:
+  the feet take turns, step alike, no joint rests at a limit, the torso upright);
+- quadruped, from the standing start at rest. ``speed``: no fall and at least
+  0.18 m/s (``nominal``); ``trots``: the DMP task's criterion
+  (:func:`jaxdmp_envs.quadruped.trots`, which also asks for a 0.4-0.6 Hz step
+  frequency).
+
+It prints each evaluation and writes JSON: every evaluation (with the gait measures
+that the task's criterion tests), the environment steps and wall time at the first
+evaluation that met each criterion, and the best speed without a fall.
 """
 
 from __future__ import annotations
@@ -50,42 +61,66 @@ if not hasattr(jax, "device_put_replicated"):
 
 from brax.training.agents.ppo import networks as ppo_networks  # noqa: E402
 from brax.training.agents.ppo import train as ppo  # noqa: E402
-from jaxdmp_envs import walker  # noqa: E402
+from jaxdmp_envs import common, quadruped, walker  # noqa: E402
 
-SPEED = 0.4  # m/s, the walker's criterion
 T_MAX = 10.0  # s
-STARTS = (0.0, -0.15, -0.05, 0.05, 0.15)  # m/s: at rest, then the pushed starts
+WALKER_STARTS = (0.0, -0.15, -0.05, 0.05, 0.15)  # m/s: at rest, then the pushed starts
+SPEED = {"walker": 0.4, "quadruped": 0.18}  # m/s, the robots' criteria
+GAIT_MEASURES = {  # what each evaluation also records, per start (the criteria's terms)
+    "walker": ("alternation", "step_length_left_m", "step_length_right_m",
+               "limit_fraction_max", "targets_outside_fraction", "pitch_rms_rad"),
+    "quadruped": ("step_frequency_hz", "touchdown_rate_hz", "com_height_rmse_m"),
+}
 
 
-def evaluator(env: walker.Walker, n_steps: int):
-    """``evaluate(policy) -> (fell (5,), speed (5,))`` over :data:`STARTS`."""
+def make_env(name: str):
+    return walker.Walker() if name == "walker" else quadruped.Quadruped()
+
+
+def evaluator(name: str, env):
+    """``evaluate(policy) -> (fell (s,), speed (s,), task criterion (s,), measures)`` over
+    the robot's starts (s = 5 for the walker, 1 for the quadruped), scored by the DMP
+    task's metrics; ``measures``: :data:`GAIT_MEASURES`, each (s,)."""
+    cfg = common.GaitConfig(t_max=T_MAX)
+    starts = jnp.asarray(WALKER_STARTS if name == "walker" else (0.0,))
+    h_des = quadruped.desired_height(env) if name == "quadruped" else None
 
     def one(policy, vx):
-        state = env.reset_to(jnp.asarray(walker.STAND, env.dtype), vx)
-        x0 = state.pipeline_state.qpos[0]
+        state = env.reset_to(jnp.asarray(env.stand, env.dtype), vx)
 
         def body(s, _):
             a, _ = policy(s.obs, jax.random.key(0))
             s2 = env.step(s, a)
-            return s2, s2.done
+            return s2, (common.snapshot(s2.pipeline_state), env.targets_from_action(a))
 
-        state, done = jax.lax.scan(body, state, None, length=n_steps)
-        return jnp.any(done > 0), (state.pipeline_state.qpos[0] - x0) / T_MAX
+        _, (ep, q) = jax.lax.scan(body, state, None, length=cfg.n_steps)
+        first = common.snapshot(state.pipeline_state)
+        ep = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first, ep)
+        q = jnp.concatenate([state.pipeline_state.ctrl[None], q])
+        rec = env.record(ep)
+        if name == "walker":
+            m = walker.metrics(rec, q, cfg)
+            ok = walker.walks(m)
+        else:
+            m = quadruped.metrics(rec, h_des, cfg)
+            ok = quadruped.trots(m)
+        return m["fell"], m["speed_mps"], ok, {k: m[k] for k in GAIT_MEASURES[name]}
 
-    return lambda policy: jax.vmap(functools.partial(one, policy))(jnp.asarray(STARTS))
+    return lambda policy: jax.vmap(functools.partial(one, policy))(starts)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--env", default="walker", choices=("walker", "quadruped"))
     ap.add_argument("--steps", type=int, default=20_000_000, help="environment steps")
     ap.add_argument("--envs", type=int, default=128, help="parallel environments")
     ap.add_argument("--evals", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default="ppo_walker.json")
+    ap.add_argument("--out", default=None, help="JSON file (default ppo_ENV.json)")
     args = ap.parse_args(argv)
-    env = walker.Walker()
-    n_steps = round(T_MAX / env.dt)
-    evaluate = evaluator(env, n_steps)
+    env = make_env(args.env)
+    evaluate = evaluator(args.env, env)
+    task_key = "walks" if args.env == "walker" else "trots"
     t0 = time.perf_counter()
     rows = []
     compiled = {}
@@ -93,38 +128,44 @@ def main(argv=None) -> int:
     def policy_params_fn(step, make_policy, params):
         if "evaluate" not in compiled:  # one program for every evaluation
             compiled["evaluate"] = jax.jit(lambda p: evaluate(make_policy(p, deterministic=True)))
-        fell, speed = compiled["evaluate"](params)
-        fell, speed = np.asarray(fell), np.asarray(speed)
-        ok = (~fell) & (speed >= SPEED)
+        fell, speed, task_ok, measures = jax.tree.map(np.asarray, compiled["evaluate"](params))
+        ok = (~fell) & (speed >= SPEED[args.env])
         row = dict(steps=int(step), wall_s=time.perf_counter() - t0, fell=fell.tolist(),
-                   speed=speed.tolist(), nominal=bool(ok[0]), pushed=bool(ok.all()))
+                   speed=speed.tolist(), nominal=bool(ok[0]), pushed=bool(ok.all()),
+                   **{task_key: task_ok.tolist(), f"{task_key}_all": bool(task_ok.all())},
+                   **{k: v.tolist() for k, v in measures.items()})
         rows.append(row)
+        pushed = (f"; pushed starts {int(ok[1:].sum())}/4 met the speed"
+                  if len(ok) > 1 else "")
         print(f"{step:>10d} steps {row['wall_s']:7.1f} s: speed {speed[0]:+.2f} m/s "
-              f"{'fell' if fell[0] else 'stood'}; pushed starts {int(ok[1:].sum())}/4 met",
-              flush=True)
+              f"{'fell' if fell[0] else 'stood'}{pushed}; {task_key} from "
+              f"{int(task_ok.sum())}/{len(task_ok)} starts", flush=True)
 
     make_networks = functools.partial(ppo_networks.make_ppo_networks,
                                       policy_hidden_layer_sizes=(64, 64, 64, 64),
                                       value_hidden_layer_sizes=(128, 128, 128, 128))
-    ppo.train(environment=env, num_timesteps=args.steps, episode_length=n_steps,
+    ppo.train(environment=env, num_timesteps=args.steps, episode_length=round(T_MAX / env.dt),
               action_repeat=1, num_envs=args.envs, num_eval_envs=args.envs,
               learning_rate=3e-4, entropy_cost=1e-2, discounting=0.97,
               unroll_length=20, batch_size=args.envs, num_minibatches=8,
               num_updates_per_batch=4, normalize_observations=True, reward_scaling=1.0,
               num_evals=args.evals, seed=args.seed, network_factory=make_networks,
               policy_params_fn=policy_params_fn, run_evals=False)
-    first = {k: next((r for r in rows if r[k]), None) for k in ("nominal", "pushed")}
+    criteria = ("nominal", "pushed", f"{task_key}_all") if args.env == "walker" else \
+        ("nominal", f"{task_key}_all")
+    first = {k: next((r for r in rows if r[k]), None) for k in criteria}
     safe = [r["speed"][0] for r in rows if not r["fell"][0]]
-    result = dict(env="walker", steps=args.steps, envs=args.envs, seed=args.seed,
-                  wall_s=time.perf_counter() - t0, evaluations=rows,
-                  first_nominal=first["nominal"], first_pushed=first["pushed"],
+    result = dict(env=args.env, steps=args.steps, envs=args.envs, seed=args.seed,
+                  speed_criterion_mps=SPEED[args.env], wall_s=time.perf_counter() - t0,
+                  evaluations=rows, **{f"first_{k}": r for k, r in first.items()},
                   best_speed_without_fall=max(safe) if safe else None)
-    with open(args.out, "w") as f:
+    out = args.out or f"ppo_{args.env}.json"
+    with open(out, "w") as f:
         json.dump(result, f, indent=1)
     for k, r in first.items():
         print(f"{k}: " + ("never met" if r is None else
                           f"met at {r['steps']} steps, {r['wall_s']:.0f} s"))
-    print(f"wrote {args.out}")
+    print(f"wrote {out}")
     return 0
 
 
