@@ -28,11 +28,15 @@ def main(argv=None) -> int:
     ap.add_argument("--sigma", type=float, default=None)
     ap.add_argument("--init", default=None)
     ap.add_argument("--physics", default="mjx", choices=("mjx", "native"))
+    ap.add_argument("--feedback", default="none",
+                    choices=("none", "phase_reset", "phase_coupling"))
+    ap.add_argument("--randomize", action="store_true")
+    ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     out = args.out or os.path.join("runs", f"{args.env}-seeds")
     rows = []
-    for seed in range(args.seeds):
+    for seed in range(args.first_seed, args.first_seed + args.seeds):
         run_dir = os.path.join(out, f"seed{seed}")
         flags = ["--env", args.env, "--popsize", str(args.popsize), "--generations",
                  str(args.generations), "--seed", str(seed), "--out", run_dir, "--no-progress"]
@@ -42,6 +46,10 @@ def main(argv=None) -> int:
             flags += ["--physics", args.physics]
         if args.init is not None:
             flags += ["--init", args.init]
+        if args.feedback != "none":
+            flags += ["--feedback", args.feedback]
+        if args.randomize:
+            flags += ["--randomize"]
         if cli.main(flags) != 0:
             return 1
         with open(os.path.join(run_dir, "result.json")) as f:
@@ -62,7 +70,8 @@ def main(argv=None) -> int:
                          (f"{row[k]:.3g}" if isinstance(row[k], float) else str(row[k]))
                          for k in header))
     hits = [r["criterion_rollouts"] for r in rows if r["criterion_rollouts"] is not None]
-    summary = dict(env=args.env, physics=args.physics, popsize=args.popsize,
+    summary = dict(env=args.env, physics=args.physics, feedback=args.feedback,
+                   randomize=args.randomize, popsize=args.popsize,
                    generations=args.generations,
                    seeds=args.seeds, met=len(hits), rows=rows,
                    mean_criterion_rollouts=sum(hits) / len(hits) if hits else None)
