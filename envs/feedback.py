@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from jaxdmp_envs import common, robustness
+from jaxdmp_envs import common, native, robustness
 from mujoco import mjx
 
 import jaxdmp
@@ -79,6 +79,19 @@ def check_feedback(feedback: str) -> None:
         raise ValueError(f"feedback must be one of {', '.join(FEEDBACKS)}; got {feedback!r}")
 
 
+def check_options(physics: str, feedback: str, randomize: bool) -> None:
+    """A robot task's options: ``physics`` one of :data:`jaxdmp_envs.native.PHYSICS`,
+    ``feedback`` one of :data:`FEEDBACKS`; closed-loop gaits and random conditions run on
+    MJX only (ValueError otherwise)."""
+    native.check_physics(physics)
+    check_feedback(feedback)
+    if feedback != "none" and physics != "mjx":
+        raise ValueError(f"closed-loop gaits (feedback {feedback!r}) run on MJX physics; "
+                         f"got physics {physics!r}")
+    if randomize and physics != "mjx":
+        raise ValueError(f"randomized conditions run on MJX physics; got physics {physics!r}")
+
+
 def dmp_start(loop: Loop, params) -> jaxdmp.DMPState:
     """The DMP's state at the episode's start: ``loop.warm`` steps from its start at g."""
     s0 = jaxdmp.initial_state(loop.dmp, params)
@@ -116,7 +129,8 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights: jax.Array,
             n_steps: int, c: robustness.Condition | None = None, trunk: int = 1,
             root_vx: jax.Array | float = 0.0):
     """One closed-loop episode of ``n_steps`` control steps on the MJX model ``sys``
-    under condition ``c`` (default: the model as it is), from ``env.reset_to(q0,
+    under condition ``c`` (default: the model as it is; ``trunk``: the id of the body
+    that its push acts on), from ``env.reset_to(q0,
     root_vx)`` with q0 the DMP's targets at the start.
 
     Returns ``(Episode, targets (n + 1, nu) rad, phase (n + 1,) rad, touchdown (n + 1,
@@ -159,6 +173,24 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights: jax.Array,
     _, (ep, q, phase, td) = jax.lax.scan(body, carry0, jnp.arange(n_steps))
     first = (common.snapshot(d0), q0, s0.phase, jnp.zeros_like(contact0))
     return common.stack_instants(first, (ep, q, phase, td))
+
+
+def recorded(env: common.GaitEnv, loop: Loop | None, open_targets: Callable, n_steps: int
+             ) -> Callable:
+    """``run(weights, sys, c=None, trunk=1, root_vx=0.0) -> (EpisodeRecord, targets (n + 1,
+    nu) rad)``: a gait's episode of ``n_steps`` control steps on the MJX model ``sys``
+    under condition ``c`` (default: the model as it is; ``trunk`` is the pushed body's
+    id). Open loop when ``loop`` is None (the targets ``open_targets(weights)``, run by
+    :func:`jaxdmp_envs.robustness.episode`), else closed loop (:func:`episode`)."""
+    def run(weights, sys, c=None, trunk=1, root_vx=0.0):
+        if loop is None:
+            q = open_targets(weights)
+            c = robustness.nominal(env.mj_model) if c is None else c
+            return env.record(robustness.episode(env, sys, q, c, trunk, root_vx)), q
+        ep, q, _, _ = episode(env, sys, loop, weights, n_steps, c, trunk, root_vx)
+        return env.record(ep), q
+
+    return run
 
 
 def touchdown_phase(env: common.GaitEnv, targets: np.ndarray, phase: np.ndarray,

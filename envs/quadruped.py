@@ -331,13 +331,7 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
     g = gait(mode)
     if init != "sinusoid":
         raise ValueError(f"quadruped init must be 'sinusoid'; got {init!r}")
-    native.check_physics(physics)
-    closed_loop.check_feedback(feedback)
-    if feedback != "none" and physics != "mjx":
-        raise ValueError(f"closed-loop gaits (feedback {feedback!r}) run on MJX physics; "
-                         f"got physics {physics!r}")
-    if randomize and physics != "mjx":
-        raise ValueError(f"randomized conditions run on MJX physics; got physics {physics!r}")
+    closed_loop.check_options(physics, feedback, randomize)
     env = Quadruped(tuned=tuned)
     cfg = GaitConfig(t_max=t_max)
     h_des = desired_height(env)
@@ -364,11 +358,11 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
     if randomize:
         cache_key += ("randomize",)
 
+    on = closed_loop.recorded(env, loop, lambda w: gait_targets(g, w, cfg.n_steps, cfg.dt),
+                              cfg.n_steps)
+
     def run_episode(w):  # (EpisodeRecord, targets (n + 1, 12))
-        if loop is None:
-            return episode(env, g, w, cfg)
-        ep, q, _, _ = closed_loop.episode(env, env.sys, loop, w, cfg.n_steps)
-        return env.record(ep), q
+        return episode(env, g, w, cfg) if loop is None else on(w, env.sys)
 
     if physics == "mjx":
         def evaluate(w):
@@ -379,17 +373,10 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
         if randomize:
             conditions = robustness.randomized(env, "quadruped", t_max)
 
-            def under(w):  # the episode on the model and condition drawn
-                def on(sys, c, trunk):
-                    if loop is None:
-                        q = gait_targets(g, w, cfg.n_steps, cfg.dt)
-                        return env.record(robustness.episode(env, sys, q, c, trunk))
-                    return env.record(closed_loop.episode(env, sys, loop, w, cfg.n_steps, c,
-                                                          trunk)[0])
-                return on
+            def drawn(w, key):  # the cost on the model and condition drawn from the key
+                return scored(conditions(key, lambda sys, c, trunk: on(w, sys, c, trunk)[0]))[0]
 
-            cost = optimize.stochastic(lambda w, key: scored(conditions(key, under(w)))[0],
-                                       batch_size=EVAL_BATCH)
+            cost = optimize.stochastic(drawn, batch_size=EVAL_BATCH)
 
         def task_metrics(w):
             return summary(*evaluate(w))

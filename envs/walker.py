@@ -483,13 +483,7 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
     """
     if gait not in GAITS:
         raise ValueError(f"walker gait must be one of {sorted(GAITS)}; got {gait!r}")
-    native.check_physics(physics)
-    closed_loop.check_feedback(feedback)
-    if feedback != "none" and physics != "mjx":
-        raise ValueError(f"closed-loop gaits (feedback {feedback!r}) run on MJX physics; "
-                         f"got physics {physics!r}")
-    if randomize and physics != "mjx":
-        raise ValueError(f"randomized conditions run on MJX physics; got physics {physics!r}")
+    closed_loop.check_options(physics, feedback, randomize)
     g = GAITS[gait]
     env = Walker(tuned=tuned)
     cfg = GaitConfig(t_max=t_max)
@@ -524,11 +518,13 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
         loop = gait_loop(env, g, feedback, cfg)
         cache_key += (feedback, loop.foot_phase, loop.gain)
 
+    on = closed_loop.recorded(env, loop, lambda w: gait_targets(w, cfg.n_steps, cfg.dt, g),
+                              cfg.n_steps)
+
     def run_episode(w, root_vx=0.0):  # (EpisodeRecord, targets (n + 1, 4))
         if loop is None:
             return episode(env, w, cfg, root_vx, g)
-        ep, q, _, _ = closed_loop.episode(env, env.sys, loop, w, cfg.n_steps, root_vx=root_vx)
-        return env.record(ep), q
+        return on(w, env.sys, root_vx=root_vx)
 
     if randomize:
         cache_key += ("randomize",)
@@ -541,20 +537,12 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
         if randomize:
             conditions = robustness.randomized(env, "walker", t_max)
 
-            def under(w, root_vx):  # the episode on the model and condition drawn
-                def on(sys, c, trunk):
-                    if loop is None:
-                        q = gait_targets(w, cfg.n_steps, cfg.dt, g)
-                        return env.record(robustness.episode(env, sys, q, c, trunk, root_vx)), q
-                    ep, q, _, _ = closed_loop.episode(env, sys, loop, w, cfg.n_steps, c, trunk,
-                                                      root_vx)
-                    return env.record(ep), q
-                return on
+            def drawn(w, key):  # the cost on the model and condition drawn from the key
+                return scored(*conditions(jax.random.fold_in(key, 1),
+                                          lambda sys, c, trunk: on(w, sys, c, trunk,
+                                                                   push(key))))[0]
 
-            cost = optimize.stochastic(
-                lambda w, key: scored(*conditions(jax.random.fold_in(key, 1),
-                                                  under(w, push(key))))[0],
-                batch_size=EVAL_BATCH)
+            cost = optimize.stochastic(drawn, batch_size=EVAL_BATCH)
 
         def task_metrics(w):
             return summary(*jax.vmap(lambda v: evaluate(w, v))(starts))

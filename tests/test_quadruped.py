@@ -62,8 +62,8 @@ def test_brax_registry_and_interface():
 
 
 def test_reset_puts_the_lowest_foot_on_the_floor_and_it_stands(env):
-    ps = env.reset_to(jnp.asarray(quad.STAND)).pipeline_state
-    _, foot_h, fallen = env.observe(ps)
+    ps = jax.jit(lambda q: env.reset_to(q).pipeline_state)(jnp.asarray(quad.STAND))
+    _, foot_h, fallen = jax.jit(env.observe)(ps)
     np.testing.assert_allclose(foot_h, 0.0, atol=1e-5)  # the stand pose: all four feet down
     assert not bool(fallen) and float(ps.qpos[2]) == pytest.approx(0.24, abs=0.01)
 

@@ -86,8 +86,7 @@ def test_brax_registry_and_interface(env):
 
 def test_reset_puts_the_lower_foot_on_the_floor(env):
     q = jnp.asarray([0.5, -0.2, -0.8, 0.0])
-    ps = env.reset_to(q).pipeline_state
-    _, foot_h, fallen = env.observe(ps)
+    _, foot_h, fallen = jax.jit(lambda q: env.observe(env.reset_to(q).pipeline_state))(q)
     assert float(jnp.min(foot_h)) == pytest.approx(0.0, abs=1e-5) and float(jnp.max(foot_h)) > 0.01
     assert not bool(fallen)
 
