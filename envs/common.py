@@ -419,26 +419,31 @@ def render_video(mj_model: mujoco.MjModel, qpos: np.ndarray, dt: float, path: st
 
 
 def save_episode_outputs(env: GaitEnv, run_episode, weights, dt: float, out_dir, joints,
-                         plot) -> list[str]:
+                         plot, prefix: str = "", mj_model: mujoco.MjModel | None = None
+                         ) -> list[str]:
     """Run one episode and save what a training run shows of it: ``trajectories.npz``
-    (t, qpos, DMP targets, joint names), ``joint_trajectories.png`` and ``gait.gif``.
+    (t, qpos, DMP targets, joint names), ``joint_trajectories.png`` and ``gait.gif``,
+    each name after ``prefix``.
 
     ``run_episode(weights) -> (EpisodeRecord, targets (n + 1, nu))``, jitted;
-    ``plot(plt, t, qpos, targets) -> figure`` draws the joint plot. Returns the paths.
+    ``plot(plt, t, qpos, targets) -> figure`` draws the joint plot; the video renders
+    ``mj_model`` (default ``env.mj_model``; a model with the ground the episode ran on).
+    Returns the paths.
     """
     import matplotlib.pyplot as plt
 
     out = Path(out_dir)
     rec, q = jax.device_get(run_episode(jnp.asarray(weights)))
     t = np.arange(q.shape[0]) * dt
-    paths = [str(out / "trajectories.npz")]
+    paths = [str(out / f"{prefix}trajectories.npz")]
     np.savez(paths[0], t=t, qpos=rec.qpos, targets=q, joints=np.array(joints))
     fig = plot(plt, t, rec.qpos, q)
     fig.tight_layout()
-    paths.append(str(out / "joint_trajectories.png"))
+    paths.append(str(out / f"{prefix}joint_trajectories.png"))
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
-    return paths + try_render_video(env.mj_model, rec.qpos, dt, out / "gait.gif")
+    return paths + try_render_video(env.mj_model if mj_model is None else mj_model, rec.qpos,
+                                    dt, out / f"{prefix}gait.gif")
 
 
 def try_render_video(mj_model: mujoco.MjModel, qpos: np.ndarray, dt: float,

@@ -394,7 +394,12 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
         run = programs.cached_staged(episode_out, name=f"{name}-native-episode", key=cache_key)
 
     def save_outputs(w, out_dir):
-        return save_gait_outputs(env, g, w, cfg, out_dir, run=run)
+        paths = save_gait_outputs(env, g, w, cfg, out_dir, run=run)
+        if loop is not None or randomize:  # and the gait on the evaluation's rough ground
+            tm, rough = robustness.rough_run(env, "quadruped", on)
+            paths += save_gait_outputs(env, g, w, cfg, out_dir, run=rough, prefix="rough_",
+                                       mj_model=tm)
+        return paths
 
     return Task(name=name, x0=jnp.asarray(x0), cost=cost,
                 metrics=task_metrics, sigma=0.05, final="best",
@@ -414,10 +419,11 @@ def make_full_task(init: str = "sinusoid", t_max: float = 10.0, tuned: bool = Tr
 
 
 def save_gait_outputs(env: Quadruped, g: Gait, weights, cfg: GaitConfig, out_dir,
-                      run=None) -> list[str]:
+                      run=None, prefix: str = "", mj_model=None) -> list[str]:
     """Fore legs' joint trajectories (npz + plot, the report's Fig. 10) and a video.
     ``run(weights) -> (EpisodeRecord, targets)`` runs the episode (default: MJX,
-    :func:`episode`, jitted)."""
+    :func:`episode`, jitted); ``prefix`` starts the files' names and the video renders
+    ``mj_model`` (default ``env.mj_model``)."""
     run = run or jax.jit(lambda w: episode(env, g, w, cfg))
 
     def plot(plt, t, qpos, q):
@@ -433,4 +439,5 @@ def save_gait_outputs(env: Quadruped, g: Gait, weights, cfg: GaitConfig, out_dir
         axes[0].set_title("quadruped fore legs: joint angles (solid) and DMP targets (dashed)")
         return fig
 
-    return common.save_episode_outputs(env, run, weights, cfg.dt, out_dir, JOINTS, plot)
+    return common.save_episode_outputs(env, run, weights, cfg.dt, out_dir, JOINTS, plot,
+                                       prefix, mj_model)

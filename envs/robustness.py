@@ -229,6 +229,29 @@ def suite(env: common.GaitEnv, name: str) -> tuple[list[tuple[str, str]], Condit
     return names, stack(flat), rough_names, stack(rough), tm
 
 
+def rough_ground(env: common.GaitEnv, name: str, roughness: float | None = None,
+                 seed: int | None = None) -> tuple[mujoco.MjModel, Condition, int]:
+    """One of the evaluation's rough grounds (default: robot ``name``'s roughest, on its
+    first terrain seed): ``(model, condition, trunk)``, the rough-ground model with the
+    heights in its data (so that it renders them), the condition that runs it on MJX
+    and the pushed body's id."""
+    s = SUITES[name]
+    tm = terrain_model(env, s)
+    heights = rough_heights(tm, s, max(s.roughness) if roughness is None else roughness,
+                            s.terrain_seeds[0] if seed is None else seed)
+    tm.hfield_data[:] = heights
+    return tm, nominal(tm, heights), body_id(env.mj_model, s.trunk)
+
+
+def rough_run(env: common.GaitEnv, name: str, on) -> tuple[mujoco.MjModel, object]:
+    """``(model, run)``: :func:`rough_ground`'s model and ``run(weights) ->
+    on(weights, sys, condition, trunk)``, jitted, the episode on that ground (``on`` as
+    :func:`jaxdmp_envs.feedback.recorded` makes it)."""
+    tm, c, trunk = rough_ground(env, name)
+    sys = mjx.put_model(tm, device=jax.local_devices()[0])
+    return tm, jax.jit(lambda w: on(w, sys, jax.tree.map(jnp.asarray, c), trunk))
+
+
 def _scaled_body(nbody: int, body: int, f: float) -> np.ndarray:
     a = np.ones(nbody, np.float32)
     a[body] = f

@@ -565,7 +565,12 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
         run = programs.cached_staged(episode_out, name=f"{name}-native-episode", key=cache_key)
 
     def save_outputs(w, out_dir):
-        return save_gait_outputs(env, w, cfg, out_dir, gait=g, run=run)
+        paths = save_gait_outputs(env, w, cfg, out_dir, gait=g, run=run)
+        if loop is not None or randomize:  # and the gait on the evaluation's rough ground
+            tm, rough = robustness.rough_run(env, "walker", on)
+            paths += save_gait_outputs(env, w, cfg, out_dir, gait=g, run=rough,
+                                       prefix="rough_", mj_model=tm)
+        return paths
 
     return Task(name=name, x0=jnp.asarray(x0), cost=cost,
                 metrics=task_metrics, sigma=0.2, final="mean",
@@ -582,10 +587,12 @@ def make_report_task(**kwargs) -> Task:
 
 
 def save_gait_outputs(env: Walker, weights, cfg: GaitConfig, out_dir,
-                      gait: Gait = DEFAULT_GAIT, run=None) -> list[str]:
+                      gait: Gait = DEFAULT_GAIT, run=None, prefix: str = "",
+                      mj_model=None) -> list[str]:
     """Joint trajectories (npz + plot, the report's Fig. 7, with the joint ranges) and a
     video of the gait. ``run(weights) -> (EpisodeRecord, targets)`` runs the episode
-    (default: MJX, :func:`episode`, jitted)."""
+    (default: MJX, :func:`episode`, jitted); ``prefix`` starts the files' names and the
+    video renders ``mj_model`` (default ``env.mj_model``)."""
     run = run or jax.jit(lambda w: episode(env, w, cfg, gait=gait))
 
     def plot(plt, t, qpos, q):
@@ -606,4 +613,5 @@ def save_gait_outputs(env: Walker, weights, cfg: GaitConfig, out_dir,
                           "joint ranges (dotted)")
         return fig
 
-    return common.save_episode_outputs(env, run, weights, cfg.dt, out_dir, JOINTS, plot)
+    return common.save_episode_outputs(env, run, weights, cfg.dt, out_dir, JOINTS, plot,
+                                       prefix, mj_model)

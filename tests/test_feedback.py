@@ -119,3 +119,25 @@ def test_closed_loop_tasks_and_the_command(tmp_path):
     assert cli.main(["--env", "quadruped", "--physics", "native", "--randomize", "--out", out,
                      "--no-progress"]) == 2
     assert cli.main(["--env", "toy", "--randomize", "--out", out, "--no-progress"]) == 2
+
+
+def test_closed_loop_outputs_show_the_gait_on_rough_ground(tmp_path):
+    """A closed-loop task's outputs add the gait on the evaluation's roughest ground:
+    its joint trajectories, plot and video, on a ground that changes the motion (the
+    heightfield's contacts differ from the floor's even where it is flat, so the two
+    episodes part from the first steps on)."""
+    task = tasks.make("walker", t_max=3.0, feedback="phase_reset")
+    paths = task.save_outputs(task.x0, str(tmp_path))
+    names = {p.rsplit("/", 1)[-1] for p in paths}
+    assert {"trajectories.npz", "rough_trajectories.npz", "rough_joint_trajectories.png"} <= names
+    flat, rough = (np.load(tmp_path / f) for f in ("trajectories.npz", "rough_trajectories.npz"))
+    assert flat["qpos"].shape == rough["qpos"].shape
+    assert flat["qpos"][-1, 0] > 1.2  # past the flat start and the ramp, onto the rough ground
+    assert np.all(np.isfinite(rough["qpos"])) and rough["qpos"][-1, 0] > 1.2
+    assert np.max(np.abs(rough["qpos"][-1] - flat["qpos"][-1])) > 1e-2
+    if "gait.gif" in names:  # where there is offscreen OpenGL: the heightfield is drawn
+        import imageio.v2 as imageio
+
+        assert "rough_gait.gif" in names
+        a, b = (imageio.mimread(tmp_path / f) for f in ("gait.gif", "rough_gait.gif"))
+        assert np.mean(np.abs(a[-1].astype(float) - b[-1].astype(float))) > 1.0

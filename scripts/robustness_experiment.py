@@ -1,0 +1,141 @@
+"""Compare trained gaits over the robustness suite: a table and a survival-by-condition plot.
+
+    python scripts/robustness_experiment.py \\
+        --result "open loop=walker-open.json" "open loop, randomized=walker-random.json" \\
+        --result "phase reset, randomized=walker-reset.json" ... \\
+        --runs "open loop=runs/walker-seeds" ... \\
+        --out robustness_experiment.json --plot robustness.png
+
+Each ``--result LABEL=FILE`` is a JSON written by ``scripts/robustness.py`` (one robot's
+gaits over the suite); the results of both robots may be mixed, and each robot gets a
+panel of the plot. ``--runs LABEL=DIR`` (optional) points at the ``train_seeds.py``
+folder that trained that label's gaits, for the rollouts at which each seed met the
+nominal criterion. Prints a markdown table (survival by group, overall, nominal
+criterion) and writes JSON with, per robot and label, ``overall_survival``,
+``survival_by_group``, ``survival_by_condition`` and ``criterion_rollouts``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+import numpy as np
+
+
+def labelled(items: list[str]) -> list[tuple[str, str]]:
+    out = []
+    for item in items:
+        label, sep, path = item.partition("=")
+        if not sep:
+            raise SystemExit(f"robustness_experiment.py: expected LABEL=PATH, got {item!r}")
+        out.append((label, path))
+    return out
+
+
+def criterion_rollouts(run_dir: str) -> list[int | None]:
+    """Per seed, the rollouts at which the nominal criterion was first met (None: never)."""
+    with open(os.path.join(run_dir, "summary.json")) as f:
+        return [row["criterion_rollouts"] for row in json.load(f)["rows"]]
+
+
+def robot(env: str) -> str:
+    return "walker" if env.startswith("walker") else "quadruped"
+
+
+def collect(results: list[tuple[str, str]], runs: dict[str, str]) -> dict:
+    """{robot: {label: summary}} from the suite results."""
+    out: dict = {}
+    for label, path in results:
+        with open(path) as f:
+            r = json.load(f)
+        rows = r["conditions"]
+        entry = dict(file=path, feedback=r["feedback"], n_gaits=len(r["per_gait_survival"]),
+                     overall_survival=r["overall_survival"],
+                     per_gait_survival=r["per_gait_survival"],
+                     survival_by_group=r["survival_by_group"],
+                     conditions=[f"{row['group']}: {row['condition']}" for row in rows],
+                     survival_by_condition=[row["survival"] for row in rows])
+        if label in runs:
+            entry["criterion_rollouts"] = criterion_rollouts(runs[label])
+        out.setdefault(robot(r["env"]), {})[label] = entry
+    return out
+
+
+def table(out: dict) -> str:
+    lines = []
+    for name, by_label in out.items():
+        groups = list(next(iter(by_label.values()))["survival_by_group"])
+        lines += [f"{name}:", "",
+                  "| gaits | " + " | ".join(groups) + " | overall | per seed | "
+                  "nominal criterion (rollouts) |",
+                  "|---" * (len(groups) + 4) + "|"]
+        for label, e in by_label.items():
+            seeds = ", ".join(f"{v:.2f}" for v in e["per_gait_survival"])
+            crit = e.get("criterion_rollouts")
+            crit = "-" if crit is None else ", ".join("never" if c is None else str(c)
+                                                      for c in crit)
+            lines.append(f"| {label} | " + " | ".join(f"{e['survival_by_group'][g]:.2f}"
+                                                     for g in groups)
+                         + f" | {e['overall_survival']:.3f} | {seeds} | {crit} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def plot(out: dict, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(out), 1, figsize=(12, 3.6 * len(out)), squeeze=False)
+    for ax, (name, by_label) in zip(axes[:, 0], out.items(), strict=True):
+        labels = list(by_label)
+        conditions = by_label[labels[0]]["conditions"]
+        x = np.arange(len(conditions))
+        width = 0.8 / len(labels)
+        for k, label in enumerate(labels):
+            e = by_label[label]
+            if e["conditions"] != conditions:
+                raise SystemExit(f"robustness_experiment.py: {e['file']} ran other conditions")
+            ax.bar(x + (k - (len(labels) - 1) / 2) * width, e["survival_by_condition"], width,
+                   label=f"{label} (overall {e['overall_survival']:.2f})")
+        ax.set_xticks(x, [c.split(": ", 1)[1] for c in conditions], rotation=70, fontsize=7,
+                      ha="right")
+        ax.set_ylim(0, 1.05)
+        ax.set_ylabel(f"{name}: survival")
+        ax.axhline(0.9, color="0.4", lw=0.8, ls=":")
+        ax.legend(fontsize=8, loc="lower left")
+        groups = [c.split(": ", 1)[0] for c in conditions]
+        for i in range(1, len(groups)):  # a line between the suite's groups
+            if groups[i] != groups[i - 1]:
+                ax.axvline(i - 0.5, color="0.7", lw=0.6)
+    axes[0, 0].set_title("survival of 10 s episodes by condition, over each variant's seeds")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--result", nargs="+", action="extend", required=True,
+                    help="LABEL=FILE: a JSON of scripts/robustness.py")
+    ap.add_argument("--runs", nargs="+", action="extend", default=[],
+                    help="LABEL=DIR: the train_seeds.py folder of that label's gaits")
+    ap.add_argument("--out", default="robustness_experiment.json")
+    ap.add_argument("--plot", default=None, help="write the survival-by-condition plot here")
+    args = ap.parse_args(argv)
+    out = collect(labelled(args.result), dict(labelled(args.runs)))
+    print(table(out))
+    with open(args.out, "w") as f:
+        json.dump(out, f, indent=1)
+    if args.plot:
+        plot(out, args.plot)
+        print(f"wrote {args.plot}")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
