@@ -8,9 +8,9 @@
 
 Each ``--result LABEL=FILE`` is a JSON written by ``scripts/robustness.py`` (one robot's
 gaits over the suite); the results of both robots may be mixed, and each robot gets a
-panel of the plot. ``--runs LABEL=DIR`` (optional) points at the ``train_seeds.py``
-folder that trained that label's gaits, for the rollouts at which each seed met the
-nominal criterion. Prints a markdown table (survival by group, overall, nominal
+panel of the plot. ``--runs LABEL=DIR[,DIR...]`` (optional) points at the
+``train_seeds.py`` folders that trained that label's gaits, for the rollouts at which
+each seed met the nominal criterion. Prints a markdown table (survival by group, overall, nominal
 criterion) and writes JSON with, per robot and label, ``overall_survival``,
 ``survival_by_group``, ``survival_by_condition`` and ``criterion_rollouts``.
 """
@@ -35,10 +35,14 @@ def labelled(items: list[str]) -> list[tuple[str, str]]:
     return out
 
 
-def criterion_rollouts(run_dir: str) -> list[int | None]:
-    """Per seed, the rollouts at which the nominal criterion was first met (None: never)."""
-    with open(os.path.join(run_dir, "summary.json")) as f:
-        return [row["criterion_rollouts"] for row in json.load(f)["rows"]]
+def criterion_rollouts(run_dirs: str) -> list[int | None]:
+    """Per seed, the rollouts at which the nominal criterion was first met (None: never),
+    from the ``summary.json`` of each comma-separated folder in turn."""
+    out = []
+    for run_dir in run_dirs.split(","):
+        with open(os.path.join(run_dir, "summary.json")) as f:
+            out += [row["criterion_rollouts"] for row in json.load(f)["rows"]]
+    return out
 
 
 def robot(env: str) -> str:
@@ -122,7 +126,7 @@ def main(argv=None) -> int:
     ap.add_argument("--result", nargs="+", action="extend", required=True,
                     help="LABEL=FILE: a JSON of scripts/robustness.py")
     ap.add_argument("--runs", nargs="+", action="extend", default=[],
-                    help="LABEL=DIR: the train_seeds.py folder of that label's gaits")
+                    help="LABEL=DIR[,DIR...]: the train_seeds.py folders of that label's gaits")
     ap.add_argument("--out", default="robustness_experiment.json")
     ap.add_argument("--plot", default=None, help="write the survival-by-condition plot here")
     args = ap.parse_args(argv)

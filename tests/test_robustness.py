@@ -153,6 +153,20 @@ def test_script_reports_survival_per_condition(tmp_path, script):
     # the same gait twice: the same outcome
     assert r["per_gait"]["distance_m"][0] == r["per_gait"]["distance_m"][1]
     assert set(r["survival_by_group"]) == {"nominal", "slope"}
+    # the experiment's table and plot compare such results side by side
+    run = tmp_path / "seeds"
+    run.mkdir()
+    (run / "summary.json").write_text(json.dumps(dict(rows=[dict(criterion_rollouts=120),
+                                                            dict(criterion_rollouts=None)])))
+    both = tmp_path / "both.json"
+    assert script("robustness_experiment").main([
+        "--result", f"a={out}", f"b={out}", "--runs", f"a={run},{run}", "--out", str(both),
+        "--plot", str(tmp_path / "plot.png")]) == 0
+    e = json.loads(both.read_text())["walker"]
+    assert list(e) == ["a", "b"] and e["a"]["criterion_rollouts"] == [120, None, 120, None]
+    assert e["b"]["survival_by_condition"] == [c["survival"] for c in r["conditions"]]
+    assert e["a"]["overall_survival"] == r["overall_survival"]
+    assert (tmp_path / "plot.png").stat().st_size > 0
 
 
 def test_random_conditions_stay_in_the_suites_ranges(env):
