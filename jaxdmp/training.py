@@ -188,13 +188,36 @@ def programs_for(task: Task, opt: Optimizer, key: jax.Array, state, *,
             k = jax.random.fold_in(jax.random.wrap_key_data(key_data), g)
             return optimize.generation(opt, task.cost, state, k, mesh)
 
-        gen = compiled(generation, (state, key_data, 0), "generation", mesh)
+        if jax.process_count() > 1:  # compiled here, then the processes meet
+            gen = programs.tagged(jax.jit(generation).lower(state, key_data, 0).compile(),
+                                  "traced")
+            meet("generation-compiled")
+        else:
+            gen = compiled(generation, (state, key_data, 0), "generation", mesh)
 
         def step(state, g):
             return gen(state, key_data, g)
 
         step.source = gen.source
     return step, _check(task, opt, state, compiled, cache)
+
+
+MEET_TIMEOUT_S = 3600.0
+
+
+def meet(name: str, timeout_s: float = MEET_TIMEOUT_S) -> None:
+    """Wait until every process of a multi-process run has called ``meet(name)`` (a
+    barrier of JAX's coordination service, not a collective; nothing in one process).
+
+    The processes compile their generation first and meet after: a compile can take
+    minutes longer in one process than in another (a loaded machine), and the first
+    collective gives a late peer only 30 s (Gloo's context set-up). A peer that dies
+    meanwhile is still noticed within the run's heartbeat timeout."""
+    from jax._src import distributed
+
+    client = distributed.global_state.client
+    if client is not None and jax.process_count() > 1:
+        client.wait_at_barrier(f"jaxdmp-{name}", timeout_in_ms=int(timeout_s * 1000))
 
 
 def _key_of(part: str) -> str:

@@ -77,3 +77,34 @@ def test_native_physics_over_two_processes(tmp_path):
     assert not (tmp_path / "p1" / "result.json").exists()  # only process 0 writes
     rows = np.loadtxt(tmp_path / "p0" / "history.csv", delimiter=",", skiprows=1, ndmin=2)
     assert rows.shape[0] == 3 and np.all(np.diff(rows[:, 5]) <= 0)  # best so far never rises
+
+
+@pytest.mark.slow
+def test_closed_loop_randomized_training_over_two_processes(tmp_path):
+    """--feedback phase_reset --randomize over two processes: the closed-loop episodes
+    and the drawn condition's lax.cond under shard_map over the processes' devices.
+    (The one-process reference is the toy's test above: the sharded generation is the
+    same program whatever the cost.) Each process compiles its generation and then the
+    two meet, so a compile that takes minutes longer in one of them does not time out
+    the first collective."""
+    # 1 s episodes (a task registered in the process itself, so each process runs the
+    # command's worker directly rather than under its supervisor, which starts a fresh
+    # interpreter; the robot is imported when the task is made, after
+    # jax.distributed.initialize)
+    code = ("import importlib, os, sys; from jaxdmp import cli, tasks; "
+            "os.environ[cli.WORKER] = '1'; "
+            "tasks.register('walker_1s', lambda **kw: importlib.import_module("
+            "'jaxdmp_envs.walker').make_task(t_max=1.0, **kw)); "
+            "sys.exit(cli.main(sys.argv[1:]))")
+    cmd = [sys.executable, "-c", code, "--env", "walker_1s", "--feedback", "phase_reset",
+           "--randomize", "--popsize", "4", "--generations", "2", "--seed", "2",
+           "--no-progress"]
+    env = dict(os.environ, MUJOCO_GL="disable",
+               XLA_FLAGS="--xla_force_host_platform_device_count=1")
+    _run_two_processes(cmd, env, tmp_path, timeout=900)
+    two = json.loads((tmp_path / "p0" / "result.json").read_text())
+    assert two["processes"] == 2 and two["devices"] == 2
+    assert two["feedback"] == "phase_reset" and two["randomize"] is True
+    assert two["rollouts"] == 8 and np.isfinite(two["best_cost"])
+    assert not (tmp_path / "p1" / "result.json").exists()  # only process 0 writes
+    assert (tmp_path / "p0" / "rough_trajectories.npz").exists()  # and its rough-ground outputs
