@@ -9,15 +9,17 @@
 Each ``--result LABEL=FILE`` is a JSON written by ``scripts/robustness.py`` (one robot's
 gaits over the suite); the results of both robots may be mixed, and each robot gets a
 panel of the plot. ``--runs LABEL=DIR[,DIR...]`` (optional) points at the
-``train_seeds.py`` folders that trained that label's gaits, for the rollouts at which
-each seed met the nominal criterion. Prints a markdown table (survival by group, overall, nominal
-criterion) and writes JSON with, per robot and label, ``overall_survival``,
-``survival_by_group``, ``survival_by_condition`` and ``criterion_rollouts``.
+``train_seeds.py`` folders that trained that label's gaits (their ``seed*/result.json``,
+whose env picks the robot), for the rollouts at which each seed met the nominal
+criterion. Prints a markdown table (survival by group, overall, nominal criterion) and
+writes JSON with, per robot and label, ``overall_survival``, ``survival_by_group``,
+``survival_by_condition`` and ``criterion_rollouts``.
 """
 
 from __future__ import annotations
 
 import argparse
+import glob
 import json
 import os
 import sys
@@ -35,13 +37,15 @@ def labelled(items: list[str]) -> list[tuple[str, str]]:
     return out
 
 
-def criterion_rollouts(run_dirs: str) -> list[int | None]:
-    """Per seed, the rollouts at which the nominal criterion was first met (None: never),
-    from the ``summary.json`` of each comma-separated folder in turn."""
+def seed_results(run_dirs: str) -> list[dict]:
+    """The ``seed*/result.json`` of each comma-separated folder in turn, by seed."""
     out = []
     for run_dir in run_dirs.split(","):
-        with open(os.path.join(run_dir, "summary.json")) as f:
-            out += [row["criterion_rollouts"] for row in json.load(f)["rows"]]
+        seeds = sorted(glob.glob(os.path.join(run_dir, "seed*", "result.json")),
+                       key=lambda p: int(os.path.basename(os.path.dirname(p))[4:]))
+        for path in seeds:
+            with open(path) as f:
+                out.append(json.load(f))
     return out
 
 
@@ -49,8 +53,14 @@ def robot(env: str) -> str:
     return "walker" if env.startswith("walker") else "quadruped"
 
 
-def collect(results: list[tuple[str, str]], runs: dict[str, str]) -> dict:
-    """{robot: {label: summary}} from the suite results."""
+def collect(results: list[tuple[str, str]], runs: list[tuple[str, str]]) -> dict:
+    """{robot: {label: summary}} from the suite results; each summary's
+    ``criterion_rollouts`` (per seed, None: never met) from the runs of its label and
+    robot."""
+    trained: dict = {}
+    for label, dirs in runs:
+        for r in seed_results(dirs):
+            trained.setdefault((robot(r["env"]), label), []).append(r["criterion_rollouts"])
     out: dict = {}
     for label, path in results:
         with open(path) as f:
@@ -62,8 +72,8 @@ def collect(results: list[tuple[str, str]], runs: dict[str, str]) -> dict:
                      survival_by_group=r["survival_by_group"],
                      conditions=[f"{row['group']}: {row['condition']}" for row in rows],
                      survival_by_condition=[row["survival"] for row in rows])
-        if label in runs:
-            entry["criterion_rollouts"] = criterion_rollouts(runs[label])
+        if (robot(r["env"]), label) in trained:
+            entry["criterion_rollouts"] = trained[robot(r["env"]), label]
         out.setdefault(robot(r["env"]), {})[label] = entry
     return out
 
@@ -111,12 +121,14 @@ def plot(out: dict, path: str) -> None:
         ax.set_ylim(0, 1.05)
         ax.set_ylabel(f"{name}: survival")
         ax.axhline(0.9, color="0.4", lw=0.8, ls=":")
-        ax.legend(fontsize=8, loc="lower left")
+        ax.legend(fontsize=8, loc="lower right", bbox_to_anchor=(1.0, 1.0), ncol=3,
+                  frameon=False)
         groups = [c.split(": ", 1)[0] for c in conditions]
         for i in range(1, len(groups)):  # a line between the suite's groups
             if groups[i] != groups[i - 1]:
                 ax.axvline(i - 0.5, color="0.7", lw=0.6)
-    axes[0, 0].set_title("survival of 10 s episodes by condition, over each variant's seeds")
+    fig.suptitle("survival of 10 s episodes by condition, over each variant's seeds", x=0.02,
+                 ha="left", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
@@ -130,7 +142,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="robustness_experiment.json")
     ap.add_argument("--plot", default=None, help="write the survival-by-condition plot here")
     args = ap.parse_args(argv)
-    out = collect(labelled(args.result), dict(labelled(args.runs)))
+    out = collect(labelled(args.result), labelled(args.runs))
     print(table(out))
     with open(args.out, "w") as f:
         json.dump(out, f, indent=1)

@@ -155,9 +155,10 @@ def test_script_reports_survival_per_condition(tmp_path, script):
     assert set(r["survival_by_group"]) == {"nominal", "slope"}
     # the experiment's table and plot compare such results side by side
     run = tmp_path / "seeds"
-    run.mkdir()
-    (run / "summary.json").write_text(json.dumps(dict(rows=[dict(criterion_rollouts=120),
-                                                            dict(criterion_rollouts=None)])))
+    for seed, hit in ((0, 120), (1, None)):
+        (run / f"seed{seed}").mkdir(parents=True)
+        (run / f"seed{seed}" / "result.json").write_text(
+            json.dumps({"env": "walker", "criterion_rollouts": hit}))
     both = tmp_path / "both.json"
     assert script("robustness_experiment").main([
         "--result", f"a={out}", f"b={out}", "--runs", f"a={run},{run}", "--out", str(both),
