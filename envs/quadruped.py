@@ -326,7 +326,9 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
     :func:`gait_loop`, :mod:`jaxdmp_envs.feedback`). ``randomize``: each generation's
     episodes run under one random condition of the robustness suite's distribution
     (:func:`jaxdmp_envs.robustness.sample`, MJX only); the metrics and the criterion stay
-    those of the nominal model.
+    those of the nominal model. The run reports the best candidate, or under
+    ``randomize`` the CMA-ES mean: the best cost is then that of the easiest condition
+    drawn, and its candidate may fall on the nominal model.
     """
     g = gait(mode)
     if init != "sinusoid":
@@ -402,7 +404,7 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
         return paths
 
     return Task(name=name, x0=jnp.asarray(x0), cost=cost,
-                metrics=task_metrics, sigma=0.05, final="best",
+                metrics=task_metrics, sigma=0.05, final="mean" if randomize else "best",
                 describe=f"quadruped ({physics} physics), {mode} mode, {g.n_params} DMP "
                          f"weights, {t_max} s episodes, init={init}"
                          + ("" if loop is None else f", closed loop ({feedback})")

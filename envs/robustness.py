@@ -231,13 +231,13 @@ def suite(env: common.GaitEnv, name: str) -> tuple[list[tuple[str, str]], Condit
 
 def rough_ground(env: common.GaitEnv, name: str, roughness: float | None = None,
                  seed: int | None = None) -> tuple[mujoco.MjModel, Condition, int]:
-    """One of the evaluation's rough grounds (default: robot ``name``'s roughest, on its
-    first terrain seed): ``(model, condition, trunk)``, the rough-ground model with the
-    heights in its data (so that it renders them), the condition that runs it on MJX
-    and the pushed body's id."""
+    """One of the evaluation's rough grounds (default: the suite's first, robot ``name``'s
+    smaller roughness on its first terrain seed): ``(model, condition, trunk)``, the
+    rough-ground model with the heights in its data (so that it renders them), the
+    condition that runs it on MJX and the pushed body's id."""
     s = SUITES[name]
     tm = terrain_model(env, s)
-    heights = rough_heights(tm, s, max(s.roughness) if roughness is None else roughness,
+    heights = rough_heights(tm, s, min(s.roughness) if roughness is None else roughness,
                             s.terrain_seeds[0] if seed is None else seed)
     tm.hfield_data[:] = heights
     return tm, nominal(tm, heights), body_id(env.mj_model, s.trunk)

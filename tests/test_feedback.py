@@ -122,7 +122,7 @@ def test_closed_loop_tasks_and_the_command(tmp_path):
 
 
 def test_closed_loop_outputs_show_the_gait_on_rough_ground(tmp_path):
-    """A closed-loop task's outputs add the gait on the evaluation's roughest ground:
+    """A closed-loop task's outputs add the gait on the evaluation's first rough ground:
     its joint trajectories, plot and video, on a ground that changes the motion (the
     heightfield's contacts differ from the floor's even where it is flat, so the two
     episodes part from the first steps on)."""

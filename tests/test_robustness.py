@@ -202,10 +202,10 @@ def test_randomized_training_cost(env):
     cost = jax.jit(jax.vmap(task.cost, in_axes=(0, None)))
     x = jnp.stack([task.x0, 0.9 * task.x0])
     keys = [jax.random.key(i) for i in range(12)]
-    draws = [bool(robustness.sample(jax.random.fold_in(k, 1), robustness.SUITES["walker"],
-                                    env.mj_model, robustness.terrain_model(
-                                        env, robustness.SUITES["walker"]), env.dt, 0.3)[1])
-             for k in keys]
+    s = robustness.SUITES["walker"]
+    tm = robustness.terrain_model(env, s)
+    draws = [bool(robustness.sample(jax.random.fold_in(k, 1), s, env.mj_model, tm, env.dt,
+                                    0.3)[1]) for k in keys]
     rough, flat = keys[draws.index(True)], keys[draws.index(False)]
     for k in (rough, flat):
         j = np.asarray(cost(x, k))
@@ -213,3 +213,6 @@ def test_randomized_training_cost(env):
         np.testing.assert_array_equal(j, np.asarray(cost(x, k)))  # common random numbers
     with pytest.raises(ValueError, match="MJX"):
         tasks.make("quadruped", physics="native", randomize=True)
+    # a randomized run reports the mean: its best cost is that of its easiest draw
+    assert tasks.make("quadruped", t_max=0.3).final == "best"
+    assert tasks.make("quadruped", t_max=0.3, randomize=True).final == "mean"
