@@ -4,13 +4,19 @@ The robots' episodes run on MuJoCo MJX (:mod:`jaxdmp_envs.common`, Brax ``Env``s
 on C MuJoCo's rollout (:mod:`jaxdmp_envs.native`), with the same models, records and
 metrics. Importing the package registers the Brax environments, so that
 ``brax.envs.get_environment("jaxdmp_walker")`` creates the five-link biped and
-``"jaxdmp_quadruped"`` the cat-sized quadruped.
+``"jaxdmp_quadruped"`` the cat-sized quadruped. It also lowers large batched
+Cholesky factorizations and triangular solves on the CPU in sub-batches that jaxlib
+runs inline (:mod:`jaxdmp_envs.lapack`), which keeps vmapped MJX programs from hanging.
 """
 
 import contextlib
 import io
 
-from jaxdmp_envs import opengl
+from jaxdmp_envs import lapack, opengl
+
+# Large batched LAPACK calls in sub-batches on the CPU: jaxlib 0.10's split batches can
+# deadlock the 2-core thread pool when MJX runs two at once (see jaxdmp_envs.lapack).
+lapack.install()
 
 # Before mujoco loads: an OpenGL backend whose library is there, or none (videos only).
 opengl.choose_backend()
