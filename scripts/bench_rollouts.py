@@ -19,7 +19,8 @@ metrics and cost, from the same initial states) runs through
 each timed (best of ``--repeats``) after a first call (reported separately), beside
 - raw: ``mujoco.rollout`` alone on the same pool size, with the same controls (each
   target held for the environment's 2 physics steps) and initial states, recording
-  the state and sensors, on the same tuned model.
+  the state and sensors, on the same tuned model. native_full and raw run in turn,
+  one call of each per round, so that a slow spell of the machine weighs on both.
 
 It prints a table and writes JSON with the rows, ``ratio_vs_native`` (MJX over raw
 rollout, steps/s, walker, population 256) and ``native_backend_ratio`` (native_full
@@ -63,6 +64,19 @@ def _best_of(repeats, fn, *args, **kwargs):
         jax.block_until_ready(fn(*args, **kwargs))
         times.append(time.perf_counter() - t0)
     return min(times)
+
+
+def _best_of_each(repeats, *calls):
+    """Shortest wall times of ``repeats`` rounds over the ``calls`` (each ``(fn, *args)``),
+    run in turn within each round, so that a slow spell of the machine falls on all of
+    them alike."""
+    best = [float("inf")] * len(calls)
+    for _ in range(repeats):
+        for i, (fn, *args) in enumerate(calls):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(*args))
+            best[i] = min(best[i], time.perf_counter() - t0)
+    return best
 
 
 def _setups(seconds):
@@ -113,7 +127,6 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds):
         jax.block_until_ready(native_cost(w))
         compile_native = time.perf_counter() - t0
         t_native = _best_of(repeats, native_cost, w)
-        t_full = _best_of(repeats, native_full_cost, w)
         # where native_full's time goes: the DMP targets (JAX), C MuJoCo, the metrics (JAX)
         plans = jax.device_get(plan(*args(w)))
         episodes = stage.simulate.full(plans)
@@ -135,7 +148,9 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds):
             pool.rollout(mj, datas, s0, ctrl, state=state_out, sensordata=sens_out)
 
         raw(s0, ctrl, state_out, sens_out)  # warm-up
-        t_raw = _best_of(repeats, raw, s0, ctrl, state_out, sens_out)
+        # the backend and the raw rollout in turn: their ratio is the backend's overhead
+        t_full, t_raw = _best_of_each(repeats, (native_full_cost, w),
+                                      (raw, s0, ctrl, state_out, sens_out))
         for backend, t, c in (("mjx", t_mjx, compile_mjx), ("native_full", t_full, 0.0),
                               ("native", t_native, compile_native)):
             rows.append(dict(env=name, popsize=pop, backend=backend, physics_steps=n_phys,
