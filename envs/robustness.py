@@ -28,6 +28,7 @@ its survival, speed and distance in each.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from typing import NamedTuple
@@ -243,13 +244,26 @@ def rough_ground(env: common.GaitEnv, name: str, roughness: float | None = None,
     return tm, nominal(tm, heights), body_id(env.mj_model, s.trunk)
 
 
+TERRAIN_RGBA = (0.55, 0.5, 0.42, 1.0)  # the rough ground in videos
+
+
+def shown(tm: mujoco.MjModel) -> mujoco.MjModel:
+    """A copy of the rough-ground model ``tm`` for videos: the floor plane (which
+    nothing touches there) hidden and the heightfield coloured, so that the ground the
+    robot walks on is the one seen. The physics are ``tm``'s."""
+    m = copy.deepcopy(tm)
+    m.geom_rgba[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor"), 3] = 0.0
+    m.geom_rgba[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "terrain")] = TERRAIN_RGBA
+    return m
+
+
 def rough_run(env: common.GaitEnv, name: str, on) -> tuple[mujoco.MjModel, object]:
-    """``(model, run)``: :func:`rough_ground`'s model and ``run(weights) ->
-    on(weights, sys, condition, trunk)``, jitted, the episode on that ground (``on`` as
-    :func:`jaxdmp_envs.feedback.recorded` makes it)."""
+    """``(model, run)``: :func:`rough_ground`'s model as videos show it (:func:`shown`)
+    and ``run(weights) -> on(weights, sys, condition, trunk)``, jitted, the episode on
+    that ground (``on`` as :func:`jaxdmp_envs.feedback.recorded` makes it)."""
     tm, c, trunk = rough_ground(env, name)
     sys = mjx.put_model(tm, device=jax.local_devices()[0])
-    return tm, jax.jit(lambda w: on(w, sys, jax.tree.map(jnp.asarray, c), trunk))
+    return shown(tm), jax.jit(lambda w: on(w, sys, jax.tree.map(jnp.asarray, c), trunk))
 
 
 def _scaled_body(nbody: int, body: int, f: float) -> np.ndarray:

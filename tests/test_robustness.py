@@ -7,6 +7,7 @@ import math
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 
@@ -125,6 +126,20 @@ def test_terrain_model_flat_ground_holds_the_robot_like_the_floor(env, run, epis
     on_floor = episodes[2]
     com = env.sensor(on_field.sensordata, "com")[0, -1]
     np.testing.assert_allclose(com, env.sensor(on_floor.sensordata, "com")[0, -1], atol=5e-3)
+
+
+def test_videos_show_the_rough_ground_with_the_same_physics(env):
+    tm, _, _ = robustness.rough_ground(env, "walker")
+    m = robustness.shown(tm)
+    floor, terrain = (mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in ("floor", "terrain"))
+    assert m.geom_rgba[floor, 3] == 0.0 and tm.geom_rgba[floor, 3] == 1.0  # a copy
+    np.testing.assert_array_equal(m.geom_rgba[terrain], np.float32(robustness.TERRAIN_RGBA))
+    np.testing.assert_array_equal(m.hfield_data, tm.hfield_data)
+    d, e = mujoco.MjData(m), mujoco.MjData(tm)
+    for data in (d, e):
+        data.qpos[1] = 0.05  # dropped onto the rough ground
+        mujoco.mj_step(m if data is d else tm, data, nstep=100)
+    np.testing.assert_array_equal(d.qpos, e.qpos)
 
 
 def test_suite_lists_every_group(env):
