@@ -86,7 +86,9 @@ def test_ctrl_c_writes_a_checkpoint_and_exits_cleanly(tmp_path):
         time.sleep(0.2)
     assert ck.exists(), proc.stderr.read() if proc.poll() is not None else "no checkpoint"
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+    # Python runs the handler when the main thread is back in Python code: on a loaded
+    # machine (CI's parallel workers), after a compile that can take over a minute
+    _, err = proc.communicate(timeout=240)
     assert proc.returncode == 130, err
     assert "checkpoint written" in err
     with np.load(ck) as saved:
