@@ -79,16 +79,17 @@ def test_unknown_task_in_the_library():
 def test_ctrl_c_writes_a_checkpoint_and_exits_cleanly(tmp_path):
     cmd = [sys.executable, "-m", "jaxdmp.cli", *ARGS, "--generations", "100000",
            "--out", str(tmp_path)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # a pytest-xdist worker ignores SIGINT, and a child inherits that (then Python installs
+    # no KeyboardInterrupt handler): start the run as a terminal would, with the default
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     ck = tmp_path / "checkpoint.npz"
     deadline = time.time() + 120
     while not ck.exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.2)
     assert ck.exists(), proc.stderr.read() if proc.poll() is not None else "no checkpoint"
     proc.send_signal(signal.SIGINT)
-    # Python runs the handler when the main thread is back in Python code: on a loaded
-    # machine (CI's parallel workers), after a compile that can take over a minute
-    _, err = proc.communicate(timeout=240)
+    _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert "checkpoint written" in err
     with np.load(ck) as saved:
