@@ -79,8 +79,9 @@ def test_unknown_task_in_the_library():
 def test_ctrl_c_writes_a_checkpoint_and_exits_cleanly(tmp_path):
     cmd = [sys.executable, "-m", "jaxdmp.cli", *ARGS, "--generations", "100000",
            "--out", str(tmp_path)]
-    # a pytest-xdist worker ignores SIGINT, and a child inherits that (then Python installs
-    # no KeyboardInterrupt handler): start the run as a terminal would, with the default
+    # pytest started as a background job of a non-interactive shell ignores SIGINT, and a
+    # child inherits that (Python then installs no KeyboardInterrupt handler): start the
+    # run as a terminal would, with the default
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     ck = tmp_path / "checkpoint.npz"
