@@ -112,6 +112,8 @@ class Gait:
     hand : (hip, knee) of the hand-tuned start (:func:`hand_tuned_weights`), rad
     knee_lead : rad, the phase by which the start's knee flexion leads the hip's
         sinusoid (0: the knee bends while the hip is forward of g)
+    sigma : CMA-ES's initial step size for this gait's task (rad: the weights are
+        joint offsets)
     """
 
     name: str
@@ -121,6 +123,7 @@ class Gait:
     goal: tuple[float, ...] = tuple(GOAL)
     hand: tuple[float, float] = (0.2, 0.2)
     knee_lead: float = 0.0
+    sigma: float = 0.2
 
     @property
     def dmp(self) -> jaxdmp.RhythmicDMP:
@@ -145,9 +148,12 @@ class Gait:
 # hand-tuned starts (hip swings of 0.1-0.3 rad, knee bends of 0.2-0.6 rad, knee leads of
 # 0 and +-pi/2) falls backwards within 1.2 s. With the hips at 0.2 rad, a 0.25 rad swing
 # and knees bending by up to 0.3 rad a quarter cycle behind the hip, it walks 10 s at
-# 0.87 m/s from rest (python scripts/walker_starts.py).
+# 0.87 m/s from rest (python scripts/walker_starts.py). From it, sigma = 0.1 met the
+# criterion in 10 of 10 seeds on the native backend, sigma = 0.2 in 4 of 5: the seed that
+# missed learned to step backwards (docs/experiments/walker.md).
 SYMMETRIC = Gait("symmetric", symmetric=True, squash=True, n_basis=8,
-                 goal=(0.2, 0.2, -0.2, -0.2), hand=(0.25, 0.15), knee_lead=-math.pi / 2)
+                 goal=(0.2, 0.2, -0.2, -0.2), hand=(0.25, 0.15), knee_lead=-math.pi / 2,
+                 sigma=0.1)
 REPORT = Gait("report", symmetric=False, squash=False, n_basis=4)
 GAITS = {g.name: g for g in (SYMMETRIC, REPORT)}
 DEFAULT_GAIT = SYMMETRIC
@@ -573,7 +579,7 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
         return paths
 
     return Task(name=name, x0=jnp.asarray(x0), cost=cost,
-                metrics=task_metrics, sigma=0.2, final="mean",
+                metrics=task_metrics, sigma=g.sigma, final="mean",
                 describe=f"five-link walker ({physics} physics), {g.name} gait, "
                          f"{g.n_params} DMP weights, {t_max} s episodes, init={init}"
                          + ("" if loop is None else f", closed loop ({feedback})")

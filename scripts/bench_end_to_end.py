@@ -2,7 +2,7 @@
 
     python scripts/bench_end_to_end.py --seeds 3 --out bench_end_to_end.json
 
-For each robot (the walker: lambda = 12, sigma = 0.2; the quadruped's trot:
+For each robot (the walker: lambda = 12, sigma = 0.1; the quadruped's trot:
 lambda = 14, sigma = 0.05) and each seed, the same training (evosax CMA-ES with the
 same constants, the same DMP gait, cost, starts and criterion) runs
 
@@ -47,7 +47,7 @@ from jaxdmp_envs import common, quadruped, walker  # noqa: E402
 from jaxdmp import cli, optimize  # noqa: E402
 
 SETTINGS = {  # env -> (popsize, sigma, generations): the 5-seed tables' budgets
-    "walker": (12, 0.2, 50),
+    "walker": (12, 0.1, 50),
     "quadruped": (14, 0.05, 60),
 }
 BACKENDS = ("native", "mjx", "sequential")

@@ -56,16 +56,6 @@ from jaxdmp_envs import common, quadruped, walker  # noqa: E402
 from jaxdmp import optimize  # noqa: E402
 
 
-def _best_of(repeats, fn, *args, **kwargs):
-    """Shortest wall time of ``repeats`` calls of ``fn(*args, **kwargs)``."""
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args, **kwargs))
-        times.append(time.perf_counter() - t0)
-    return min(times)
-
-
 def _best_of_each(repeats, *calls):
     """Shortest wall times of ``repeats`` rounds over the ``calls`` (each ``(fn, *args)``),
     run in turn within each round, so that a slow spell of the machine falls on all of
@@ -77,6 +67,11 @@ def _best_of_each(repeats, *calls):
             jax.block_until_ready(fn(*args))
             best[i] = min(best[i], time.perf_counter() - t0)
     return best
+
+
+def _best_of(repeats, fn, *args):
+    """Shortest wall time of ``repeats`` calls of ``fn(*args)``."""
+    return _best_of_each(repeats, (fn, *args))[0]
 
 
 def _setups(seconds):

@@ -16,13 +16,27 @@ does, for:
 Each row gives steps/s and microseconds per step and per population member; the JSON
 has the rows. The differences between rows attribute the step's time to the collision
 and constraint solve, the smooth dynamics and the integrator.
+
+``--loop-forms`` adds the full step with the solver's loops written other ways, each
+giving the same states bit for bit (checked; the row's ``same_as_full``):
+
+- ``ls_while``: the line search as a ``while_loop`` (MJX runs it as a fixed-length
+  ``scan`` of ``cond``, which ``vmap`` turns into a select: all its iterations run);
+- ``newton_scan``: the Newton iterations as that fixed-length ``scan`` instead of
+  MJX's ``while_loop``;
+- ``ls_unrolled``: the line search's ``scan`` unrolled.
+
+``--chunks 8 16 64``: the full step in chunks of those sizes too.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import inspect
 import json
 import os
+import textwrap
 import time
 
 import jax
@@ -32,6 +46,9 @@ import mujoco.rollout
 import numpy as np
 from jaxdmp_envs import quadruped, walker
 from mujoco import mjx
+from mujoco.mjx._src import solver
+
+LOOP_FORMS = ("ls_while", "newton_scan", "ls_unrolled")
 
 
 def _model(env_name: str, variant: str) -> mujoco.MjModel:
@@ -44,43 +61,115 @@ def _model(env_name: str, variant: str) -> mujoco.MjModel:
     return m
 
 
+def _ls_while(cond_fun, body_fun, init_val, max_iter):
+    def cond(c):
+        return (c[0] < max_iter) & cond_fun(c[1])
+
+    return jax.lax.while_loop(cond, lambda c: (c[0] + 1, body_fun(c[1])),
+                              (jnp.asarray(0), init_val))[1]
+
+
+def _ls_unrolled(cond_fun, body_fun, init_val, max_iter):
+    def one(c, _):
+        val, go = c
+        nxt = jax.lax.cond(go, lambda v: (body_fun(v), True), lambda v: (v, False), val)
+        return (nxt[0], nxt[1] & cond_fun(nxt[0])), None
+
+    return jax.lax.scan(one, (init_val, cond_fun(init_val)), None, length=max_iter,
+                        unroll=True)[0][0]
+
+
+def _newton_scan_solve():
+    """MJX's ``solve`` with its Newton ``while_loop`` as the fixed-length scan of its
+    line search (the same source, one call replaced)."""
+    src = textwrap.dedent(inspect.getsource(solver.solve))
+    loop = "jax.lax.while_loop(cond, body, ctx)"
+    assert loop in src, "MJX's solve changed: update this variant"
+    namespace = dict(vars(solver))
+    exec(compile(src.replace(loop, "_while_loop_scan(cond, body, ctx, m.opt.iterations)"),
+                 solver.__file__, "exec"), namespace)
+    return namespace["solve"]
+
+
+@contextlib.contextmanager
+def _loop_form(form: str | None):
+    """Trace MJX's solver with its loops written as ``form`` (None: as MJX has them)."""
+    saved = solver.solve, solver._while_loop_scan
+    if form == "ls_while":
+        solver._while_loop_scan = _ls_while
+    elif form == "ls_unrolled":
+        solver._while_loop_scan = _ls_unrolled
+    elif form == "newton_scan":
+        solver.solve = _newton_scan_solve()
+    try:
+        yield
+    finally:
+        solver.solve, solver._while_loop_scan = saved
+
+
 def _time(fn, *args, repeats=3):
-    jax.block_until_ready(fn(*args))
+    out = jax.block_until_ready(fn(*args))
     best = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
         jax.block_until_ready(fn(*args))
         best = min(best, time.perf_counter() - t0)
-    return best
+    return best, out
 
 
-def profile(env_name: str, popsize: int, steps: int, repeats: int) -> list[dict]:
+def _steps_fn(m: mujoco.MjModel, steps: int, kinematics: bool, chunk: int, form=None):
+    mx = mjx.put_model(m)
+    d0 = mjx.make_data(mx)
+    stage = mjx.fwd_position if kinematics else mjx.step
+
+    def one(q, u):
+        d = d0.replace(qpos=q, ctrl=u)
+
+        def body(d, _):
+            if kinematics:  # move the pose a little, so no step is skipped
+                d = stage(mx, d.replace(qpos=d.qpos + 1e-6))
+                return d.replace(qpos=d.qpos + 1e-9 * jnp.sum(d.xpos)), None
+            return stage(mx, d), None
+
+        d, _ = jax.lax.scan(body, d, None, length=steps)
+        return d.qpos
+
+    fn = jax.jit(lambda q, u: jax.lax.map(lambda a: one(*a), (q, u), batch_size=chunk))
+    if form is None:
+        return fn
+    compiled = None
+
+    def traced(q, u):  # trace and compile under the loop form, then run as compiled
+        nonlocal compiled
+        if compiled is None:
+            with _loop_form(form):
+                compiled = fn.lower(q, u).compile()
+        return compiled(q, u)
+
+    return traced
+
+
+def profile(env_name: str, popsize: int, steps: int, repeats: int,
+            loop_forms: bool = False, chunks=()) -> list[dict]:
     rows = []
-    for variant in ("full", "solver_1_1", "no_constraints", "kinematics"):
+    cases = [(v, None, 32) for v in ("full", "solver_1_1", "no_constraints", "kinematics")]
+    cases += [("full", form, 32) for form in (LOOP_FORMS if loop_forms else ())]
+    cases += [("full", None, c) for c in chunks if c != 32]
+    full_qpos = None
+    for variant, form, chunk in cases:
         m = _model(env_name, "full" if variant == "kinematics" else variant)
-        mx = mjx.put_model(m)
-        d0 = mjx.make_data(mx)
         qpos = jnp.broadcast_to(jnp.asarray(m.qpos0, jnp.float32), (popsize, m.nq))
         ctrl = jnp.zeros((popsize, m.nu))
-
-        stage = mjx.fwd_position if variant == "kinematics" else mjx.step
-
-        def one(q, u, stage=stage, mx=mx, d0=d0, variant=variant):
-            d = d0.replace(qpos=q, ctrl=u)
-
-            def body(d, _):
-                if variant == "kinematics":  # move the pose a little, so no step is skipped
-                    d = stage(mx, d.replace(qpos=d.qpos + 1e-6))
-                    return d.replace(qpos=d.qpos + 1e-9 * jnp.sum(d.xpos)), None
-                return stage(mx, d), None
-
-            d, _ = jax.lax.scan(body, d, None, length=steps)
-            return d.qpos
-
-        fn = jax.jit(lambda q, u, one=one: jax.lax.map(lambda a: one(*a), (q, u), batch_size=32))
-        t = _time(fn, qpos, ctrl, repeats=repeats)
-        rows.append(dict(env=env_name, variant=variant, popsize=popsize, steps=steps,
-                         steps_per_s=popsize * steps / t, us_per_step=1e6 * t / (popsize * steps)))
+        fn = _steps_fn(m, steps, variant == "kinematics", chunk, form)
+        t, out = _time(fn, qpos, ctrl, repeats=repeats)
+        name = form or (variant if chunk == 32 else f"full_chunk_{chunk}")
+        row = dict(env=env_name, variant=name, popsize=popsize, steps=steps, chunk=chunk,
+                   steps_per_s=popsize * steps / t, us_per_step=1e6 * t / (popsize * steps))
+        if variant == "full" and form is None and chunk == 32:
+            full_qpos = np.asarray(out)
+        elif variant == "full":
+            row["same_as_full"] = bool(np.array_equal(np.asarray(out), full_qpos))
+        rows.append(row)
     m = _model(env_name, "full")
     threads = os.cpu_count() or 1
     datas = [mujoco.MjData(m) for _ in range(threads)]
@@ -107,15 +196,21 @@ def main(argv=None) -> int:
     ap.add_argument("--popsize", type=int, default=256)
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--loop-forms", action="store_true",
+                    help="also time the solver's loops written other ways (same states)")
+    ap.add_argument("--chunks", type=int, nargs="*", default=[],
+                    help="also time the full step vmapped in chunks of these sizes")
     ap.add_argument("--out", default="profile_step.json")
     args = ap.parse_args(argv)
-    rows = profile(args.env, args.popsize, args.steps, args.repeats)
+    rows = profile(args.env, args.popsize, args.steps, args.repeats, args.loop_forms,
+                   args.chunks)
     full = rows[0]["us_per_step"]
     print(f"{args.env}, population {args.popsize}, {args.steps} steps, one CPU device")
-    print("variant          steps/s   us/step   share of full")
+    print("variant          steps/s   us/step   share of full   same states")
     for r in rows:
+        same = {True: "yes", False: "NO"}.get(r.get("same_as_full"), "")
         print(f"{r['variant']:15s} {r['steps_per_s']:9.0f} {r['us_per_step']:8.2f} "
-              f"{r['us_per_step'] / full:8.2f}")
+              f"{r['us_per_step'] / full:8.2f}        {same}")
     with open(args.out, "w") as f:
         json.dump(dict(rows=rows), f, indent=2)
     return 0

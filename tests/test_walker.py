@@ -395,6 +395,9 @@ def test_registered_training_task():
     assert isinstance(task.cost, optimize.StochasticCost)
     report = tasks.make("walker_report", t_max=1.0)
     assert report.x0.shape == (4, 4) and "report" in report.describe
+    # each gait's documented step size: the symmetric gait's weights move the joints
+    # directly, and sigma = 0.2 sent 1 seed in 5 to a backward gait (walker page)
+    assert task.sigma == walker.SYMMETRIC.sigma == 0.1 and report.sigma == 0.2
     with pytest.raises(ValueError, match="init"):
         tasks.make("walker", init="nope")
     with pytest.raises(ValueError, match="gait"):
