@@ -2,16 +2,20 @@
 
     python scripts/profile_step.py --env walker --popsize 256 --out profile_step.json
 
-For one environment and population, times (best of ``--repeats``, after compiling)
+For one environment and population, times (best of ``--repeats`` rounds that run every
+variant in turn, after compiling)
 ``--steps`` physics steps of the whole population, vmapped in chunks of 32 as training
-does, for:
+does. The population is the task's initial gait plus noise (as in
+``bench_rollouts.py``): each member starts where its training episode starts and follows
+its DMP servo targets, each held for the environment's frame skip. Timed:
 
 - ``full``: ``mjx.step`` with the tuned solver (what the episodes run);
 - ``solver_1_1``: the same with 1 Newton iteration and 1 line-search step;
 - ``no_constraints``: contacts and joint limits disabled (no constraint solve);
 - ``kinematics``: the position stage alone (``mjx.fwd_position``: kinematics, CoM,
   inertia factorisation, collision), repeated without integrating;
-- ``native``: C MuJoCo ``mujoco.rollout`` with one thread per core, same model.
+- ``native``: C MuJoCo ``mujoco.rollout`` with one thread per core, same model, states
+  and controls.
 
 Each row gives steps/s and microseconds per step and per population member; the JSON
 has the rows. The differences between rows attribute the step's time to the collision
@@ -107,44 +111,55 @@ def _loop_form(form: str | None):
         solver.solve, solver._while_loop_scan = saved
 
 
-def _time(fn, *args, repeats=3):
-    out = jax.block_until_ready(fn(*args))
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t0)
-    return best, out
+def _population(env_name: str, popsize: int, steps: int):
+    """(qpos0 (pop, nq), qvel0 (pop, nv), ctrl (pop, steps, nu), n_frames): the starts
+    and per-physics-step servo targets of the task's initial gait plus noise."""
+    from jaxdmp import optimize
+
+    env = walker.Walker() if env_name == "walker" else quadruped.Quadruped()
+    make_task = walker.make_task if env_name == "walker" else quadruped.make_task
+    n_ctrl = -(-steps // env.n_frames)
+    task = make_task(t_max=n_ctrl * float(env.dt), physics="native")
+    stage = optimize.host_stage(task.cost)
+    w = task.x0 + 0.02 * jax.random.normal(jax.random.key(popsize), (popsize,) + task.x0.shape)
+    if isinstance(task.cost, optimize.StochasticCost):
+        p = jax.vmap(stage.plan, in_axes=(0, None))(w, jax.random.key(0))
+    else:
+        p = jax.vmap(stage.plan)(w)
+    ctrl = np.repeat(np.asarray(p.targets[:, 1:], np.float32), env.n_frames, axis=1)
+    return (np.asarray(p.qpos0, np.float32), np.asarray(p.qvel0, np.float32),
+            ctrl[:, :steps], env.n_frames)
 
 
-def _steps_fn(m: mujoco.MjModel, steps: int, kinematics: bool, chunk: int, form=None):
+def _steps_fn(m: mujoco.MjModel, kinematics: bool, chunk: int, form=None):
     mx = mjx.put_model(m)
     d0 = mjx.make_data(mx)
     stage = mjx.fwd_position if kinematics else mjx.step
 
-    def one(q, u):
-        d = d0.replace(qpos=q, ctrl=u)
+    def one(q, qd, u):  # u: (steps, nu), one target per physics step
+        d = d0.replace(qpos=q, qvel=qd)
 
-        def body(d, _):
+        def body(d, u_t):
             if kinematics:  # move the pose a little, so no step is skipped
                 d = stage(mx, d.replace(qpos=d.qpos + 1e-6))
                 return d.replace(qpos=d.qpos + 1e-9 * jnp.sum(d.xpos)), None
-            return stage(mx, d), None
+            return stage(mx, d.replace(ctrl=u_t)), None
 
-        d, _ = jax.lax.scan(body, d, None, length=steps)
+        d, _ = jax.lax.scan(body, d, u)
         return d.qpos
 
-    fn = jax.jit(lambda q, u: jax.lax.map(lambda a: one(*a), (q, u), batch_size=chunk))
+    fn = jax.jit(lambda q, qd, u: jax.lax.map(lambda a: one(*a), (q, qd, u),
+                                               batch_size=chunk))
     if form is None:
         return fn
     compiled = None
 
-    def traced(q, u):  # trace and compile under the loop form, then run as compiled
+    def traced(*args):  # trace and compile under the loop form, then run as compiled
         nonlocal compiled
         if compiled is None:
             with _loop_form(form):
-                compiled = fn.lower(q, u).compile()
-        return compiled(q, u)
+                compiled = fn.lower(*args).compile()
+        return compiled(*args)
 
     return traced
 
@@ -155,20 +170,25 @@ def profile(env_name: str, popsize: int, steps: int, repeats: int,
     cases = [(v, None, 32) for v in ("full", "solver_1_1", "no_constraints", "kinematics")]
     cases += [("full", form, 32) for form in (LOOP_FORMS if loop_forms else ())]
     cases += [("full", None, c) for c in chunks if c != 32]
-    full_qpos = None
+    qpos0, qvel0, ctrl, _ = _population(env_name, popsize, steps)
+    args = (jnp.asarray(qpos0), jnp.asarray(qvel0), jnp.asarray(ctrl))
+    fns, outs = [], []
     for variant, form, chunk in cases:
         m = _model(env_name, "full" if variant == "kinematics" else variant)
-        qpos = jnp.broadcast_to(jnp.asarray(m.qpos0, jnp.float32), (popsize, m.nq))
-        ctrl = jnp.zeros((popsize, m.nu))
-        fn = _steps_fn(m, steps, variant == "kinematics", chunk, form)
-        t, out = _time(fn, qpos, ctrl, repeats=repeats)
+        fns.append(_steps_fn(m, variant == "kinematics", chunk, form))
+        outs.append(np.asarray(jax.block_until_ready(fns[-1](*args))))  # compile, warm up
+    best = [np.inf] * len(cases)
+    for _ in range(repeats):  # in turn, so that a slow spell falls on every variant alike
+        for i, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(*args))
+            best[i] = min(best[i], time.perf_counter() - t0)
+    for (variant, form, chunk), t, out in zip(cases, best, outs, strict=True):
         name = form or (variant if chunk == 32 else f"full_chunk_{chunk}")
         row = dict(env=env_name, variant=name, popsize=popsize, steps=steps, chunk=chunk,
                    steps_per_s=popsize * steps / t, us_per_step=1e6 * t / (popsize * steps))
-        if variant == "full" and form is None and chunk == 32:
-            full_qpos = np.asarray(out)
-        elif variant == "full":
-            row["same_as_full"] = bool(np.array_equal(np.asarray(out), full_qpos))
+        if variant == "full" and (form is not None or chunk != 32):
+            row["same_as_full"] = bool(np.array_equal(out, outs[0]))
         rows.append(row)
     m = _model(env_name, "full")
     threads = os.cpu_count() or 1
@@ -177,13 +197,15 @@ def profile(env_name: str, popsize: int, steps: int, repeats: int,
     d = mujoco.MjData(m)
     s0 = np.zeros((popsize, mujoco.mj_stateSize(m, spec)))
     for i in range(popsize):
+        mujoco.mj_resetData(m, d)
+        d.qpos[:], d.qvel[:] = qpos0[i], qvel0[i]
         mujoco.mj_getState(m, d, s0[i], spec)
-    ctrl = np.zeros((popsize, steps, m.nu))
-    mujoco.rollout.rollout(m, datas, s0, ctrl)
+    ctrl64 = np.asarray(ctrl, np.float64)
+    mujoco.rollout.rollout(m, datas, s0, ctrl64)
     best = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
-        mujoco.rollout.rollout(m, datas, s0, ctrl)
+        mujoco.rollout.rollout(m, datas, s0, ctrl64)
         best = min(best, time.perf_counter() - t0)
     rows.append(dict(env=env_name, variant="native", popsize=popsize, steps=steps,
                      steps_per_s=popsize * steps / best, us_per_step=1e6 * best / (popsize * steps)))
