@@ -1,0 +1,77 @@
+"""Where a training generation's time goes before the criterion is met: the generation
+(the population's episodes and the CMA-ES update) and the criterion check of the mean.
+
+    python scripts/profile_generation.py --env walker --physics mjx --popsize 12 \
+        --out profile_generation.json
+
+Builds the task and its programs as ``jaxdmp.train`` does (without the program cache),
+runs two generations and two checks to compile and warm up, then times ``--generations``
+more of each, one after the other as training runs them. Until the criterion is met,
+the training loop checks the CMA-ES mean after every generation (the task's episodes
+from its nominal and pushed starts); these check episodes are not counted as rollouts,
+but they take wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import jaxdmp
+
+jaxdmp.request_cpu_devices()
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+from jaxdmp import optimize, tasks, training  # noqa: E402
+
+
+def profile(env: str, physics: str, popsize: int, generations: int, seed: int = 0) -> dict:
+    task = tasks.make(env, physics=physics)
+    opt = training.optimizer(task, popsize=popsize)
+    mesh = None if jax.device_count() == 1 else optimize.population_mesh()
+    key = jax.random.key(seed)
+    state = optimize.init(opt, task.x0, key)
+    step, check = training.programs_for(task, opt, key, state, mesh=mesh)
+    if check is None:
+        raise SystemExit(f"{env} has no criterion to check")
+    gen_s, check_s = [], []
+    for g in range(2 + generations):
+        t0 = time.perf_counter()
+        state, m = step(state, g)
+        jax.block_until_ready(m)
+        t1 = time.perf_counter()
+        bool(check(optimize.local(training.reported_flat(task, state))))
+        t2 = time.perf_counter()
+        if g >= 2:  # the first two compile and warm up
+            gen_s.append(t1 - t0)
+            check_s.append(t2 - t1)
+    return dict(env=env, physics=physics, popsize=popsize, devices=jax.device_count(),
+                generation_s=gen_s, check_s=check_s,
+                generation_median_s=float(np.median(gen_s)),
+                check_median_s=float(np.median(check_s)),
+                check_share=float(np.median(check_s) / (np.median(gen_s) + np.median(check_s))))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--env", default="walker")
+    ap.add_argument("--physics", default="mjx", choices=("mjx", "native"))
+    ap.add_argument("--popsize", type=int, default=12)
+    ap.add_argument("--generations", type=int, default=5)
+    ap.add_argument("--out", default="profile_generation.json")
+    args = ap.parse_args(argv)
+    r = profile(args.env, args.physics, args.popsize, args.generations)
+    print(f"{r['env']}, {r['physics']}, population {r['popsize']}, {r['devices']} device(s): "
+          f"generation {r['generation_median_s']:.3f} s, criterion check "
+          f"{r['check_median_s']:.3f} s (median of {args.generations}); the check is "
+          f"{100 * r['check_share']:.0f}% of a generation before the criterion is met")
+    with open(args.out, "w") as f:
+        json.dump(r, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
