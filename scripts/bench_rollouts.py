@@ -74,6 +74,26 @@ def _best_of(repeats, fn, *args):
     return _best_of_each(repeats, (fn, *args))[0]
 
 
+def population(x0, pop: int) -> jax.Array:
+    """The benchmarked population (pop, *x0.shape): the task's initial gait plus noise."""
+    return x0 + 0.02 * jax.random.normal(jax.random.key(pop), (pop,) + x0.shape)
+
+
+def raw_inputs(mj: mujoco.MjModel, p, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """``mujoco.rollout``'s inputs for the plans ``p`` (NumPy, leading population axis):
+    the initial states (pop, nstate) and the targets held for ``n_frames`` physics steps
+    each (pop, n x n_frames, nu), float64."""
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    ctrl = np.repeat(np.asarray(p.targets[:, 1:], np.float64), n_frames, axis=1)
+    s0 = np.zeros((ctrl.shape[0], mujoco.mj_stateSize(mj, spec)))
+    d = mujoco.MjData(mj)
+    for i in range(len(s0)):
+        mujoco.mj_resetData(mj, d)
+        d.qpos[:], d.qvel[:] = p.qpos0[i], p.qvel0[i]
+        mujoco.mj_getState(mj, d, s0[i], spec)
+    return s0, ctrl
+
+
 def _setups(seconds):
     """(name, make_task(physics) -> Task, env)."""
     return [
@@ -113,7 +133,7 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds):
     datas = [mujoco.MjData(mj) for _ in range(threads)]
     rows = []
     for pop in pops:
-        w = mjx_task.x0 + 0.02 * jax.random.normal(jax.random.key(pop), (pop,) + mjx_task.x0.shape)
+        w = population(mjx_task.x0, pop)
         t0 = time.perf_counter()
         jax.block_until_ready(mjx_cost(w))
         compile_mjx = time.perf_counter() - t0
@@ -129,14 +149,7 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds):
                       simulate_s=_best_of(repeats, stage.simulate.full, plans),
                       finish_s=_best_of(repeats, finish, *args(w), plans, episodes))
         # raw: the same initial states and targets, each held for n_frames steps
-        p = jax.device_get(plan(*args(w)))
-        ctrl = np.repeat(np.asarray(p.targets[:, 1:], np.float64), env.n_frames, axis=1)
-        s0 = np.zeros((pop, nstate))
-        d = mujoco.MjData(mj)
-        for i in range(pop):
-            mujoco.mj_resetData(mj, d)
-            d.qpos[:], d.qvel[:] = p.qpos0[i], p.qvel0[i]
-            mujoco.mj_getState(mj, d, s0[i], spec)
+        s0, ctrl = raw_inputs(mj, plans, env.n_frames)
         state_out = np.empty((pop, n_phys, nstate))
         sens_out = np.empty((pop, n_phys, mj.nsensordata))
         def raw(s0, ctrl, state_out, sens_out):

@@ -37,12 +37,14 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import inspect
 import json
 import os
 import textwrap
 import time
 
+import bench_rollouts  # this folder's population benchmark: the same population
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -51,6 +53,8 @@ import numpy as np
 from jaxdmp_envs import quadruped, walker
 from mujoco import mjx
 from mujoco.mjx._src import solver
+
+from jaxdmp import optimize
 
 LOOP_FORMS = ("ls_while", "newton_scan", "ls_unrolled")
 
@@ -112,23 +116,24 @@ def _loop_form(form: str | None):
 
 
 def _population(env_name: str, popsize: int, steps: int):
-    """(qpos0 (pop, nq), qvel0 (pop, nv), ctrl (pop, steps, nu), n_frames): the starts
-    and per-physics-step servo targets of the task's initial gait plus noise."""
-    from jaxdmp import optimize
-
+    """(qpos0 (pop, nq), qvel0 (pop, nv), ctrl (pop, steps, nu)) float32, and
+    ``mujoco.rollout``'s (initial states, controls) for them: the starts and
+    per-physics-step servo targets of the task's initial gait plus noise, as
+    ``bench_rollouts.py`` benchmarks them."""
     env = walker.Walker() if env_name == "walker" else quadruped.Quadruped()
     make_task = walker.make_task if env_name == "walker" else quadruped.make_task
-    n_ctrl = -(-steps // env.n_frames)
-    task = make_task(t_max=n_ctrl * float(env.dt), physics="native")
+    task = make_task(t_max=-(-steps // env.n_frames) * float(env.dt), physics="native")
     stage = optimize.host_stage(task.cost)
-    w = task.x0 + 0.02 * jax.random.normal(jax.random.key(popsize), (popsize,) + task.x0.shape)
+    w = bench_rollouts.population(task.x0, popsize)
     if isinstance(task.cost, optimize.StochasticCost):
         p = jax.vmap(stage.plan, in_axes=(0, None))(w, jax.random.key(0))
     else:
         p = jax.vmap(stage.plan)(w)
-    ctrl = np.repeat(np.asarray(p.targets[:, 1:], np.float32), env.n_frames, axis=1)
-    return (np.asarray(p.qpos0, np.float32), np.asarray(p.qvel0, np.float32),
-            ctrl[:, :steps], env.n_frames)
+    p = jax.device_get(p)
+    s0, ctrl = bench_rollouts.raw_inputs(env.mj_model, p, env.n_frames)
+    ctrl = ctrl[:, :steps]
+    return ((np.asarray(p.qpos0, np.float32), np.asarray(p.qvel0, np.float32),
+             ctrl.astype(np.float32)), (s0, ctrl))
 
 
 def _steps_fn(m: mujoco.MjModel, kinematics: bool, chunk: int, form=None):
@@ -170,45 +175,33 @@ def profile(env_name: str, popsize: int, steps: int, repeats: int,
     cases = [(v, None, 32) for v in ("full", "solver_1_1", "no_constraints", "kinematics")]
     cases += [("full", form, 32) for form in (LOOP_FORMS if loop_forms else ())]
     cases += [("full", None, c) for c in chunks if c != 32]
-    qpos0, qvel0, ctrl, _ = _population(env_name, popsize, steps)
-    args = (jnp.asarray(qpos0), jnp.asarray(qvel0), jnp.asarray(ctrl))
+    inputs, (s0, ctrl64) = _population(env_name, popsize, steps)
+    args = tuple(jnp.asarray(a) for a in inputs)
     fns, outs = [], []
     for variant, form, chunk in cases:
         m = _model(env_name, "full" if variant == "kinematics" else variant)
-        fns.append(_steps_fn(m, variant == "kinematics", chunk, form))
-        outs.append(np.asarray(jax.block_until_ready(fns[-1](*args))))  # compile, warm up
-    best = [np.inf] * len(cases)
+        fns.append(functools.partial(_steps_fn(m, variant == "kinematics", chunk, form), *args))
+        outs.append(np.asarray(jax.block_until_ready(fns[-1]())))  # compile, warm up
+    m = _model(env_name, "full")
+    datas = [mujoco.MjData(m) for _ in range(os.cpu_count() or 1)]
+    fns.append(lambda: mujoco.rollout.rollout(m, datas, s0, ctrl64))
+    fns[-1]()
+    best = [np.inf] * len(fns)
     for _ in range(repeats):  # in turn, so that a slow spell falls on every variant alike
         for i, fn in enumerate(fns):
             t0 = time.perf_counter()
-            jax.block_until_ready(fn(*args))
+            jax.block_until_ready(fn())
             best[i] = min(best[i], time.perf_counter() - t0)
-    for (variant, form, chunk), t, out in zip(cases, best, outs, strict=True):
+    for (variant, form, chunk), t, out in zip(cases, best[:-1], outs, strict=True):
         name = form or (variant if chunk == 32 else f"full_chunk_{chunk}")
         row = dict(env=env_name, variant=name, popsize=popsize, steps=steps, chunk=chunk,
                    steps_per_s=popsize * steps / t, us_per_step=1e6 * t / (popsize * steps))
         if variant == "full" and (form is not None or chunk != 32):
             row["same_as_full"] = bool(np.array_equal(out, outs[0]))
         rows.append(row)
-    m = _model(env_name, "full")
-    threads = os.cpu_count() or 1
-    datas = [mujoco.MjData(m) for _ in range(threads)]
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    d = mujoco.MjData(m)
-    s0 = np.zeros((popsize, mujoco.mj_stateSize(m, spec)))
-    for i in range(popsize):
-        mujoco.mj_resetData(m, d)
-        d.qpos[:], d.qvel[:] = qpos0[i], qvel0[i]
-        mujoco.mj_getState(m, d, s0[i], spec)
-    ctrl64 = np.asarray(ctrl, np.float64)
-    mujoco.rollout.rollout(m, datas, s0, ctrl64)
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        mujoco.rollout.rollout(m, datas, s0, ctrl64)
-        best = min(best, time.perf_counter() - t0)
     rows.append(dict(env=env_name, variant="native", popsize=popsize, steps=steps,
-                     steps_per_s=popsize * steps / best, us_per_step=1e6 * best / (popsize * steps)))
+                     steps_per_s=popsize * steps / best[-1],
+                     us_per_step=1e6 * best[-1] / (popsize * steps)))
     return rows
 
 
