@@ -366,12 +366,16 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
     def run_episode(w):  # (EpisodeRecord, targets (n + 1, 12))
         return episode(env, g, w, cfg) if loop is None else on(w, env.sys)
 
+    episodes = None
     if physics == "mjx":
-        def evaluate(w):
+        def evaluate(w, c=None):  # one condition only: c is unused
             return scored(run_episode(w)[0])
 
         # deterministic (the key is unused), evaluated in chunks of EVAL_BATCH like the walker
-        cost = optimize.stochastic(lambda w, key: evaluate(w)[0], batch_size=EVAL_BATCH)
+        episodes = optimize.Episodes(
+            evaluate, lambda key: jnp.zeros(()), jnp.zeros(1),
+            lambda j, m: summary(j[0], jax.tree.map(lambda a: a[0], m)), EVAL_BATCH)
+        cost, task_metrics = episodes.cost(), episodes.metrics
         if randomize:
             conditions = robustness.randomized(env, "quadruped", t_max)
 
@@ -379,9 +383,7 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
                 return scored(conditions(key, lambda sys, c, trunk: on(w, sys, c, trunk)[0]))[0]
 
             cost = optimize.stochastic(drawn, batch_size=EVAL_BATCH)
-
-        def task_metrics(w):
-            return summary(*evaluate(w))
+            episodes = None  # the criterion's episode is not the cost's
 
         run = programs.cached_jit(run_episode, name=f"{name}-episode", key=cache_key)
     else:
@@ -409,7 +411,7 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
                          f"weights, {t_max} s episodes, init={init}"
                          + ("" if loop is None else f", closed loop ({feedback})")
                          + (", randomized conditions" if randomize else ""),
-                save_outputs=save_outputs, criterion=criterion)
+                save_outputs=save_outputs, criterion=criterion, episodes=episodes)
 
 
 def make_full_task(init: str = "sinusoid", t_max: float = 10.0, tuned: bool = True,

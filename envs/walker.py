@@ -534,12 +534,13 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
 
     if randomize:
         cache_key += ("randomize",)
+    episodes = None
     if physics == "mjx":
         def evaluate(w, root_vx=0.0):
             return scored(*run_episode(w, root_vx))
 
-        cost = optimize.stochastic(lambda w, key: evaluate(w, push(key))[0],
-                                   batch_size=EVAL_BATCH)
+        episodes = optimize.Episodes(evaluate, push, starts, summary, EVAL_BATCH)
+        cost, task_metrics = episodes.cost(), episodes.metrics
         if randomize:
             conditions = robustness.randomized(env, "walker", t_max)
 
@@ -549,9 +550,7 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
                                                                    push(key))))[0]
 
             cost = optimize.stochastic(drawn, batch_size=EVAL_BATCH)
-
-        def task_metrics(w):
-            return summary(*jax.vmap(lambda v: evaluate(w, v))(starts))
+            episodes = None  # the criterion's episodes are not the cost's
 
         run = programs.cached_jit(run_episode, name=f"{name}-episode", key=cache_key)
     else:
@@ -584,7 +583,7 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
                          f"{g.n_params} DMP weights, {t_max} s episodes, init={init}"
                          + ("" if loop is None else f", closed loop ({feedback})")
                          + (", randomized conditions" if randomize else ""),
-                save_outputs=save_outputs, criterion=criterion)
+                save_outputs=save_outputs, criterion=criterion, episodes=episodes)
 
 
 def make_report_task(**kwargs) -> Task:

@@ -256,13 +256,12 @@ def _run(args, t_start: float) -> int:
         jax.config.update("jax_cpu_collectives_implementation", "gloo")
         _join(jax, args)
 
-    from jaxdmp import checkpoint, optimize, outputs, programs, strategies, tasks, training
+    from jaxdmp import checkpoint, optimize, outputs, strategies, tasks, training
     lead = jax.process_index() == 0  # the process that writes files
     mesh = _mesh(args)
     # Start loading the cached programs now: they load while the task is being built.
     keys = program_keys(args, mesh)
-    loaded = {name: programs.load(f"{name}-{args.env}", key, mesh if name == "generation"
-                                  else None) for name, key in keys.items()}
+    loaded = training.load_programs(args.env, keys, mesh)
 
     kwargs = {} if args.init is None else {"init": args.init}
     if args.physics != "mjx":

@@ -220,6 +220,41 @@ def stochastic(fn: Callable, batch_size: int | None = None) -> StochasticCost:
     return StochasticCost(fn, batch_size)
 
 
+class Episodes(NamedTuple):
+    """A task's cost and criterion metrics as one episode function under conditions, so
+    that a criterion check's episodes can run in the same vmapped batch as a
+    generation's (:func:`generation_checked`).
+
+    Attributes
+    ----------
+    run : ``run(x, c) -> (cost, metrics)``: one episode of candidate ``x`` (a pytree
+        like ``x0``) under condition ``c`` (a pytree of arrays, a start velocity say);
+        a scalar cost and a dict of scalar metrics
+    drawn : ``drawn(key) -> c``, the condition every episode of a generation shares
+        (common random numbers, as a :class:`StochasticCost`)
+    checked : the conditions of the criterion's episodes, a pytree with a leading
+        (k,) axis
+    summary : ``summary(costs (k,), metrics) -> dict``, the task's metrics from the
+        criterion's episodes (``metrics``: each entry with the leading (k,) axis)
+    batch_size : evaluate in vmapped chunks of this many episodes (as
+        :class:`StochasticCost`)
+    """
+
+    run: Callable
+    drawn: Callable
+    checked: Any
+    summary: Callable
+    batch_size: int | None = None
+
+    def cost(self) -> StochasticCost:
+        """The generation's cost: ``run(x, drawn(key))``'s cost."""
+        return stochastic(lambda x, key: self.run(x, self.drawn(key))[0], self.batch_size)
+
+    def metrics(self, x) -> dict:
+        """The task's metrics of ``x``: its episodes under every checked condition."""
+        return self.summary(*jax.vmap(self.run, in_axes=(None, 0))(x, self.checked))
+
+
 POP_AXIS = "pop"
 
 
@@ -258,6 +293,20 @@ def _evaluate_local(cost_fn: Callable, population, key) -> jax.Array:
     return jax.vmap(cost_fn)(population)
 
 
+def _over_mesh(local: Callable, batch, rest: tuple, mesh: Mesh | None):
+    """``local(batch, *rest)`` with ``batch``'s leading axis split over ``mesh`` (padded
+    with copies of its first entries, whose results are dropped); ``rest`` replicated."""
+    if mesh is None or mesh.size == 1:
+        return local(batch, *rest)
+    n = jax.tree.leaves(batch)[0].shape[0]
+    pad = (-n) % mesh.size
+    if pad:
+        batch = jax.tree.map(lambda a: jnp.concatenate([a, a[:pad]]), batch)
+    sharded = jax.shard_map(local, mesh=mesh, in_specs=(P(POP_AXIS),) + (P(),) * len(rest),
+                            out_specs=P(POP_AXIS), check_vma=False)
+    return jax.tree.map(lambda a: a[:n], sharded(batch, *rest))
+
+
 def evaluate(cost_fn: Callable, population, key, mesh: Mesh | None = None) -> jax.Array:
     """Costs of a population (leading axis) in one vmapped call; ``key`` is used only by
     a :class:`StochasticCost`, shared by the whole population.
@@ -268,15 +317,7 @@ def evaluate(cost_fn: Callable, population, key, mesh: Mesh | None = None) -> ja
     its first candidates, whose costs are dropped. The costs are the same as without a
     mesh, up to float rounding.
     """
-    if mesh is None or mesh.size == 1:
-        return _evaluate_local(cost_fn, population, key)
-    n = jax.tree.leaves(population)[0].shape[0]
-    pad = (-n) % mesh.size
-    if pad:
-        population = jax.tree.map(lambda a: jnp.concatenate([a, a[:pad]]), population)
-    sharded = jax.shard_map(functools.partial(_evaluate_local, cost_fn), mesh=mesh,
-                            in_specs=(P(POP_AXIS), P()), out_specs=P(POP_AXIS), check_vma=False)
-    return sharded(population, key)[:n]
+    return _over_mesh(functools.partial(_evaluate_local, cost_fn), population, (key,), mesh)
 
 
 def generation(opt: Optimizer, cost_fn: Callable, state, key,
@@ -292,6 +333,41 @@ def generation(opt: Optimizer, cost_fn: Callable, state, key,
     population, state = opt.es.ask(k_ask, state, opt.params)
     costs = evaluate(cost_fn, population, jax.random.fold_in(key, 0x5EED), mesh)
     return _update(opt, state, population, costs, k_tell)
+
+
+def _run_local(episodes: Episodes, batch):
+    xs, cs = batch
+    if episodes.batch_size is not None:
+        return jax.lax.map(lambda xc: episodes.run(*xc), (xs, cs),
+                           batch_size=episodes.batch_size)
+    return jax.vmap(episodes.run)(xs, cs)
+
+
+def generation_checked(opt: Optimizer, episodes: Episodes, state, key, reported: Callable,
+                       mesh: Mesh | None = None) -> tuple[Any, Generation, dict]:
+    """:func:`generation` of the cost ``episodes.cost()``, and the task's metrics of
+    ``reported(state)`` (the parameters the run reports after the previous generation:
+    ``state`` is the one passed in) from their criterion episodes, which run in the
+    same vmapped batch as the population's (split over ``mesh`` with them).
+
+    The population's costs are those of :func:`generation` with the same key, and the
+    metrics those of ``episodes.metrics``, up to float rounding: XLA may round a batch
+    of another size differently. Returns (state, Generation, metrics).
+    """
+    k_ask, k_tell = jax.random.split(key)
+    population, new_state = opt.es.ask(k_ask, state, opt.params)
+    n = jax.tree.leaves(population)[0].shape[0]
+    k = jax.tree.leaves(episodes.checked)[0].shape[0]
+    x = reported(state)
+    c = episodes.drawn(jax.random.fold_in(key, 0x5EED))
+    xs = jax.tree.map(lambda p, a: jnp.concatenate([p, jnp.broadcast_to(a, (k,) + a.shape)]),
+                      population, x)
+    cs = jax.tree.map(lambda a, b: jnp.concatenate([jnp.broadcast_to(a, (n,) + a.shape), b]),
+                      c, episodes.checked)
+    costs, metrics = _over_mesh(functools.partial(_run_local, episodes), (xs, cs), (), mesh)
+    checked = episodes.summary(costs[n:], jax.tree.map(lambda a: a[n:], metrics))
+    state, gen = _update(opt, new_state, population, costs[:n], k_tell)
+    return state, gen, checked
 
 
 def _update(opt: Optimizer, state, population, costs, k_tell) -> tuple[Any, Generation]:

@@ -93,10 +93,11 @@ class Program:
 
     Its compile (a load from the persistent compilation cache, when warm) starts in
     the background as soon as the program exists, so the caller goes on (makes its
-    task, loads its next program) while it loads.
+    task, loads its next program) while it loads; with ``eager=False``, at its first
+    call (:meth:`start` starts it earlier).
     """
 
-    def __init__(self, name, exported, in_tree, out_tree, mesh, source):
+    def __init__(self, name, exported, in_tree, out_tree, mesh, source, eager=True):
         self.name, self.source = name, source
         self._in_tree, self._out_tree = in_tree, out_tree
         multi = mesh is not None and mesh.size > 1
@@ -104,13 +105,22 @@ class Program:
         run = jax.jit(exported.call, in_shardings=self._rep, out_shardings=self._rep)
         avals = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type)
                  for a in exported.in_avals]
-        self._compiled = _POOL.submit(lambda: run.lower(*avals).compile())
+        self._compile = lambda: run.lower(*avals).compile()
+        self._compiled = None
+        if eager:
+            self.start()
+
+    def start(self) -> None:
+        """Start the compile in the background (if it has not started)."""
+        if self._compiled is None:
+            self._compiled = _POOL.submit(self._compile)
 
     def __call__(self, *args):
         if jax.tree.structure(args) != self._in_tree:
             raise ValueError(f"{self.name}: called with another argument structure than "
                              "it was exported with")
         flat = jax.tree.leaves(args)
+        self.start()
         if self._rep is not None:
             flat = jax.device_put(flat, self._rep)
         return jax.tree.unflatten(self._out_tree, self._compiled.result()(*flat))
@@ -123,8 +133,9 @@ def _path(name: str, key) -> Path | None:
     return folder / f"{name}-{entry_digest(name, key)}"
 
 
-def load(name: str, key, mesh=None) -> Program | None:
-    """The cached program for (``name``, ``key``), or None when there is none.
+def load(name: str, key, mesh=None, eager: bool = True) -> Program | None:
+    """The cached program for (``name``, ``key``), or None when there is none; its
+    compile starts now (or, with ``eager=False``, at its first call).
 
     Needs neither the function nor example arguments, so a caller can start loading
     before it has built what the function closes over.
@@ -137,7 +148,7 @@ def load(name: str, key, mesh=None) -> Program | None:
         in_tree, out_tree = pickle.loads(path.with_suffix(".tree").read_bytes())
     except Exception:  # none yet, or a corrupt or foreign entry
         return None
-    return Program(name, exported, in_tree, out_tree, mesh, "loaded")
+    return Program(name, exported, in_tree, out_tree, mesh, "loaded", eager)
 
 
 def export(fn: Callable, args: tuple, *, name: str, key, mesh=None):

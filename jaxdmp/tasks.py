@@ -41,6 +41,9 @@ class Task:
         so far pass it
     final : which parameters the run reports and saves: "best" (the best candidate
         evaluated) or "mean" (the CMA-ES mean, the robust choice for stochastic costs)
+    episodes : optional :class:`jaxdmp.optimize.Episodes` that ``cost`` and
+        ``metrics`` are made of; given one, training runs each criterion check's
+        episodes in the next generation's batch (:func:`jaxdmp.train`)
     """
 
     name: str
@@ -52,6 +55,7 @@ class Task:
     save_outputs: Callable | None = None
     criterion: Callable | None = None
     final: str = "best"
+    episodes: Any = None
 
 
 # --- the report's toy task (section IV.A.2) -----------------------------------------

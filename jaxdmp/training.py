@@ -2,7 +2,10 @@
 
 :func:`train` runs a task's generations (each one jitted: ask, the population's
 rollouts in one vmapped call, tell), checks the task's criterion on the reported
-parameters and returns a :class:`TrainResult`. It writes no files: the training
+parameters and returns a :class:`TrainResult`. For a task with
+:class:`jaxdmp.optimize.Episodes`, a check's episodes run in the next generation's
+batch of episodes (on a CPU a batch of 17 episodes takes little longer than one of 12),
+and that generation is recorded once its check's result is known. It writes no files: the training
 command (:mod:`jaxdmp.cli`) turns its result into files, and checkpoints through the
 ``checkpoint`` callback. Generation ``g`` draws its randomness from
 ``jax.random.fold_in(key, g)``, so a run resumed from a :class:`Progress` ends exactly
@@ -34,7 +37,8 @@ class History(NamedTuple):
     criterion_met : bool, whether the reported parameters had met the task's criterion
         by the end of this generation (always False for a task without one)
     wall_s : float64, seconds from the start of the run (resumed runs included) to the
-        end of this generation
+        end of this generation and its criterion check (which may run with the next
+        generation's episodes)
     """
 
     generation: Generation
@@ -50,6 +54,15 @@ class History(NamedTuple):
 
     def __len__(self) -> int:
         return len(self.wall_s)
+
+    def met(self) -> bool:
+        """Whether the criterion had been met by the last generation."""
+        return bool(self.criterion_met[-1]) if len(self) else False
+
+    def first(self, n: int) -> History:
+        """The records of the first ``n`` generations."""
+        return History(Generation(*[a[:n] for a in self.generation]), self.criterion_met[:n],
+                       self.wall_s[:n])
 
     def append(self, g: Generation, criterion_met: bool, wall_s: float) -> History:
         """This history with one more generation."""
@@ -92,9 +105,10 @@ class TrainResult(NamedTuple):
     criterion_params : pytree, the first reported parameters that met the criterion,
         or None
     criterion_generation : int, the generation (1-based) at whose end they did, or None
-    programs : where the generation's and the check's programs came from ("jit", or
-        the program cache's "loaded", "exported", "traced"; "staged" for a check with a
-        host stage; None for no check)
+    programs : where the programs of the generation, the check and the generation with
+        the check (:class:`Programs`) came from ("jit", or the program cache's
+        "loaded", "exported", "traced"; "staged" for a check with a host stage; None
+        for none)
     stop : :class:`jaxdmp.stopping.Stop`, why and at which generation the run ended
     """
 
@@ -163,13 +177,31 @@ def optimizer(task: Task, *, sigma: float | None = None, popsize: int | None = N
     return Optimizer(CMA_ES(population_size=size, solution=task.x0), params)
 
 
+class Programs(NamedTuple):
+    """A run's compiled programs (:func:`programs_for`).
+
+    Attributes
+    ----------
+    step : ``step(state, g) -> (state, Generation)``, generation ``g`` (0-based);
+        ``step.source`` says where its program came from ("loaded", "exported",
+        "traced" or "jit")
+    check : ``check(flat) -> bool``, the task's criterion on flat parameters; None
+        without a criterion
+    checked : ``checked(state, g) -> (state, Generation, met)``, generation ``g`` with
+        the criterion check of the parameters ``state`` reports in the same batch of
+        episodes (``met``, a bool array); None where the task has no
+        :class:`jaxdmp.optimize.Episodes` or its physics runs on the host
+    """
+
+    step: Callable
+    check: Callable | None
+    checked: Callable | None = None
+
+
 def programs_for(task: Task, opt: Optimizer, key: jax.Array, state, *,
-                 mesh: Mesh | None = None, cache: ProgramCache | None = None
-                 ) -> tuple[Callable, Callable | None]:
-    """The jitted generation ``step(state, g) -> (state, Generation)`` and criterion
-    check ``check(flat) -> bool`` (None without a criterion), through ``cache`` when
-    given (a warm start skips tracing). ``step.source`` says where the generation's
-    program came from ("loaded", "exported", "traced" or "jit")."""
+                 mesh: Mesh | None = None, cache: ProgramCache | None = None) -> Programs:
+    """The run's jitted :class:`Programs`, through ``cache`` when given (a warm start
+    skips tracing)."""
     key_data = jax.random.key_data(key)
     if jax.process_count() > 1:  # an argument beside global arrays must be global too
         key_data = optimize.replicate(key_data, mesh)
@@ -179,7 +211,7 @@ def programs_for(task: Task, opt: Optimizer, key: jax.Array, state, *,
         if cache is None:
             return programs.tagged(jax.jit(fn), "jit")
         return loaded.get(part) or programs.load_or_export(
-            fn, args, name=f"{part}-{cache.name}", key=cache.keys[_key_of(part)], mesh=mesh)
+            fn, args, name=f"{part}-{cache.name}", key=cache.keys[key_of(part)], mesh=mesh)
 
     if optimize.host_stage(task.cost) is not None and jax.process_count() == 1:
         step = _staged_step(task, opt, state, key_data, compiled)
@@ -199,7 +231,25 @@ def programs_for(task: Task, opt: Optimizer, key: jax.Array, state, *,
             return gen(state, key_data, g)
 
         step.source = gen.source
-    return step, _check(task, opt, state, compiled, cache)
+    check = _check(task, opt, state, compiled, cache)
+    checked = None
+    if (check is not None and task.episodes is not None and jax.process_count() == 1
+            and optimize.host_stage(task.cost) is None):
+        to_tree = optimize.unravel(opt)
+
+        def generation_checked(state, key_data, g):
+            k = jax.random.fold_in(jax.random.wrap_key_data(key_data), g)
+            state, m, metrics = optimize.generation_checked(
+                opt, task.episodes, state, k, lambda s: to_tree(reported_flat(task, s)), mesh)
+            return state, m, task.criterion(metrics)
+
+        fused = compiled(generation_checked, (state, key_data, 0), "generation-checked", mesh)
+
+        def checked(state, g):
+            return fused(state, key_data, g)
+
+        checked.source = fused.source
+    return Programs(step, check, checked)
 
 
 MEET_TIMEOUT_S = 3600.0
@@ -220,8 +270,27 @@ def meet(name: str, timeout_s: float = MEET_TIMEOUT_S) -> None:
         client.wait_at_barrier(f"jaxdmp-{name}", timeout_in_ms=int(timeout_s * 1000))
 
 
-def _key_of(part: str) -> str:
+PROGRAMS = ("generation", "generation-checked", "check")  # what a warm start loads, in order
+
+
+def key_of(part: str) -> str:
+    """Which of :class:`ProgramCache`'s keys describes the program ``part``."""
     return "generation" if part.startswith("generation") else "check"
+
+
+def load_programs(name: str, keys: dict, mesh: Mesh | None = None) -> dict:
+    """Start loading a run's cached :data:`PROGRAMS` (:func:`jaxdmp.programs.load`;
+    they compile in the background) for :class:`ProgramCache` ``(name, keys)``: before
+    the task exists, so that they load while it is built. Where the generation with
+    the check is cached, the check alone compiles only if the run calls it (for its
+    last generation): its compile would otherwise take cores from the first
+    generations."""
+    out = {}
+    for part in PROGRAMS:
+        eager = part != "check" or out.get("generation-checked") is None
+        out[part] = programs.load(f"{part}-{name}", keys[key_of(part)],
+                                  mesh if part.startswith("generation") else None, eager)
+    return out
 
 
 def _check(task: Task, opt: Optimizer, state, compiled, cache) -> Callable | None:
@@ -308,11 +377,12 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
         :mod:`jaxdmp.optimize`)
     mesh : split each population over the mesh's devices
         (:func:`jaxdmp.optimize.population_mesh`)
-    progress_fn : ``progress_fn(g, metrics)`` after each generation ``g`` (0-based)
-    checkpoint : ``checkpoint(progress)`` after each generation, with the
+    progress_fn : ``progress_fn(g, metrics)`` once each generation ``g`` (0-based) is
+        recorded (with its criterion check)
+    checkpoint : ``checkpoint(progress)`` once each generation is recorded, with the
         :class:`Progress` to resume from; the caller decides what to keep and when to
         write it. An exception (KeyboardInterrupt included) propagates, after the
-        generations done were handed to ``checkpoint``.
+        generations recorded were handed to ``checkpoint``.
     resume : continue from this :class:`Progress` (a checkpoint's)
     opt : the optimizer to use instead of ``optimize.cma_es(task.x0, ...)``
     cache : keep the programs in :mod:`jaxdmp.programs`' cache (the training command)
@@ -343,7 +413,7 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
         state = resume.state
     if jax.process_count() > 1:  # the state lives on every device of every process
         state = optimize.replicate(state, mesh)
-    step, check = programs_for(task, opt, key, state, mesh=mesh, cache=cache)
+    step, check, checked = programs_for(task, opt, key, state, mesh=mesh, cache=cache)
     history, criterion_params = progress.history, progress.criterion_params
     wall_before = float(history.wall_s[-1]) if len(history) else 0.0
     t0 = time.perf_counter()
@@ -354,25 +424,53 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
         return stopping.holding(history, optimize.local(state), conditions=stop_on,
                                 lam=popsize, tol=tolerances)
 
-    held = stops(state)
-    for g in range(progress.generation, generations):
-        if held:
-            break
-        state, m = step(state, g)
-        m = optimize.local(m)
-        met = bool(history.criterion_met[-1]) if len(history) else False
-        improved = not len(history) or float(m.best_so_far) < history.generation.best_so_far[-1]
-        if check is not None and not met and (improved or task.final == "mean"):
-            flat = optimize.local(reported_flat(task, state))
-            met = bool(check(flat))
-            if met:  # keep the first parameters that pass
-                criterion_params = np.asarray(flat)
-        history = history.append(m, met, wall_before + time.perf_counter() - t0)
+    def wanted(before: History, m) -> bool:  # whether the state after m needs a check
+        improved = not len(before) or float(m.best_so_far) < before.generation.best_so_far[-1]
+        return check is not None and not before.met() and (improved or task.final == "mean")
+
+    def record(g, state, m, met: bool):  # generation g is done, with its check's result
+        nonlocal history, criterion_params, held
+        if met:  # keep the first parameters that pass
+            criterion_params = np.asarray(optimize.local(reported_flat(task, state)))
+        history = history.append(m, met or history.met(), wall_before + time.perf_counter() - t0)
         if progress_fn is not None:
             progress_fn(g, m)
         held = stops(state)
         if checkpoint is not None:
             checkpoint(Progress(g + 1, state, history, criterion_params))
+
+    # With ``checked``, a generation whose state needs a check is recorded after the
+    # next one: the next generation's program runs the check's episodes beside the
+    # population's. Which program runs generation g depends only on the records
+    # before it, so a resumed run runs the same programs as the uninterrupted one.
+    held = stops(state)
+    pending = None  # (g, state, m): generation g, done, its check to run with g + 1
+    # whether the last recorded generation's state wanted a check (a resumed run)
+    fuse = bool(len(history)) and wanted(history.first(len(history) - 1),
+                                         Generation(*[a[-1] for a in history.generation]))
+    for g in range(progress.generation, generations):
+        if held:
+            break
+        if checked is not None and (pending is not None or fuse):
+            state_g, m, met = checked(state, g)
+            if pending is not None:
+                record(*pending, bool(met))
+                pending = None
+                if held:  # stopped at the generation before: as if g never ran
+                    break
+            state = state_g
+        else:
+            state, m = step(state, g)
+        m = optimize.local(m)
+        fuse = wanted(history, m)
+        if checked is not None and fuse:
+            pending = (g, state, m)
+        else:
+            met = bool(check(optimize.local(reported_flat(task, state)))) if fuse else False
+            record(g, state, m, met)
+    if pending is not None:  # the last generation's check
+        g, state, m = pending
+        record(g, state, m, bool(check(optimize.local(reported_flat(task, state)))))
     state = optimize.local(state)
     stop = stopping.Stop(held[0] if held else "generations", len(history), held)
     to_tree = optimize.unravel(opt)
@@ -386,6 +484,7 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
         state=state,
         criterion_params=None if criterion_params is None else to_tree(criterion_params),
         criterion_generation=int(hits[0]) + 1 if len(hits) else None,
-        programs=dict(generation=step.source, check=getattr(check, "source", None)),
+        programs=dict(generation=step.source, check=getattr(check, "source", None),
+                      checked=getattr(checked, "source", None)),
         stop=stop,
     )

@@ -6,10 +6,12 @@
 
 Builds the task and its programs as ``jaxdmp.train`` does (without the program cache),
 runs two generations and two checks to compile and warm up, then times ``--generations``
-more of each, one after the other as training runs them. Until the criterion is met,
-the training loop checks the CMA-ES mean after every generation (the task's episodes
-from its nominal and pushed starts); these check episodes are not counted as rollouts,
-but they take wall time.
+more of each, one after the other. Until the criterion is met, the training loop checks
+the CMA-ES mean after every generation (the task's episodes from its nominal and pushed
+starts); these check episodes are not counted as rollouts, but they take wall time.
+For a task with :class:`jaxdmp.optimize.Episodes` (MJX), it also times the program
+training runs instead: the generation with the check of the state before it, whose
+episodes run in the same batch as the population's.
 """
 
 from __future__ import annotations
@@ -34,25 +36,35 @@ def profile(env: str, physics: str, popsize: int, generations: int, seed: int = 
     mesh = None if jax.device_count() == 1 else optimize.population_mesh()
     key = jax.random.key(seed)
     state = optimize.init(opt, task.x0, key)
-    step, check = training.programs_for(task, opt, key, state, mesh=mesh)
+    step, check, checked = training.programs_for(task, opt, key, state, mesh=mesh)
     if check is None:
         raise SystemExit(f"{env} has no criterion to check")
-    gen_s, check_s = [], []
+    gen_s, check_s, checked_s = [], [], []
     for g in range(2 + generations):
         t0 = time.perf_counter()
-        state, m = step(state, g)
+        after, m = step(state, g)
         jax.block_until_ready(m)
         t1 = time.perf_counter()
-        bool(check(optimize.local(training.reported_flat(task, state))))
+        bool(check(optimize.local(training.reported_flat(task, after))))
         t2 = time.perf_counter()
+        if checked is not None:  # the same generation, checking the state before it
+            jax.block_until_ready(checked(state, g))
+        t3 = time.perf_counter()
+        state = after
         if g >= 2:  # the first two compile and warm up
             gen_s.append(t1 - t0)
             check_s.append(t2 - t1)
-    return dict(env=env, physics=physics, popsize=popsize, devices=jax.device_count(),
-                generation_s=gen_s, check_s=check_s,
-                generation_median_s=float(np.median(gen_s)),
-                check_median_s=float(np.median(check_s)),
-                check_share=float(np.median(check_s) / (np.median(gen_s) + np.median(check_s))))
+            checked_s.append(t3 - t2)
+    out = dict(env=env, physics=physics, popsize=popsize, devices=jax.device_count(),
+               generation_s=gen_s, check_s=check_s,
+               generation_median_s=float(np.median(gen_s)),
+               check_median_s=float(np.median(check_s)),
+               check_share=float(np.median(check_s) / (np.median(gen_s) + np.median(check_s))))
+    if checked is not None:
+        out.update(checked_s=checked_s, checked_median_s=float(np.median(checked_s)),
+                   checked_speedup=float((np.median(gen_s) + np.median(check_s))
+                                         / np.median(checked_s)))
+    return out
 
 
 def main(argv=None) -> int:
@@ -68,6 +80,10 @@ def main(argv=None) -> int:
           f"generation {r['generation_median_s']:.3f} s, criterion check "
           f"{r['check_median_s']:.3f} s (median of {args.generations}); the check is "
           f"{100 * r['check_share']:.0f}% of a generation before the criterion is met")
+    if "checked_median_s" in r:
+        print(f"the generation with the check's episodes in its batch (as training runs "
+              f"them): {r['checked_median_s']:.3f} s, {r['checked_speedup']:.2f}x faster than "
+              "the two one after the other")
     with open(args.out, "w") as f:
         json.dump(r, f, indent=2)
     return 0

@@ -4,7 +4,8 @@
 
 Repeats what the training command does before its first generation ends, timing each
 stage: imports, making the task, the CMA-ES state, tracing the jitted generation
-(population split over one CPU device per core) and criterion check, or loading them
+(population split over one CPU device per core), the generation with the criterion
+check in its batch, and the check alone, or loading them
 from the program cache (:mod:`jaxdmp.programs`), then compiling (a load from the
 persistent compilation cache when it is warm) and running each. Run it twice: the
 first run fills both caches.
@@ -25,7 +26,7 @@ import argparse  # noqa: E402
 
 import jax  # noqa: E402
 
-from jaxdmp import cli, optimize, programs, tasks, training  # noqa: E402
+from jaxdmp import cli, optimize, tasks, training  # noqa: E402
 from jaxdmp.cache import enable_compilation_cache  # noqa: E402
 
 
@@ -39,11 +40,10 @@ def main(argv=None) -> int:
 
     marks = [("imports", time.perf_counter())]
     mesh = optimize.population_mesh() if jax.device_count() > 1 else None
-    flags = argparse.Namespace(env=args.env, init=None, popsize=args.popsize, sigma=None,
-                               physics="mjx", no_shard=mesh is None, x64=False)
+    flags = cli.parse_args(["--env", args.env, "--popsize", str(args.popsize)]
+                           + ([] if mesh is not None else ["--no-shard"]))
     keys = cli.program_keys(flags, mesh)  # as jaxdmp-train: load before the task
-    loaded = {name: programs.load(f"{name}-{args.env}", key, mesh if name == "generation"
-                                  else None) for name, key in keys.items()}
+    loaded = training.load_programs(args.env, keys, mesh)
     marks.append(("start loading the programs", time.perf_counter()))
     task = tasks.make(args.env)
     marks.append(("make the task", time.perf_counter()))
@@ -52,15 +52,20 @@ def main(argv=None) -> int:
     key = jax.random.key(0)
     state = optimize.init(opt, task.x0, key)
     marks.append(("CMA-ES state", time.perf_counter()))
-    step, check = training.programs_for(task, opt, key, state, mesh=mesh, cache=cache)
+    step, check, checked = training.programs_for(task, opt, key, state, mesh=mesh,
+                                                 cache=cache)
     marks.append(("trace (cold) the programs", time.perf_counter()))
     state, m = step(state, 0)
     jax.block_until_ready(m)
     marks.append(("compile or load, run generation", time.perf_counter()))
+    if checked is not None:  # the second generation, with the first one's check
+        jax.block_until_ready(checked(state, 1))
+        marks.append(("compile or load, run generation+check", time.perf_counter()))
     if check is not None:
         jax.block_until_ready(check(optimize.local(state.mean)))
         marks.append(("compile or load, run check", time.perf_counter()))
-    sources = f"generation {step.source}" + (f", check {check.source}" if check else "")
+    sources = (f"generation {step.source}" + (f", check {check.source}" if check else "")
+               + (f", generation+check {checked.source}" if checked else ""))
     prev = T0
     for name, t in marks:
         print(f"{name:32s} {t - prev:6.2f} s")

@@ -63,6 +63,10 @@ def test_exported_then_loaded_program_equals_jit(cache, sharded):
     alone = programs.load("gen", "test", mesh)
     np.testing.assert_array_equal(np.asarray(optimize.local(alone(*args)[0].mean)),
                                   np.asarray(jax.jit(generation)(*args)[0].mean))
+    lazy = programs.load("gen", "test", mesh, eager=False)  # compiles at its first call
+    assert lazy._compiled is None
+    np.testing.assert_array_equal(np.asarray(optimize.local(lazy(*args)[0].mean)),
+                                  np.asarray(jax.jit(generation)(*args)[0].mean))
 
 
 def test_keys_and_switches(cache, monkeypatch):

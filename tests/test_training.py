@@ -27,6 +27,34 @@ def sphere_task(criterion=True):
 KW = dict(popsize=8, key=jax.random.key(3))
 
 
+def episodes_task(fused=True):
+    """A 4-d sphere whose target moves with a condition: the generation's episodes
+    share one drawn offset, the criterion's three fixed ones (cost < 0.1 in all)."""
+    def run(x, c):
+        j = jnp.sum((x - 1.0 - c) ** 2)
+        return j, {"cost": j, "offset": c}
+
+    eps = optimize.Episodes(run, lambda key: 0.05 * jax.random.normal(key),
+                            jnp.array([0.0, 0.05, -0.05]),
+                            lambda j, m: {"cost": jnp.max(j), "offsets": jnp.sum(m["offset"])})
+    return tasks.Task(name="sphere_episodes", x0=jnp.zeros(4), cost=eps.cost(),
+                      metrics=eps.metrics, sigma=0.5, final="mean",
+                      criterion=lambda m: m["cost"] < 0.1, episodes=eps if fused else None)
+
+
+@pytest.fixture(scope="module")
+def mesh():
+    return optimize.population_mesh()
+
+
+@pytest.fixture(scope="module")
+def checked_run(mesh):
+    """A run whose checks run in the next generation's batch, every record kept."""
+    kept = []
+    r = jaxdmp.train(episodes_task(), generations=30, mesh=mesh, checkpoint=kept.append, **KW)
+    return r, kept
+
+
 @pytest.fixture(scope="module")
 def full():
     return jaxdmp.train(sphere_task(), generations=30, **KW)
@@ -54,7 +82,64 @@ def test_train_returns_history_criterion_and_parameters_and_writes_nothing(full,
 def test_no_criterion_is_never_met():
     r = jaxdmp.train(sphere_task(criterion=False), generations=3, **KW)
     assert r.criterion_generation is None and not r.history.criterion_met.any()
-    assert r.programs == dict(generation="jit", check=None)
+    assert r.programs == dict(generation="jit", check=None, checked=None)
+
+
+def test_generation_checked_is_a_generation_and_a_check_in_one_batch(mesh):
+    task = episodes_task()
+    opt = training.optimizer(task, popsize=7)  # 7 + 3 episodes: padded over 2 devices
+    state = optimize.init(opt, task.x0, jax.random.key(0))
+    state, _ = optimize.generation(opt, task.cost, state, jax.random.key(1))
+    key = jax.random.key(2)
+    fused, m, metrics = jax.jit(lambda s: optimize.generation_checked(
+        opt, task.episodes, s, key, lambda s: s.mean, mesh))(state)
+    plain, m2 = optimize.generation(opt, task.cost, state, key, mesh)
+    for a, b in zip(jax.tree.leaves((fused, m)), jax.tree.leaves((plain, m2)), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-6)
+    want = task.metrics(state.mean)  # the state passed in: the previous generation's mean
+    assert float(metrics["offsets"]) == pytest.approx(0.0, abs=1e-7)
+    np.testing.assert_allclose(metrics["cost"], want["cost"], rtol=1e-6)
+
+
+def test_checks_in_the_next_generations_batch_record_what_checks_after_each_do(checked_run,
+                                                                             mesh):
+    r, kept = checked_run
+    alone = jaxdmp.train(episodes_task(fused=False), generations=30, mesh=mesh, **KW)
+    assert r.programs["checked"] == "jit" and alone.programs["checked"] is None
+    g = r.criterion_generation
+    assert g is not None and g == alone.criterion_generation
+    np.testing.assert_array_equal(r.history.criterion_met, alone.history.criterion_met)
+    for a, b in zip(r.history.generation, alone.history.generation, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5)
+    np.testing.assert_allclose(r.criterion_params, alone.criterion_params, rtol=1e-5)
+    # every generation was recorded once, in order, with its check's result
+    assert [p.generation for p in kept] == list(range(1, 31))
+    assert [bool(p.history.criterion_met[-1]) for p in kept] == list(r.history.criterion_met)
+
+
+def test_a_checked_run_resumed_from_any_record_is_bit_for_bit(checked_run, mesh):
+    r, kept = checked_run
+    g = r.criterion_generation
+    for at in (1, g - 1, g, g + 1):  # checks pending in the next batch, or no longer run
+        rest = jaxdmp.train(episodes_task(), generations=30, mesh=mesh, resume=kept[at - 1],
+                            **KW)
+        for a, b in zip(jax.tree.leaves(rest.state), jax.tree.leaves(r.state), strict=True):
+            np.testing.assert_array_equal(a, b)
+        for a, b in zip(rest.history.generation, r.history.generation, strict=True):
+            np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(rest.history.criterion_met, r.history.criterion_met)
+        assert rest.criterion_generation == g
+
+
+def test_a_checked_run_stops_at_the_generation_that_met_the_criterion(checked_run, mesh):
+    r, kept = checked_run
+    g = r.criterion_generation
+    stopped = jaxdmp.train(episodes_task(), generations=30, mesh=mesh, stop_on="criterion", **KW)
+    assert stopped.stop.generation == g and len(stopped.history) == g
+    # the generation run beside the last check is dropped: the state is generation g's
+    for a, b in zip(jax.tree.leaves(stopped.state), jax.tree.leaves(kept[g - 1].state),
+                    strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_resume_from_a_saved_checkpoint_is_bit_for_bit(full, tmp_path):
@@ -114,3 +199,42 @@ def test_the_core_runs_without_mujoco_brax_or_plotting(tmp_path):
                          timeout=600, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]
     assert out.stdout.split()[-3:] == ["ok", "True", "2"]
+
+
+def test_a_resumed_run_runs_each_generation_with_the_same_program(checked_run, mesh,
+                                                                  monkeypatch):
+    """Which program runs generation g (alone, or with the check of g - 1) follows from
+    the records before g, so the resumed run's calls are the uninterrupted run's."""
+    r, kept = checked_run
+    made = training.programs_for
+
+    def counted(calls):
+        def programs_for(*args, **kw):
+            p = made(*args, **kw)
+
+            def step(state, g):
+                calls.append(("step", g))
+                return p.step(state, g)
+
+            def checked(state, g):
+                calls.append(("checked", g))
+                return p.checked(state, g)
+
+            def check(flat):
+                calls.append(("check", None))
+                return p.check(flat)
+
+            step.source, checked.source = p.step.source, p.checked.source
+            return training.Programs(step, check, checked)
+        return programs_for
+
+    full_calls, rest_calls = [], []
+    monkeypatch.setattr(training, "programs_for", counted(full_calls))
+    jaxdmp.train(episodes_task(), generations=30, mesh=mesh, **KW)
+    g = r.criterion_generation
+    # generation 0 alone; 1 .. g with the check of the one before; the rest alone
+    assert full_calls == ([("step", 0)] + [("checked", i) for i in range(1, g + 1)]
+                          + [("step", i) for i in range(g + 1, 30)])
+    monkeypatch.setattr(training, "programs_for", counted(rest_calls))
+    jaxdmp.train(episodes_task(), generations=30, mesh=mesh, resume=kept[g // 2], **KW)
+    assert rest_calls == full_calls[g // 2 + 1:]

@@ -402,6 +402,28 @@ def test_registered_training_task():
         tasks.make("walker", init="nope")
     with pytest.raises(ValueError, match="gait"):
         tasks.make("walker", gait="nope")
+    # the cost and the criterion's metrics are one episode function (the check can run
+    # in a generation's batch), except where the cost's episodes are another's
+    assert task.episodes is not None and task.metrics == task.episodes.metrics
+    assert tasks.make("walker", t_max=1.0, randomize=True).episodes is None
+    assert tasks.make("walker", t_max=1.0, physics="native").episodes is None
+
+
+def test_the_check_in_a_generations_batch_is_the_check_alone():
+    """The criterion's five episodes of the mean, run beside a population's on two
+    devices, give the metrics that the check alone gives."""
+    task = tasks.make("walker", t_max=1.0)
+    opt = optimize.cma_es(task.x0, sigma=task.sigma, popsize=2)
+    state = optimize.init(opt, task.x0, jax.random.key(0))
+    key = jax.random.key(1)
+    _, m, metrics = jax.jit(lambda s: optimize.generation_checked(
+        opt, task.episodes, s, key, lambda s: s.mean.reshape(task.x0.shape),
+        optimize.population_mesh()))(state)
+    want = jax.jit(task.metrics)(task.x0)
+    assert set(metrics) == set(want)
+    for k in want:
+        np.testing.assert_allclose(metrics[k], want[k], rtol=1e-4, atol=1e-5, err_msg=k)
+    assert np.isfinite(float(m.best_cost))
 
 
 def test_video_renders_offscreen(env, short_episode, tmp_path):
