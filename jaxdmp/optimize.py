@@ -165,8 +165,14 @@ def _pycma_constants(params, n: int):
 
 
 def init(opt: Optimizer, x0, key) -> Any:
-    """Initial CMA-ES state with mean ``x0`` and step size ``sigma``."""
-    return opt.es.init(jax.random.fold_in(key, 2**31 - 1), x0, opt.params)  # not a generation
+    """Initial CMA-ES state with mean ``x0`` and step size ``sigma``.
+
+    Its arrays have the types a generation returns (evosax starts a few weak-typed: the
+    best fitness and solution), so that a jitted generation compiles once, not again
+    for the state the first generation returns."""
+    state = opt.es.init(jax.random.fold_in(key, 2**31 - 1), x0, opt.params)  # not a generation
+    return jax.tree.map(lambda a: jax.lax.convert_element_type(a, a.dtype)
+                        if getattr(a, "weak_type", False) else a, state)
 
 
 def make_step(opt: Optimizer, cost_fn: Callable, key, mesh: Mesh | None = None) -> Callable:

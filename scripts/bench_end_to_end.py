@@ -16,6 +16,9 @@ same constants, the same DMP gait, cost, starts and criterion) runs
 
 The time of a run is the wall time from its start (the training command's ``main``
 or the loop's set-up) to the end of the generation that first meets the criterion.
+``--repeats N`` runs each seed's backends in turn N times and keeps each backend's
+fastest run: on a shared virtual machine the same run can take twice as long a few
+minutes later.
 It prints a table and writes JSON with the rows and, per robot and backend, the
 sequential loop's time over ours (mean over the seeds that met the criterion in
 both). ``speedup_vs_sequential_c`` is the native backend's on the walker;
@@ -161,11 +164,12 @@ def sequential_run(name, seed, popsize, generations, sigma):
 
 
 def command_run(name, physics, seed, popsize, generations, sigma):
-    """``jaxdmp-train`` in this process; seconds from its start to the criterion."""
+    """``jaxdmp-train`` in this process, stopping at the criterion (as the sequential
+    loop does); seconds from its start to the criterion."""
     with tempfile.TemporaryDirectory() as tmp:
         flags = ["--env", name, "--popsize", str(popsize), "--generations", str(generations),
                  "--sigma", str(sigma), "--seed", str(seed), "--out", tmp, "--no-progress",
-                 "--physics", physics]
+                 "--physics", physics, "--stop-on", "criterion"]
         cli.main(flags)
         with open(os.path.join(tmp, "result.json")) as f:
             r = json.load(f)
@@ -186,6 +190,18 @@ def warm_up(name, physics, popsize, sigma):
                     str(sigma), "--out", tmp, "--no-progress", "--physics", physics])
 
 
+def fastest(runs: list[dict]) -> dict:
+    """The run with the shortest time to the criterion, and every run's time: the
+    repeats of a seed reach it at the same rollout count (same seed, same result), and
+    the fastest is the least disturbed by the rest of the machine."""
+    counts = {r["criterion_rollouts"] for r in runs}
+    assert len(counts) == 1, f"repeats of a seed met the criterion at {counts} rollouts"
+    walls = [r["criterion_wall_s"] for r in runs]
+    best = None if None in walls else min(walls)
+    return dict(criterion_rollouts=runs[0]["criterion_rollouts"], criterion_wall_s=best,
+                repeats_wall_s=walls)
+
+
 def speedup(rows, name, backend):
     both = [r for r in rows if r["env"] == name and r[backend]["criterion_wall_s"]
             and r["sequential"]["criterion_wall_s"]]
@@ -201,6 +217,8 @@ def main(argv=None) -> int:
     ap.add_argument("--envs", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
     ap.add_argument("--backends", nargs="+", default=list(BACKENDS), choices=BACKENDS)
     ap.add_argument("--out", default="bench_end_to_end.json")
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="run each seed's backends in turn this many times; time the fastest")
     ap.add_argument("--no-warm-up", action="store_true",
                     help="time the first seed with whatever the caches hold")
     args = ap.parse_args(argv)
@@ -214,13 +232,15 @@ def main(argv=None) -> int:
                     warm_up(name, physics, popsize, sigma)
         for seed in range(args.seeds):
             row = dict(env=name, seed=seed)
+            runs = {b: [] for b in args.backends}
+            for _ in range(args.repeats):  # the backends in turn, then again
+                for b in args.backends:
+                    if b == "sequential":
+                        runs[b].append(sequential_run(name, seed, popsize, generations, sigma))
+                    else:
+                        runs[b].append(command_run(name, b, seed, popsize, generations, sigma))
             for b in BACKENDS:
-                if b not in args.backends:
-                    row[b] = empty
-                elif b == "sequential":
-                    row[b] = sequential_run(name, seed, popsize, generations, sigma)
-                else:
-                    row[b] = command_run(name, b, seed, popsize, generations, sigma)
+                row[b] = fastest(runs[b]) if b in runs else empty
             rows.append(row)
             print(f"{name} seed {seed} | " + " | ".join(
                 f"{b}: {row[b]['criterion_rollouts']} rollouts, "
@@ -228,7 +248,7 @@ def main(argv=None) -> int:
                 for b in args.backends), flush=True)
     speedups = {f"{name}_{b}": speedup(rows, name, b) for name in args.envs
                 for b in ("native", "mjx") if b in args.backends}
-    out = dict(rows=rows, speedups=speedups, devices=jax.device_count(),
+    out = dict(rows=rows, speedups=speedups, devices=jax.device_count(), repeats=args.repeats,
                threads=os.cpu_count(), settings={k: SETTINGS[k] for k in args.envs},
                speedup_vs_sequential_c=speedups.get("walker_native"),
                speedup_vs_sequential_c_mjx=speedups.get("walker_mjx"))

@@ -100,7 +100,7 @@ def _newton_scan_solve():
 
 
 @contextlib.contextmanager
-def _loop_form(form: str | None):
+def loop_form(form: str | None):
     """Trace MJX's solver with its loops written as ``form`` (None: as MJX has them)."""
     saved = solver.solve, solver._while_loop_scan
     if form == "ls_while":
@@ -162,7 +162,7 @@ def _steps_fn(m: mujoco.MjModel, kinematics: bool, chunk: int, form=None):
     def traced(*args):  # trace and compile under the loop form, then run as compiled
         nonlocal compiled
         if compiled is None:
-            with _loop_form(form):
+            with loop_form(form):
                 compiled = fn.lower(*args).compile()
         return compiled(*args)
 

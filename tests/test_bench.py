@@ -28,3 +28,17 @@ def test_bench_rollouts_writes_rows_and_the_ratio(tmp_path):
         assert row["physics_steps"] == 10  # 0.05 s of 5 ms steps
     # the two rows of a population size time the same raw rollout
     assert by[256, "mjx"]["raw_steps_per_s"] == by[256, "native"]["raw_steps_per_s"]
+
+
+def test_end_to_end_keeps_each_backends_fastest_repeat(script):
+    e2e = script("bench_end_to_end")
+    runs = [dict(criterion_rollouts=60, criterion_wall_s=t) for t in (6.2, 3.9, 4.4)]
+    assert e2e.fastest(runs) == dict(criterion_rollouts=60, criterion_wall_s=3.9,
+                                     repeats_wall_s=[6.2, 3.9, 4.4])
+    never = [dict(criterion_rollouts=None, criterion_wall_s=None)] * 2
+    assert e2e.fastest(never)["criterion_wall_s"] is None
+    with pytest.raises(AssertionError, match="rollouts"):  # a repeat is the same run
+        e2e.fastest([runs[0], dict(criterion_rollouts=72, criterion_wall_s=1.0)])
+    rows = [dict(env="walker", seed=s, native=dict(criterion_wall_s=n),
+                 sequential=dict(criterion_wall_s=q)) for s, n, q in ((0, 1.0, 3.0), (1, 2.0, 2.0))]
+    assert e2e.speedup(rows, "walker", "native") == pytest.approx(2.0)
