@@ -3,10 +3,9 @@
 :func:`train` runs a task's generations (each one jitted: ask, the population's
 rollouts in one vmapped call, tell), checks the task's criterion on the reported
 parameters and returns a :class:`TrainResult`. For a task with
-:class:`jaxdmp.optimize.Episodes`, or whose cost and criterion run on one host
-simulation, a check's episodes run in the next generation's batch of episodes (on a
-CPU, MJX takes little longer for 17 episodes than for 12), and that generation is
-recorded once its check's result is known. It writes no files: the training
+:class:`jaxdmp.optimize.Episodes`, a check's episodes run in the next generation's
+batch of episodes (on a CPU, MJX takes little longer for 17 episodes than for 12), and
+that generation is recorded once its check's result is known. It writes no files: the training
 command (:mod:`jaxdmp.cli`) turns its result into files, and checkpoints through the
 ``checkpoint`` callback. Generation ``g`` draws its randomness from
 ``jax.random.fold_in(key, g)``, so a run resumed from a :class:`Progress` ends exactly
@@ -190,9 +189,9 @@ class Programs(NamedTuple):
         without a criterion
     checked : ``checked(state, g) -> (state, Generation, met)``, generation ``g`` with
         the criterion check of the parameters ``state`` reports in the same batch of
-        episodes (``met``, a bool array): for a task with
-        :class:`jaxdmp.optimize.Episodes`, or whose cost and criterion run on the same
-        host simulation (one call runs both); else None, as in a multi-process run
+        episodes (``met``, a bool array), for a task with
+        :class:`jaxdmp.optimize.Episodes` whose physics runs in JAX; else None, as in a
+        multi-process run
     """
 
     step: Callable
@@ -235,9 +234,7 @@ def programs_for(task: Task, opt: Optimizer, key: jax.Array, state, *,
         step.source = gen.source
     check = _check(task, opt, state, compiled, cache)
     checked = None
-    if check is not None and jax.process_count() == 1 and _one_simulation(task):
-        checked = _staged_checked(task, opt, state, key_data, compiled)
-    elif (check is not None and task.episodes is not None and jax.process_count() == 1
+    if (check is not None and task.episodes is not None and jax.process_count() == 1
             and optimize.host_stage(task.cost) is None):
         to_tree = optimize.unravel(opt)
 
@@ -357,68 +354,6 @@ def _staged_step(task: Task, opt: Optimizer, state, key_data, compiled) -> Calla
 
     step.source = ask_p.source
     return step
-
-
-def _one_simulation(task: Task) -> bool:
-    """Whether the cost's and the criterion's episodes run on the same host simulation
-    (the native backend's), so that one call can run both."""
-    stage = optimize.host_stage(task.cost)
-    return (stage is not None and isinstance(task.metrics, staged.Staged)
-            and task.metrics.simulate is stage.simulate)
-
-
-def _staged_checked(task: Task, opt: Optimizer, state, key_data, compiled) -> Callable:
-    """``checked(state, g)`` (:class:`Programs`) for a host simulation: the plans of the
-    population and of the check in one program, both through one ``simulate`` call,
-    then the costs, the update and the criterion in one program."""
-    stage, crit = optimize.host_stage(task.cost), task.metrics
-    to_tree = optimize.unravel(opt)
-
-    def gkey(key_data, g):
-        return jax.random.fold_in(jax.random.wrap_key_data(key_data), g)
-
-    def ask(state, key_data, g):
-        population, after, plans = optimize.generation_ask(opt, task.cost, state,
-                                                           gkey(key_data, g))
-        flat = reported_flat(task, state)
-        return population, after, plans, flat, crit.plan(to_tree(flat))
-
-    def tell(state, key_data, g, population, plans, results, flat, check_plans, check_results):
-        state, m = optimize.generation_tell(opt, task.cost, state, gkey(key_data, g),
-                                            population, plans, results)
-        return state, m, task.criterion(crit.finish(to_tree(flat), check_plans, check_results))
-
-    def zeros(tree):
-        return jax.tree.map(lambda s: jax.numpy.zeros(s.shape, s.dtype), tree)
-
-    population, after, plans, flat, check_plans = jax.eval_shape(ask, state, key_data, 0)
-    one = jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape[1:], s.dtype), plans)
-    result = stage.result_shape(staged.shapes(one))
-    # the check's leading axes (none for one episode): its plan's less one call's
-    lead = jax.tree.leaves(check_plans)[0].shape[:-len(jax.tree.leaves(one)[0].shape) or None]
-
-    def batched(shape, tree):
-        return jax.tree.map(lambda s: jax.ShapeDtypeStruct(shape + s.shape, s.dtype), tree)
-
-    n = jax.tree.leaves(population)[0].shape[0]
-    ask_p = compiled(ask, (state, key_data, 0), "generation-checked")
-    tell_p = compiled(tell, (after, key_data, 0, zeros(population), zeros(plans),
-                             zeros(batched((n,), result)), zeros(flat), zeros(check_plans),
-                             zeros(batched(lead, result))), "generation-checked-tell")
-
-    def checked(state, g):
-        population, after, plans, flat, check_plans = ask_p(state, key_data, g)
-        p, c = jax.device_get((plans, check_plans))
-        both = jax.tree.map(lambda a, b: np.concatenate([a, b.reshape((-1,) + a.shape[1:])]),
-                            p, c)
-        out = stage.simulate(both)  # one call: the population's episodes, then the check's
-        results = jax.tree.map(lambda r: r[:n], out)
-        check_results = jax.tree.map(lambda r: r[n:].reshape(lead + r.shape[1:]), out)
-        return tell_p(after, key_data, g, population, plans, results, flat, check_plans,
-                      check_results)
-
-    checked.source = ask_p.source
-    return checked
 
 
 def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None = None,

@@ -1,7 +1,6 @@
 """The native physics backend (C MuJoCo's rollout) against MJX, and the sensor-based
 episode record against what the metrics read from MuJoCo's data before."""
 
-import dataclasses
 import functools
 
 import jax
@@ -10,8 +9,7 @@ import numpy as np
 import pytest
 from jaxdmp_envs import common, native, quadruped, walker
 
-import jaxdmp
-from jaxdmp import cli, optimize, staged, tasks, training
+from jaxdmp import cli, optimize, tasks
 
 N_GAITS = 64
 
@@ -198,23 +196,3 @@ def test_native_training_resumes_where_the_uninterrupted_run_ends(tmp_path):
     mjx_args = [x if x != "native" else "mjx" for x in args]
     assert cli.main([*mjx_args, "--out", str(b), "--generations", "5", "--resume"]) == 2
 
-
-def test_native_checks_run_in_the_next_generations_simulation():
-    """The check's episodes go through the same ``mujoco.rollout`` call as the next
-    generation's: the records are those of checks run one after each generation."""
-    task = walker.make_task(t_max=1.0, physics="native")
-    m = task.metrics  # the same stages on another simulate object: checked on their own
-    alone = dataclasses.replace(task, metrics=staged.Staged(
-        m.plan, lambda p: m.simulate(p), m.result_shape, m.finish))
-    # a criterion that this seed's mean meets a few generations in (its mean's costs:
-    # 0.33, 0.39, 0.72, 0.78, 0.52, 0.27), so that checks ran pending and after it none
-    kw = dict(generations=6, popsize=6, key=jax.random.key(2), mesh=optimize.population_mesh())
-    runs = [jaxdmp.train(dataclasses.replace(t, criterion=lambda tm: tm["cost"] > 0.75), **kw)
-            for t in (task, alone)]
-    assert runs[0].programs["checked"] == "jit" and runs[1].programs["checked"] is None
-    assert runs[0].criterion_generation == 4
-    np.testing.assert_array_equal(runs[0].history.criterion_met, runs[1].history.criterion_met)
-    for a, b in zip(runs[0].history.generation, runs[1].history.generation, strict=True):
-        np.testing.assert_array_equal(a, b)
-    np.testing.assert_array_equal(runs[0].criterion_params, runs[1].criterion_params)
-    assert training._one_simulation(task) and not training._one_simulation(alone)
