@@ -341,14 +341,6 @@ def generation(opt: Optimizer, cost_fn: Callable, state, key,
     return _update(opt, state, population, costs, k_tell)
 
 
-def _run_local(episodes: Episodes, batch):
-    xs, cs = batch
-    if episodes.batch_size is not None:
-        return jax.lax.map(lambda xc: episodes.run(*xc), (xs, cs),
-                           batch_size=episodes.batch_size)
-    return jax.vmap(episodes.run)(xs, cs)
-
-
 def generation_checked(opt: Optimizer, episodes: Episodes, state, key, reported: Callable,
                        mesh: Mesh | None = None) -> tuple[Any, Generation, dict]:
     """:func:`generation` of the cost ``episodes.cost()``, and the task's metrics of
@@ -370,10 +362,12 @@ def generation_checked(opt: Optimizer, episodes: Episodes, state, key, reported:
                       population, x)
     cs = jax.tree.map(lambda a, b: jnp.concatenate([jnp.broadcast_to(a, (n,) + a.shape), b]),
                       c, episodes.checked)
-    costs, metrics = _over_mesh(functools.partial(_run_local, episodes), (xs, cs), (), mesh)
-    checked = episodes.summary(costs[n:], jax.tree.map(lambda a: a[n:], metrics))
+    # each (candidate, condition) pair is one episode, in the population's chunks
+    run = stochastic(lambda xc, _: episodes.run(*xc), episodes.batch_size)
+    costs, metrics = _over_mesh(functools.partial(_evaluate_local, run), (xs, cs), (key,), mesh)
+    task_metrics = episodes.summary(costs[n:], jax.tree.map(lambda a: a[n:], metrics))
     state, gen = _update(opt, new_state, population, costs[:n], k_tell)
-    return state, gen, checked
+    return state, gen, task_metrics
 
 
 def _update(opt: Optimizer, state, population, costs, k_tell) -> tuple[Any, Generation]:

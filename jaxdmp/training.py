@@ -234,8 +234,7 @@ def programs_for(task: Task, opt: Optimizer, key: jax.Array, state, *,
         step.source = gen.source
     check = _check(task, opt, state, compiled, cache)
     checked = None
-    if (check is not None and task.episodes is not None and jax.process_count() == 1
-            and optimize.host_stage(task.cost) is None):
+    if check is not None and task.episodes is not None and jax.process_count() == 1:
         to_tree = optimize.unravel(opt)
 
         def generation_checked(state, key_data, g):
