@@ -1,6 +1,23 @@
-"""Batched LAPACK calls on the CPU kept small enough to run inline, so that batched MJX
-programs cannot hang.
+"""How batched Cholesky factorizations and triangular solves lower on the CPU, for MJX.
 
+Small matrices: unrolled XLA ops, not one LAPACK call per matrix
+----------------------------------------------------------------
+MJX factors an nv x nv matrix several times per physics step (the mass matrix, then
+the Newton solver's Hessian at every iteration) and solves with the factor, all
+vmapped over the population. On the CPU, jaxlib lowers a batched ``cholesky`` or
+``triangular_solve`` to a LAPACK custom call that loops over the batch, one LAPACK
+call per matrix; for the walker (nv = 7) that call costs more than the arithmetic.
+Matrices of order up to :data:`SMALL_ORDER` lower instead to the same algorithm
+written as XLA element-wise ops over the whole batch (:func:`cholesky`: right-looking,
+one column at a time; :func:`triangular_solve`: forward or backward substitution, one
+row at a time), which XLA fuses and vectorizes across the batch. Each result agrees
+with LAPACK's to float rounding (the operations are the same, in another order; the
+tests compare both); a matrix that is not positive definite gives NaN, as LAPACK's
+lowering does. Larger matrices (the quadruped's nv = 18) keep the LAPACK call, which
+is faster there. ``with small_kernels(False):`` lowers as jaxlib does, to compare.
+
+Large batches: sub-batches that run inline
+------------------------------------------
 jaxlib 0.10's CPU LAPACK kernels (Cholesky, triangular solve and the rest) split a
 batch of matrices into chunks when the batch's work, ``batch x cost``, reaches
 :data:`SPLIT_WORK` (``cost`` = n^3 / 3 for a Cholesky of n x n, m^2 k for a triangular
@@ -18,18 +35,25 @@ run; the training's chunks of 32 (62,000) never split.
 work reaches :data:`SPLIT_WORK` as a ``lax.map`` over sub-batches that stay below it,
 each one call of the same LAPACK routine, which runs in the calling thread. Each matrix
 goes through the same routine as before, so results are bit-identical; a batch below
-the limit (every training chunk) lowers exactly as before. :mod:`jaxdmp_envs` installs
-it on import.
+the limit (every training chunk) is one LAPACK call as before. :mod:`jaxdmp_envs`
+installs both rules on import.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import functools
 import math
 
+import jax
+import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
 SPLIT_WORK = 200_000  # jaxlib 0.10's kernels split a batch from this much work
+SMALL_ORDER = 12  # matrices up to this order lower to unrolled XLA ops (see above)
+_SMALL = contextvars.ContextVar("jaxdmp_envs_small_kernels", default=True)
 
 try:  # JAX's internal lowering rules; without them nothing is changed
     from jax._src.interpreters import mlir
@@ -58,8 +82,82 @@ def sub_batch(prim, *shapes: tuple[int, ...], **params) -> int:
     return max(1, (SPLIT_WORK - 1) // max(1, matrix_cost(prim, *shapes, **params)))
 
 
+def cholesky(a: jnp.ndarray) -> jnp.ndarray:
+    """Lower Cholesky factor ``L`` (``L L^T = a``) of ``a`` (..., n, n), reading its lower
+    triangle; zeros above the diagonal, and NaN throughout where ``a`` is not positive
+    definite. Right-looking, unrolled over the n columns: each step is element-wise
+    over the batch."""
+    n, batch, cols = a.shape[-1], a.shape[:-2], []
+    for j in range(n):
+        d = jnp.sqrt(a[..., j, j])
+        col = (a[..., j:, j] / d[..., None]).at[..., 0].set(d)  # column j from the diagonal
+        cols.append(jnp.concatenate([jnp.zeros(batch + (j,), a.dtype), col], -1))
+        if j + 1 < n:  # the trailing block less the outer product (its lower part is read)
+            c = col[..., 1:]
+            a = a.at[..., j + 1:, j + 1:].add(-c[..., :, None] * c[..., None, :])
+    out = jnp.stack(cols, -1)
+    ok = jnp.all(jnp.isfinite(out), axis=(-2, -1), keepdims=True)
+    return jnp.where(ok, out, jnp.nan)
+
+
+def triangular_solve(a: jnp.ndarray, b: jnp.ndarray, *, left_side: bool, lower: bool,
+                     transpose_a: bool, conjugate_a: bool,
+                     unit_diagonal: bool) -> jnp.ndarray:
+    """``lax.linalg.triangular_solve`` by substitution, unrolled over the m rows of the
+    triangular ``a`` (..., m, m): solves ``op(a) x = b`` for ``b`` (..., m, k) when
+    ``left_side``, ``x op(a) = b`` for ``b`` (..., k, m) otherwise, where ``op`` is the
+    (conjugate) transpose if ``transpose_a``. Reads only ``a``'s triangle."""
+    if conjugate_a:
+        a = jnp.conj(a)
+    if transpose_a:
+        a, lower = jnp.swapaxes(a, -1, -2), not lower
+    if not left_side:  # x a = b  <=>  a^T x^T = b^T
+        a, b, lower = jnp.swapaxes(a, -1, -2), jnp.swapaxes(b, -1, -2), not lower
+    m = a.shape[-1]
+    rows: list = [None] * m
+    order = range(m) if lower else range(m - 1, -1, -1)
+    for step, i in enumerate(order):
+        r = b[..., i, :]
+        for k in list(order)[:step]:  # the rows solved before row i
+            r = r - a[..., i, k][..., None] * rows[k]
+        rows[i] = r if unit_diagonal else r / a[..., i, i][..., None]
+    x = jnp.stack(rows, -2)
+    return x if left_side else jnp.swapaxes(x, -1, -2)
+
+
+_SMALL_IMPL = ({_linalg.cholesky_p: cholesky, _linalg.triangular_solve_p: triangular_solve}
+               if _RULES else {})
+
+
+@contextlib.contextmanager
+def small_kernels(enabled: bool):
+    """Lower (trace and compile) inside this block with the small-matrix kernels on or
+    off: ``False`` gives jaxlib's LAPACK calls, for comparisons. JAX keeps lowered
+    functions in memory without this choice in their keys, so the block clears JAX's
+    caches on entry and on exit (:func:`jax.clear_caches`): nothing lowered outside is
+    reused inside, or the other way round. Programs already compiled keep their
+    kernels."""
+    jax.clear_caches()
+    token = _SMALL.set(enabled)
+    try:
+        yield
+    finally:
+        _SMALL.reset(token)
+        jax.clear_caches()
+
+
+def is_small(prim, *shapes: tuple[int, ...], dtype=np.float32, **_) -> bool:
+    """Whether a ``cholesky`` or ``triangular_solve`` of these operand shapes and dtype
+    lowers to the unrolled kernels (order up to :data:`SMALL_ORDER`, real floats)."""
+    return (_SMALL.get() and prim in _SMALL_IMPL and shapes[0][-1] <= SMALL_ORDER
+            and np.dtype(dtype) in (np.float32, np.float64))
+
+
 def _lowering(prim, lapack_rule, ctx, *operands, **params):
     shapes = [aval.shape for aval in ctx.avals_in]
+    if is_small(prim, *shapes, dtype=ctx.avals_in[0].dtype):
+        kernel = functools.partial(_SMALL_IMPL[prim], **params)
+        return mlir.lower_fun(kernel, multiple_results=False)(ctx, *operands)
     batch = shapes[0][:-2]
     size = math.prod(batch)
     chunk = sub_batch(prim, *shapes, **params)
@@ -75,9 +173,10 @@ def _lowering(prim, lapack_rule, ctx, *operands, **params):
 
 
 def install() -> bool:
-    """Lower batched ``cholesky`` and ``triangular_solve`` on the CPU in sub-batches
-    that jaxlib runs inline (idempotent). Returns whether the rules were installed
-    (False on a JAX whose internal lowering rules are not where this module looks)."""
+    """Lower ``cholesky`` and ``triangular_solve`` on the CPU as this module says: small
+    matrices as unrolled XLA ops, large batches in sub-batches that jaxlib runs inline
+    (idempotent). Returns whether the rules were installed (False on a JAX whose
+    internal lowering rules are not where this module looks)."""
     if mlir is None:
         return False
     for prim, rule in _RULES.items():

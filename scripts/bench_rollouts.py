@@ -15,12 +15,18 @@ metrics and cost, from the same initial states) runs through
   core, in segments that stop at a fall, then the metrics and costs (jitted);
 - native_full: the same with every episode run to its end (the same physics steps as
   raw, so its ratio is the backend's overhead);
+- mjx_lapack (with ``--lapack``): mjx compiled with jaxlib's LAPACK calls for its
+  Cholesky factorizations and triangular solves instead of the unrolled small-matrix
+  kernels that :mod:`jaxdmp_envs.lapack` installs (what those kernels gain);
+- mjx_chunk_C (with ``--mjx-chunks C ...``): mjx vmapped in chunks of C episodes
+  instead of the task's own (32);
 
 each timed (best of ``--repeats``) after a first call (reported separately), beside
 - raw: ``mujoco.rollout`` alone on the same pool size, with the same controls (each
   target held for the environment's 2 physics steps) and initial states, recording
-  the state and sensors, on the same tuned model. native_full and raw run in turn,
-  one call of each per round, so that a slow spell of the machine weighs on both.
+  the state and sensors, on the same tuned model. mjx (and mjx_lapack), native_full
+  and raw run in turn, one call of each per round, so that a slow spell of the machine
+  weighs on them all.
 
 It prints a table and writes JSON with the rows, ``ratio_vs_native`` (MJX over raw
 rollout, steps/s, walker, population 256) and ``native_backend_ratio`` (native_full
@@ -51,7 +57,7 @@ import jax  # noqa: E402
 import mujoco  # noqa: E402
 import mujoco.rollout  # noqa: E402
 import numpy as np  # noqa: E402
-from jaxdmp_envs import common, quadruped, walker  # noqa: E402
+from jaxdmp_envs import common, lapack, quadruped, walker  # noqa: E402
 
 from jaxdmp import optimize  # noqa: E402
 
@@ -104,7 +110,8 @@ def _setups(seconds):
     ]
 
 
-def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds):
+def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds, with_lapack=False,
+              mjx_chunks=()):
     """Rows (one per population size and backend) for one robot: the task's whole
     population cost (DMP targets, physics, metrics, cost) on each backend, and raw
     ``mujoco.rollout`` of the same controls from the same initial states."""
@@ -137,7 +144,22 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds):
         t0 = time.perf_counter()
         jax.block_until_ready(mjx_cost(w))
         compile_mjx = time.perf_counter() - t0
-        t_mjx = _best_of(repeats, mjx_cost, w)
+        mjx_calls, compile_lapack = [(mjx_cost, w)], 0.0
+        if with_lapack:
+            t0 = time.perf_counter()
+            with lapack.small_kernels(False):
+                lapack_cost = jax.jit(lambda w: optimize.evaluate(mjx_task.cost, w, key,
+                                                                  mesh)).lower(w).compile()
+            jax.block_until_ready(lapack_cost(w))
+            compile_lapack = time.perf_counter() - t0
+            mjx_calls.append((lapack_cost, w))
+        chunked, compile_chunked = [c for c in mjx_chunks if c != mjx_task.cost.batch_size], []
+        for c in chunked:
+            cost_c = optimize.StochasticCost(mjx_task.cost.fn, batch_size=c)
+            mjx_calls.append((jax.jit(lambda w, f=cost_c: optimize.evaluate(f, w, key, mesh)), w))
+            t0 = time.perf_counter()
+            jax.block_until_ready(mjx_calls[-1][0](w))
+            compile_chunked.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         jax.block_until_ready(native_cost(w))
         compile_native = time.perf_counter() - t0
@@ -156,11 +178,17 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds):
             pool.rollout(mj, datas, s0, ctrl, state=state_out, sensordata=sens_out)
 
         raw(s0, ctrl, state_out, sens_out)  # warm-up
-        # the backend and the raw rollout in turn: their ratio is the backend's overhead
-        t_full, t_raw = _best_of_each(repeats, (native_full_cost, w),
-                                      (raw, s0, ctrl, state_out, sens_out))
-        for backend, t, c in (("mjx", t_mjx, compile_mjx), ("native_full", t_full, 0.0),
-                              ("native", t_native, compile_native)):
+        # the backends and the raw rollout in turn: native_full's ratio is its overhead
+        *t_mjx, t_full, t_raw = _best_of_each(repeats, *mjx_calls, (native_full_cost, w),
+                                              (raw, s0, ctrl, state_out, sens_out))
+        timed = [("mjx", t_mjx[0], compile_mjx), ("native_full", t_full, 0.0),
+                 ("native", t_native, compile_native)]
+        if with_lapack:
+            timed.insert(1, ("mjx_lapack", t_mjx[1], compile_lapack))
+        for i, c in enumerate(chunked):
+            timed.insert(1 + with_lapack + i, (f"mjx_chunk_{c}", t_mjx[1 + with_lapack + i],
+                                               compile_chunked[i]))
+        for backend, t, c in timed:
             rows.append(dict(env=name, popsize=pop, backend=backend, physics_steps=n_phys,
                              steps_per_s=pop * n_phys / t,
                              episodes_per_s=pop / t * (seconds / 10.0),
@@ -217,6 +245,10 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=2.0, help="simulated seconds per episode")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--no-shard", action="store_true", help="evaluate on one device")
+    ap.add_argument("--lapack", action="store_true",
+                    help="also time MJX with jaxlib's LAPACK kernels (row mjx_lapack)")
+    ap.add_argument("--mjx-chunks", type=int, nargs="*", default=[],
+                    help="also time MJX vmapped in chunks of these sizes (rows mjx_chunk_C)")
     ap.add_argument("--startup", action="store_true", help="also time jaxdmp-train's start-up")
     ap.add_argument("--startup-only", action="store_true", help="only time the start-up")
     args = ap.parse_args(argv)
@@ -235,7 +267,7 @@ def main(argv=None) -> int:
     for name, make_task, env in _setups(args.seconds):
         if name in args.envs:
             rows += bench_env(name, make_task, env, args.pops, args.repeats, threads, mesh,
-                              args.seconds)
+                              args.seconds, args.lapack, args.mjx_chunks)
 
     def at256(backend):
         r = [r["ratio"] for r in rows

@@ -4,8 +4,8 @@
 
 For one environment and population, times (best of ``--repeats`` rounds that run every
 variant in turn, after compiling)
-``--steps`` physics steps of the whole population, vmapped in chunks of 32 as training
-does. The population is the task's initial gait plus noise (as in
+``--steps`` physics steps of the whole population, vmapped in chunks of the task's
+``EVAL_BATCH`` (32) as training does. The population is the task's initial gait plus noise (as in
 ``bench_rollouts.py``): each member starts where its training episode starts and follows
 its DMP servo targets, each held for the environment's frame skip. Timed:
 
@@ -31,6 +31,11 @@ giving the same states bit for bit (checked; the row's ``same_as_full``):
 - ``ls_unrolled``: the line search's ``scan`` unrolled.
 
 ``--chunks 8 16 64``: the full step in chunks of those sizes too.
+
+``--lapack``: the full step compiled with jaxlib's LAPACK calls for its Cholesky
+factorizations and triangular solves (row ``lapack``), instead of the small-matrix
+kernels that :mod:`jaxdmp_envs.lapack` installs; its states agree to float rounding,
+not bit for bit.
 """
 
 from __future__ import annotations
@@ -50,7 +55,7 @@ import jax.numpy as jnp
 import mujoco
 import mujoco.rollout
 import numpy as np
-from jaxdmp_envs import quadruped, walker
+from jaxdmp_envs import lapack, quadruped, walker
 from mujoco import mjx
 from mujoco.mjx._src import solver
 
@@ -102,6 +107,10 @@ def _newton_scan_solve():
 @contextlib.contextmanager
 def loop_form(form: str | None):
     """Trace MJX's solver with its loops written as ``form`` (None: as MJX has them)."""
+    if form == "lapack":
+        with lapack.small_kernels(False):
+            yield
+        return
     saved = solver.solve, solver._while_loop_scan
     if form == "ls_while":
         solver._while_loop_scan = _ls_while
@@ -170,17 +179,19 @@ def _steps_fn(m: mujoco.MjModel, kinematics: bool, chunk: int, form=None):
 
 
 def profile(env_name: str, popsize: int, steps: int, repeats: int,
-            loop_forms: bool = False, chunks=()) -> list[dict]:
+            loop_forms: bool = False, chunks=(), with_lapack: bool = False) -> list[dict]:
     rows = []
-    cases = [(v, None, 32) for v in ("full", "solver_1_1", "no_constraints", "kinematics")]
-    cases += [("full", form, 32) for form in (LOOP_FORMS if loop_forms else ())]
-    cases += [("full", None, c) for c in chunks if c != 32]
+    chunk = (walker if env_name == "walker" else quadruped).EVAL_BATCH
+    cases = [(v, None, chunk) for v in ("full", "solver_1_1", "no_constraints", "kinematics")]
+    cases += [("full", form, chunk) for form in (LOOP_FORMS if loop_forms else ())]
+    cases += [("full", "lapack", chunk)] if with_lapack else []
+    cases += [("full", None, c) for c in chunks if c != chunk]
     inputs, (s0, ctrl64) = _population(env_name, popsize, steps)
     args = tuple(jnp.asarray(a) for a in inputs)
     fns, outs = [], []
-    for variant, form, chunk in cases:
+    for variant, form, c in cases:
         m = _model(env_name, "full" if variant == "kinematics" else variant)
-        fns.append(functools.partial(_steps_fn(m, variant == "kinematics", chunk, form), *args))
+        fns.append(functools.partial(_steps_fn(m, variant == "kinematics", c, form), *args))
         outs.append(np.asarray(jax.block_until_ready(fns[-1]())))  # compile, warm up
     m = _model(env_name, "full")
     datas = [mujoco.MjData(m) for _ in range(os.cpu_count() or 1)]
@@ -192,11 +203,11 @@ def profile(env_name: str, popsize: int, steps: int, repeats: int,
             t0 = time.perf_counter()
             jax.block_until_ready(fn())
             best[i] = min(best[i], time.perf_counter() - t0)
-    for (variant, form, chunk), t, out in zip(cases, best[:-1], outs, strict=True):
-        name = form or (variant if chunk == 32 else f"full_chunk_{chunk}")
-        row = dict(env=env_name, variant=name, popsize=popsize, steps=steps, chunk=chunk,
+    for (variant, form, c), t, out in zip(cases, best[:-1], outs, strict=True):
+        name = form or (variant if c == chunk else f"full_chunk_{c}")
+        row = dict(env=env_name, variant=name, popsize=popsize, steps=steps, chunk=c,
                    steps_per_s=popsize * steps / t, us_per_step=1e6 * t / (popsize * steps))
-        if variant == "full" and (form is not None or chunk != 32):
+        if variant == "full" and (form is not None or c != chunk):
             row["same_as_full"] = bool(np.array_equal(out, outs[0]))
         rows.append(row)
     rows.append(dict(env=env_name, variant="native", popsize=popsize, steps=steps,
@@ -215,10 +226,12 @@ def main(argv=None) -> int:
                     help="also time the solver's loops written other ways (same states)")
     ap.add_argument("--chunks", type=int, nargs="*", default=[],
                     help="also time the full step vmapped in chunks of these sizes")
+    ap.add_argument("--lapack", action="store_true",
+                    help="also time the full step with jaxlib's LAPACK kernels")
     ap.add_argument("--out", default="profile_step.json")
     args = ap.parse_args(argv)
     rows = profile(args.env, args.popsize, args.steps, args.repeats, args.loop_forms,
-                   args.chunks)
+                   args.chunks, args.lapack)
     full = rows[0]["us_per_step"]
     print(f"{args.env}, population {args.popsize}, {args.steps} steps, one CPU device")
     print("variant          steps/s   us/step   share of full   same states")

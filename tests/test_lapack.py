@@ -1,5 +1,8 @@
-"""Batched LAPACK calls on the CPU stay below jaxlib's split (jaxdmp_envs.lapack)."""
+"""How Cholesky factorizations and triangular solves lower on the CPU (jaxdmp_envs.lapack):
+small matrices as unrolled XLA ops that agree with LAPACK, large batches in sub-batches
+that stay below jaxlib's split."""
 
+import itertools
 import re
 
 import jax
@@ -32,6 +35,86 @@ def _calls(fn, x):
                 r"custom_call @(lapack_\w+)\(.*?\) .*?: \(tensor<([0-9x]+x?f32)>", text))]
 
 
+def _lapack(fn, *args):
+    """``fn`` compiled with jaxlib's own lowerings (LAPACK calls)."""
+    with lapack.small_kernels(False):
+        return jax.jit(fn).lower(*args).compile()(*args)
+
+
+def test_small_matrices_lower_to_xla_ops_and_large_ones_to_lapack():
+    small = _calls(_solve, _spd((32,), 7))  # the walker's Hessian: no LAPACK call
+    assert small == []
+    with lapack.small_kernels(False):
+        assert len(_calls(_solve, _spd((32,), 7))) == 3
+    assert len(_calls(_solve, _spd((32,), lapack.SMALL_ORDER + 1))) == 3
+    assert lapack.is_small(linalg.cholesky_p, (lapack.SMALL_ORDER,) * 2)
+    assert not lapack.is_small(linalg.cholesky_p, (7, 7), dtype=np.complex64)
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, lapack.SMALL_ORDER])
+def test_small_cholesky_agrees_with_lapack_and_the_closed_form(n):
+    h = _spd((5, 3), n)
+    ours = np.asarray(jax.jit(jnp.linalg.cholesky)(h))
+    np.testing.assert_allclose(ours, np.asarray(_lapack(jnp.linalg.cholesky, h)),
+                               rtol=2e-6, atol=2e-6)
+    assert np.array_equal(ours, np.tril(ours))
+    np.testing.assert_allclose(ours @ np.swapaxes(ours, -1, -2), h, rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(jax.jit(_solve)(h), _lapack(_solve, h), rtol=1e-5, atol=1e-6)
+
+
+def test_small_cholesky_reads_the_lower_triangle_and_gives_nan_where_not_definite():
+    h = _spd((4,), 6)
+    junk = h + jnp.triu(jnp.full((6, 6), 100.0), 1)  # the upper triangle is not read
+    chol = jax.jit(lambda x: linalg.cholesky(x, symmetrize_input=False))
+    assert np.array_equal(chol(junk), chol(h))
+    for bad in (chol(h.at[2].set(-jnp.eye(6))), _lapack(chol, h.at[2].set(-jnp.eye(6)))):
+        bad = np.asarray(bad)  # ours, then LAPACK's: NaN in that matrix's triangle only
+        assert np.isnan(bad[2][np.tril_indices(6)]).all()
+        assert np.isfinite(np.delete(bad, 2, axis=0)).all()
+
+
+@pytest.mark.parametrize("left_side,lower,transpose_a,unit_diagonal",
+                         list(itertools.product([True, False], repeat=4)))
+def test_small_triangular_solve_agrees_with_lapack(left_side, lower, transpose_a,
+                                                   unit_diagonal):
+    n, k = 7, 3
+    a = jax.random.normal(jax.random.key(1), (4, n, n)) + 4 * jnp.eye(n)
+    a = jnp.tril(a) if lower else jnp.triu(a)
+    a = a + (jnp.triu if lower else jnp.tril)(jnp.full((n, n), 50.0), 1 if lower else -1)
+    b = jax.random.normal(jax.random.key(2), (4, n, k) if left_side else (4, k, n))
+
+    def solve(a, b):
+        return linalg.triangular_solve(a, b, left_side=left_side, lower=lower,
+                                       transpose_a=transpose_a, unit_diagonal=unit_diagonal)
+
+    ours = np.asarray(jax.jit(solve)(a, b))
+    np.testing.assert_allclose(ours, _lapack(solve, a, b), rtol=1e-5, atol=1e-5)
+    t = np.asarray((jnp.tril if lower else jnp.triu)(a), np.float64)  # what is read
+    if unit_diagonal:
+        t[:, range(n), range(n)] = 1.0
+    t = np.swapaxes(t, -1, -2) if transpose_a else t
+    bb = np.asarray(b, np.float64)
+    exact = (np.linalg.solve(t, bb) if left_side
+             else np.swapaxes(np.linalg.solve(np.swapaxes(t, -1, -2), np.swapaxes(bb, -1, -2)), -1, -2))
+    np.testing.assert_allclose(ours, exact, rtol=1e-4, atol=1e-4)
+
+
+def test_small_kernels_under_grad_and_in_float64():
+    h = _spd((6,), 5)
+
+    def total(x):
+        return jnp.sum(_solve(x) ** 2)
+
+    g, g_ref = jax.jit(jax.grad(total))(h), _lapack(jax.grad(total), h)
+    np.testing.assert_allclose(g, g_ref, rtol=1e-4, atol=1e-6)
+    with jax.enable_x64(True):
+        h64 = jnp.asarray(h, jnp.float64)
+        ours = jax.jit(_solve)(h64)
+        assert ours.dtype == jnp.float64
+        np.testing.assert_allclose(ours, np.linalg.solve(np.asarray(h64), np.ones((6, 5, 1)))[..., 0],
+                                   rtol=1e-12)
+
+
 def test_the_split_threshold_of_jaxlib():
     # the quadruped's mass matrix (nv = 18): 1944 per matrix, so a vmapped batch of 145
     # (the robustness suite's) splits, and a training chunk of 32 does not
@@ -45,7 +128,7 @@ def test_the_split_threshold_of_jaxlib():
 
 def test_a_batch_below_the_split_is_one_call_as_before():
     assert lapack.install()  # idempotent: installing again changes nothing
-    calls = _calls(_solve, _spd((32,), 18))
+    calls = _calls(_solve, _spd((32,), 18))  # the quadruped's (above SMALL_ORDER)
     assert sorted(calls) == [("lapack_spotrf_ffi", 32), ("lapack_strsm_ffi", 32),
                              ("lapack_strsm_ffi", 32)]
 
