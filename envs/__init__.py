@@ -7,12 +7,19 @@ metrics. Importing the package registers the Brax environments, so that
 ``"jaxdmp_quadruped"`` the cat-sized quadruped. It also lowers large batched
 Cholesky factorizations and triangular solves on the CPU in sub-batches that jaxlib
 runs inline (:mod:`jaxdmp_envs.lapack`), which keeps vmapped MJX programs from hanging.
+Importing it first asks XLA to compile small loops, such as MJX's line search, as
+single kernels (:func:`jaxdmp.devices.request_small_loop_kernels`), before anything
+here starts JAX's backends.
 """
 
 import contextlib
 import io
 
-from jaxdmp_envs import lapack, opengl
+from jaxdmp.devices import request_small_loop_kernels
+
+request_small_loop_kernels()  # before the imports below start JAX's backends
+
+from jaxdmp_envs import lapack, opengl  # noqa: E402
 
 # Large batched LAPACK calls in sub-batches on the CPU: jaxlib 0.10's split batches can
 # deadlock the 2-core thread pool when MJX runs two at once (see jaxdmp_envs.lapack).

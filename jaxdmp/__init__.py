@@ -13,6 +13,10 @@ Cartesian poses (a position and a unit quaternion) have :class:`CartesianDMP` an
 :mod:`jaxdmp.cartesian`'s ``fit``, ``rollout`` and ``step``. Any of them is trained with
 CMA-ES on a task (:func:`jaxdmp.train`, imported on first use so that ``import jaxdmp``
 does not load the optimizer).
+
+Importing it asks XLA's CPU compiler to run small loops as single kernels
+(:func:`jaxdmp.devices.request_small_loop_kernels`): set before JAX starts its
+backends, results bit for bit the same, faster small scans and vmapped MJX steps.
 """
 
 from jaxdmp.cartesian import (
@@ -22,7 +26,7 @@ from jaxdmp.cartesian import (
     PoseTrajectory,
     cartesian_params,
 )
-from jaxdmp.devices import request_cpu_devices, shard_batch
+from jaxdmp.devices import request_cpu_devices, request_small_loop_kernels, shard_batch
 from jaxdmp.dmp import (
     DMP,
     DiscreteDMP,
@@ -37,6 +41,8 @@ from jaxdmp.dmp import (
 )
 from jaxdmp.fit import finite_difference, fit, resample
 from jaxdmp.integrate import Trajectory, rollout, step
+
+request_small_loop_kernels()  # no import above starts JAX's backends
 
 __all__ = [
     "CartesianDMP",
@@ -58,6 +64,7 @@ __all__ = [
     "initial_state",
     "resample",
     "request_cpu_devices",
+    "request_small_loop_kernels",
     "rhythmic_params",
     "rollout",
     "shard_batch",

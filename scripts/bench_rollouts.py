@@ -35,6 +35,11 @@ row that stops at falls shows what stopping saves on this population. ``--startu
 also times ``jaxdmp-train`` from its launch to the end of its first generation, with
 a cold and then a warm
 compilation cache.
+
+Importing jaxdmp has XLA compile small loops (MJX's line search among them) as one
+kernel each (:func:`jaxdmp.devices.request_small_loop_kernels`). To time MJX with
+XLA's default instead, run it with this in ``XLA_FLAGS``:
+``--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=1024``.
 """
 
 from __future__ import annotations
