@@ -27,7 +27,7 @@ from jaxdmp_envs.common import Episode, GaitEnv
 from jaxdmp.staged import Staged
 
 PHYSICS = ("mjx", "native")
-SEGMENT = 50  # control instants (0.5 s at 100 Hz) per rollout call when stopping at falls
+SEGMENT = 50  # control instants (0.5 s at 100 Hz) per rollout call with Native(segment=SEGMENT)
 
 
 def check_physics(physics: str) -> None:
@@ -66,16 +66,22 @@ class Native:
     simulation that goes unstable (bad accelerations); the episode's ``ok`` is False
     from there on, as MJX's is for a non-finite state.
 
-    ``segment``: run the episodes ``segment`` control instants at a time and go on
-    only with those still standing (``env.fallen`` and ``ok``); a fallen one's record
-    holds its state at the end of the segment in which it fell. The metrics end at the
-    first fall, so this changes nothing they report but the time it takes: in a
-    training run most early candidates fall within seconds. ``None`` runs every episode
-    to the end in one call (the outputs' episode, whose video shows the fall).
+    ``segment=None`` (the default) runs every episode to its end in one call: the
+    physics of one continuous C MuJoCo simulation, bit for bit that of a loop of
+    ``mj_step`` calls from the same state. ``segment=k`` runs the episodes ``k``
+    control instants at a time (:data:`SEGMENT`: 0.5 s) and goes on only with those
+    still standing (``env.fallen`` and ``ok``); a fallen one's record holds, from the end
+    of the segment in which it fell, the state there (the metrics end at the first
+    fall). That saves the physics of the fallen episodes, but each restart begins the
+    constraint solver without its warm start (``mujoco.rollout`` does not return
+    it), so a standing episode's states move at the solver's tolerance
+    from the continuous simulation's, and in chaotic contacts that grows: in training,
+    CMA-ES then takes other paths than with whole episodes. Training runs whole
+    episodes.
     """
 
     def __init__(self, env: GaitEnv, nthread: int | None = None,
-                 segment: int | None = SEGMENT):
+                 segment: int | None = None):
         self.model = env.mj_model
         self.fallen = env.fallen
         self.segment = segment

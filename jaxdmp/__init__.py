@@ -15,8 +15,10 @@ CMA-ES on a task (:func:`jaxdmp.train`, imported on first use so that ``import j
 does not load the optimizer).
 
 Importing it asks XLA's CPU compiler to run small loops as single kernels
-(:func:`jaxdmp.devices.request_small_loop_kernels`): set before JAX starts its
-backends, results bit for bit the same, faster small scans and vmapped MJX steps.
+(:func:`jaxdmp.devices.request_small_loop_kernels`), set before JAX starts its
+backends: faster small scans and vmapped MJX steps, with the same bits wherever a loop
+holds no dot (a dot inside a loop run as one kernel can round differently; the
+robots' episodes are bit for bit the same).
 """
 
 from jaxdmp.cartesian import (

@@ -10,11 +10,12 @@ metrics and cost, from the same initial states) runs through
   training evaluates a population: split over every device (one CPU device per core,
   as ``jaxdmp-train`` sets up; ``--no-shard`` for one device) and vmapped in chunks of
   32 (``lax.map``) on each;
-- native: the native backend as training runs it: the DMP targets of the population
-  (jitted), the episodes in ``mujoco.rollout`` on a persistent pool of one thread per
-  core, in segments that stop at a fall, then the metrics and costs (jitted);
-- native_full: the same with every episode run to its end (the same physics steps as
-  raw, so its ratio is the backend's overhead);
+- native_full: the native backend as training runs it: the DMP targets of the
+  population (jitted), every episode whole in ``mujoco.rollout`` on a persistent pool
+  of one thread per core, then the metrics and costs (jitted). The same physics steps
+  as raw, so its ratio is the backend's overhead;
+- native: the same with ``Native(segment=SEGMENT)``: the episodes in 0.5 s segments,
+  stopping those that fell (what stopping saves on this population);
 - mjx_lapack (with ``--lapack``): mjx compiled with jaxlib's LAPACK calls for its
   Cholesky factorizations and triangular solves instead of the unrolled small-matrix
   kernels that :mod:`jaxdmp_envs.lapack` installs (what those kernels gain);
@@ -62,7 +63,7 @@ import jax  # noqa: E402
 import mujoco  # noqa: E402
 import mujoco.rollout  # noqa: E402
 import numpy as np  # noqa: E402
-from jaxdmp_envs import common, lapack, quadruped, walker  # noqa: E402
+from jaxdmp_envs import common, lapack, native, quadruped, walker  # noqa: E402
 
 from jaxdmp import optimize  # noqa: E402
 
@@ -132,12 +133,12 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds, with_
     plan = jax.jit(jax.vmap(stage.plan, in_axes=axes))
     finish = jax.jit(jax.vmap(stage.finish, in_axes=axes + (0, 0)))
 
-    def native_cost(w, simulate=stage.simulate):
+    def native_full_cost(w, simulate=stage.simulate.full):  # as training: episodes whole
         p = plan(*args(w))
         return finish(*args(w), p, simulate(jax.device_get(p)))
 
-    def native_full_cost(w):  # every episode to its end: the same steps as raw
-        return native_cost(w, stage.simulate.full)
+    def native_cost(w):  # in segments, stopping the fallen episodes
+        return native_full_cost(w, lambda p: stage.simulate(p, segment=native.SEGMENT))
 
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     nstate = mujoco.mj_stateSize(mj, spec)

@@ -5,6 +5,7 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 from jaxdmp_envs import common, native, quadruped, walker
@@ -92,14 +93,41 @@ def test_native_and_mjx_agree_on_training_populations(robots, name):
 
 
 @pytest.mark.parametrize("name", ["walker", "quadruped"])
-def test_stopping_at_falls_changes_no_metric(robots, name):
-    """Native episodes run in segments and stop at a fall. The outcomes equal those of
-    the episodes run to the end: every fall, and the distances within 2 cm (a segment
-    restarts the solver's warm start; in the quadruped's chaotic contacts that moved 2
-    of 64 gaits by up to 9 mm)."""
+def test_whole_episodes_are_a_loop_of_mj_step(robots, name):
+    """A native episode (run whole, as training runs it) is bit for bit the simulation
+    of a Python loop of ``mj_step`` calls from the same state with the same targets:
+    qpos and sensors at every control instant, falls included."""
+    env, *_ = robots[name]
+    _, _, _, plans = _episodes(name)
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    idx = list(range(0, N_GAITS, N_GAITS // 4))
+    ep = native.Native(env)(jax.tree.map(lambda a: a[np.asarray(idx)], plans))
+    for row, i in enumerate(idx):
+        targets = np.asarray(plans.targets[i], np.float64)
+        mujoco.mj_resetData(m, d)
+        d.qpos[:], d.qvel[:] = plans.qpos0[i], plans.qvel0[i]
+        qpos, sens = [d.qpos.copy()], [None]
+        for k in range(1, targets.shape[0]):
+            d.ctrl[:] = targets[k]
+            for _ in range(env.n_frames):
+                mujoco.mj_step(m, d)
+            qpos.append(d.qpos.copy())
+            sens.append(d.sensordata.copy())
+        np.testing.assert_array_equal(ep.qpos[row], np.float32(np.stack(qpos)))
+        np.testing.assert_array_equal(ep.sensordata[row, 1:], np.float32(np.stack(sens[1:])))
+
+
+@pytest.mark.parametrize("name", ["walker", "quadruped"])
+def test_stopping_at_falls_changes_no_outcome(robots, name):
+    """``Native(segment=SEGMENT)`` runs the episodes in 0.5 s segments and stops those
+    that fell. The outcomes equal those of the whole episodes: every fall, and the
+    distances within 2 cm (each segment restarts the solver without its warm start; in
+    the quadruped's chaotic contacts that moved 2 of 64 gaits by up to 9 mm)."""
     env, *_, metrics = robots[name]
-    _, rec_seg, q, plans = _episodes(name)
-    rec_full = env.record(jax.tree.map(jnp.asarray, native.Native(env).full(plans)))
+    _, rec_full, q, plans = _episodes(name)
+    seg = native.Native(env, segment=native.SEGMENT)
+    rec_seg = env.record(jax.tree.map(jnp.asarray, seg(plans)))
     metrics = jax.jit(jax.vmap(metrics))
     a, b = metrics(rec_seg, q), metrics(rec_full, q)
     np.testing.assert_array_equal(a["fell"], b["fell"])
@@ -107,6 +135,8 @@ def test_stopping_at_falls_changes_no_metric(robots, name):
     np.testing.assert_allclose(a["stable_time_s"], b["stable_time_s"], atol=0.02)
     np.testing.assert_allclose(a["distance_m"], b["distance_m"], atol=0.02)
     assert np.mean(np.abs(np.asarray(a["distance_m"] - b["distance_m"])) < 1e-4) >= 0.9
+    if name == "walker":  # some of its gaits fall, and the segments stop them
+        assert np.any(np.asarray(a["fell"])) and not np.all(np.asarray(a["fell"]))
 
 
 @pytest.mark.parametrize("name", ["walker", "quadruped"])
