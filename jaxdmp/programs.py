@@ -69,7 +69,9 @@ def package_digest(name: str) -> str:
     return h.hexdigest()
 
 
+@functools.cache
 def _versions() -> tuple:
+    """The installed versions of :data:`PACKAGES` (read once per process)."""
     out = []
     for name in PACKAGES:
         try:
@@ -106,9 +108,17 @@ class Program:
         avals = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type)
                  for a in exported.in_avals]
         self._compile = lambda: run.lower(*avals).compile()
+        self._out_avals = exported.out_avals
         self._compiled = None
         if eager:
             self.start()
+
+    def output_shapes(self):
+        """The outputs' shapes and dtypes (a pytree of ``jax.ShapeDtypeStruct``), read
+        from the program: no tracing, no compile."""
+        return jax.tree.unflatten(self._out_tree, [
+            jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type)
+            for a in self._out_avals])
 
     def start(self) -> None:
         """Start the compile in the background (if it has not started)."""

@@ -9,6 +9,7 @@ path, so that the DMP library itself never imports MuJoCo.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib
 import importlib.metadata
 from collections.abc import Callable
@@ -120,8 +121,15 @@ _REGISTRY: dict[str, Callable[..., Task] | str] = {"toy": toy_task,
 
 
 def _installed() -> dict[str, str]:
-    """``{name: "module:function"}`` of the installed packages' task entry points."""
-    return {ep.name: ep.value for ep in importlib.metadata.entry_points(group=ENTRY_POINTS)}
+    """``{name: "module:function"}`` of the installed packages' task entry points
+    (read once per process: scanning the installed packages' metadata takes 15 ms)."""
+    return dict(_entry_points())
+
+
+@functools.cache
+def _entry_points() -> tuple[tuple[str, str], ...]:
+    return tuple((ep.name, ep.value)
+                 for ep in importlib.metadata.entry_points(group=ENTRY_POINTS))
 
 
 def register(name: str, factory: Callable[..., Task] | str) -> None:

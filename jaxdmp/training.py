@@ -336,13 +336,15 @@ def _staged_step(task: Task, opt: Optimizer, state, key_data, compiled) -> Calla
     def zeros(tree):
         return jax.tree.map(lambda s: jax.numpy.zeros(s.shape, s.dtype), tree)
 
-    population, _, plans = jax.eval_shape(ask, state, key_data, 0)
+    ask_p = compiled(ask, (state, key_data, 0), "generation")
+    # the shapes from the program when it has them (a loaded one: no tracing here)
+    shapes = getattr(ask_p, "output_shapes", None)
+    population, _, plans = shapes() if shapes else jax.eval_shape(ask, state, key_data, 0)
     n = jax.tree.leaves(population)[0].shape[0]
     one = jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape[1:], s.dtype), plans)
     # the results of one episode, with the population's axis in front
     results = jax.tree.map(lambda s: jax.ShapeDtypeStruct((n,) + s.shape, s.dtype),
                            stage.result_shape(staged.shapes(one)))
-    ask_p = compiled(ask, (state, key_data, 0), "generation")
     tell_p = compiled(tell, (state, key_data, 0, zeros(population), zeros(plans),
                              zeros(results)), "generation-tell")
 

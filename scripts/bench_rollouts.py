@@ -149,23 +149,23 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds, with_
         w = population(mjx_task.x0, pop)
         t0 = time.perf_counter()
         jax.block_until_ready(mjx_cost(w))
-        compile_mjx = time.perf_counter() - t0
-        mjx_calls, compile_lapack = [(mjx_cost, w)], 0.0
+        # (row name, population cost, first call's seconds) of each MJX variant
+        mjx_rows = [("mjx", mjx_cost, time.perf_counter() - t0)]
         if with_lapack:
             t0 = time.perf_counter()
             with lapack.small_kernels(False):
                 lapack_cost = jax.jit(lambda w: optimize.evaluate(mjx_task.cost, w, key,
                                                                   mesh)).lower(w).compile()
             jax.block_until_ready(lapack_cost(w))
-            compile_lapack = time.perf_counter() - t0
-            mjx_calls.append((lapack_cost, w))
-        chunked, compile_chunked = [c for c in mjx_chunks if c != mjx_task.cost.batch_size], []
-        for c in chunked:
+            mjx_rows.append(("mjx_lapack", lapack_cost, time.perf_counter() - t0))
+        for c in mjx_chunks:
+            if c == mjx_task.cost.batch_size:
+                continue
             cost_c = optimize.StochasticCost(mjx_task.cost.fn, batch_size=c)
-            mjx_calls.append((jax.jit(lambda w, f=cost_c: optimize.evaluate(f, w, key, mesh)), w))
+            fn = jax.jit(lambda w, f=cost_c: optimize.evaluate(f, w, key, mesh))
             t0 = time.perf_counter()
-            jax.block_until_ready(mjx_calls[-1][0](w))
-            compile_chunked.append(time.perf_counter() - t0)
+            jax.block_until_ready(fn(w))
+            mjx_rows.append((f"mjx_chunk_{c}", fn, time.perf_counter() - t0))
         t0 = time.perf_counter()
         jax.block_until_ready(native_cost(w))
         compile_native = time.perf_counter() - t0
@@ -185,15 +185,11 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds, with_
 
         raw(s0, ctrl, state_out, sens_out)  # warm-up
         # the backends and the raw rollout in turn: native_full's ratio is its overhead
-        *t_mjx, t_full, t_raw = _best_of_each(repeats, *mjx_calls, (native_full_cost, w),
+        *t_mjx, t_full, t_raw = _best_of_each(repeats, *[(fn, w) for _, fn, _ in mjx_rows],
+                                              (native_full_cost, w),
                                               (raw, s0, ctrl, state_out, sens_out))
-        timed = [("mjx", t_mjx[0], compile_mjx), ("native_full", t_full, 0.0),
-                 ("native", t_native, compile_native)]
-        if with_lapack:
-            timed.insert(1, ("mjx_lapack", t_mjx[1], compile_lapack))
-        for i, c in enumerate(chunked):
-            timed.insert(1 + with_lapack + i, (f"mjx_chunk_{c}", t_mjx[1 + with_lapack + i],
-                                               compile_chunked[i]))
+        timed = [(row, t, c) for (row, _, c), t in zip(mjx_rows, t_mjx, strict=True)]
+        timed += [("native_full", t_full, 0.0), ("native", t_native, compile_native)]
         for backend, t, c in timed:
             rows.append(dict(env=name, popsize=pop, backend=backend, physics_steps=n_phys,
                              steps_per_s=pop * n_phys / t,
