@@ -15,11 +15,11 @@ here starts JAX's backends.
 import contextlib
 import io
 
-from jaxdmp.devices import request_small_loop_kernels
+from jaxdmp_envs import lapack, opengl
 
-request_small_loop_kernels()  # before the imports below start JAX's backends
-
-from jaxdmp_envs import lapack, opengl  # noqa: E402
+# Importing jaxdmp asks XLA for the small-loop kernels, before the MJX and Brax imports
+# below start JAX's backends (lapack and opengl start nothing).
+import jaxdmp  # noqa: F401, E402
 
 # Large batched LAPACK calls in sub-batches on the CPU: jaxlib 0.10's split batches can
 # deadlock the 2-core thread pool when MJX runs two at once (see jaxdmp_envs.lapack).
