@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from brax.envs.base import Env, State
-from jaxdmp_envs import opengl
+from jaxdmp_envs import fused, opengl
 from mujoco import mjx
 
 ASSETS = Path(__file__).resolve().parent / "assets"
@@ -152,12 +152,14 @@ class GaitEnv(Env):
         """``mjx.Data`` at (qpos, qvel) with the servo targets ``ctrl``, after a forward
         pass (so that its kinematics and sensors are those of this state)."""
         d = mjx.make_data(self.sys).replace(qpos=qpos, qvel=qvel, ctrl=ctrl)
-        return mjx.forward(self.sys, d)
+        with fused.scope():
+            return mjx.forward(self.sys, d)
 
     def pipeline_step(self, d: mjx.Data, ctrl: jax.Array) -> mjx.Data:
         """``n_frames`` physics steps with the servo targets ``ctrl``."""
         d = d.replace(ctrl=ctrl)
-        return jax.lax.fori_loop(0, self._n_frames, lambda _, d: mjx.step(self.sys, d), d)
+        with fused.scope():
+            return jax.lax.fori_loop(0, self._n_frames, lambda _, d: mjx.step(self.sys, d), d)
 
     # -- actions ---------------------------------------------------------------------
     def action_from_targets(self, q: jax.Array) -> jax.Array:

@@ -27,9 +27,10 @@ raises that threshold to :data:`SMALL_LOOP_BYTES` through ``XLA_FLAGS``; importi
 compute. Element-wise operations and reductions give the same bits; a dot inside a
 loop that becomes one kernel is computed by XLA's own loop code instead of a library
 call and can round differently in the last bits. Loops that call a library routine
-(a LAPACK factorization, a YNNPACK dot) stay as they were: the walker's and the
-quadruped's Newton iterations, so their episodes and training are bit for bit the
-same, and only their line searches become single kernels. Like the device count, it
+(a LAPACK factorization, a YNNPACK dot or sum) stay as they were; inside the robots'
+physics step, :mod:`jaxdmp_envs.fused` keeps the small dots and sums out of YNNPACK, so
+that the walker's Newton iterations run as one kernel too (the quadruped's call LAPACK
+for its 18 x 18 factorizations). Like the device count, it
 has an effect only before JAX starts its backends, and none when ``XLA_FLAGS`` already
 sets the option (the user's choice wins; set it to 1024 for XLA's default).
 """

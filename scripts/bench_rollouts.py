@@ -19,13 +19,16 @@ metrics and cost, from the same initial states) runs through
 - mjx_lapack (with ``--lapack``): mjx compiled with jaxlib's LAPACK calls for its
   Cholesky factorizations and triangular solves instead of the unrolled small-matrix
   kernels that :mod:`jaxdmp_envs.lapack` installs (what those kernels gain);
+- mjx_library (with ``--library-ops``): mjx compiled with XLA's own lowering of the
+  physics step's small dots and sums (YNNPACK library calls) instead of the fused loop
+  code that :mod:`jaxdmp_envs.fused` installs (what that lowering gains);
 - mjx_chunk_C (with ``--mjx-chunks C ...``): mjx vmapped in chunks of C episodes
   instead of the task's own (32);
 
 each timed (best of ``--repeats``) after a first call (reported separately), beside
 - raw: ``mujoco.rollout`` alone on the same pool size, with the same controls (each
   target held for the environment's 2 physics steps) and initial states, recording
-  the state and sensors, on the same tuned model. mjx (and mjx_lapack), native_full
+  the state and sensors, on the same tuned model. The mjx rows, native_full
   and raw run in turn, one call of each per round, so that a slow spell of the machine
   weighs on them all.
 
@@ -63,7 +66,7 @@ import jax  # noqa: E402
 import mujoco  # noqa: E402
 import mujoco.rollout  # noqa: E402
 import numpy as np  # noqa: E402
-from jaxdmp_envs import common, lapack, native, quadruped, walker  # noqa: E402
+from jaxdmp_envs import common, fused, lapack, native, quadruped, walker  # noqa: E402
 
 from jaxdmp import optimize  # noqa: E402
 
@@ -117,7 +120,7 @@ def _setups(seconds):
 
 
 def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds, with_lapack=False,
-              mjx_chunks=()):
+              mjx_chunks=(), with_library=False):
     """Rows (one per population size and backend) for one robot: the task's whole
     population cost (DMP targets, physics, metrics, cost) on each backend, and raw
     ``mujoco.rollout`` of the same controls from the same initial states."""
@@ -151,13 +154,15 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds, with_
         jax.block_until_ready(mjx_cost(w))
         # (row name, population cost, first call's seconds) of each MJX variant
         mjx_rows = [("mjx", mjx_cost, time.perf_counter() - t0)]
-        if with_lapack:
+        variants = [("mjx_lapack", lapack.small_kernels(False))] if with_lapack else []
+        variants += [("mjx_library", fused.library_ops())] if with_library else []
+        for row, lowering in variants:  # the same program with another lowering
             t0 = time.perf_counter()
-            with lapack.small_kernels(False):
-                lapack_cost = jax.jit(lambda w: optimize.evaluate(mjx_task.cost, w, key,
-                                                                  mesh)).lower(w).compile()
-            jax.block_until_ready(lapack_cost(w))
-            mjx_rows.append(("mjx_lapack", lapack_cost, time.perf_counter() - t0))
+            with lowering:
+                fn = jax.jit(lambda w: optimize.evaluate(mjx_task.cost, w, key,
+                                                         mesh)).lower(w).compile()
+            jax.block_until_ready(fn(w))
+            mjx_rows.append((row, fn, time.perf_counter() - t0))
         for c in mjx_chunks:
             if c == mjx_task.cost.batch_size:
                 continue
@@ -249,6 +254,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-shard", action="store_true", help="evaluate on one device")
     ap.add_argument("--lapack", action="store_true",
                     help="also time MJX with jaxlib's LAPACK kernels (row mjx_lapack)")
+    ap.add_argument("--library-ops", action="store_true",
+                    help="also time MJX with XLA's library dots and sums (row mjx_library)")
     ap.add_argument("--mjx-chunks", type=int, nargs="*", default=[],
                     help="also time MJX vmapped in chunks of these sizes (rows mjx_chunk_C)")
     ap.add_argument("--startup", action="store_true", help="also time jaxdmp-train's start-up")
@@ -269,7 +276,7 @@ def main(argv=None) -> int:
     for name, make_task, env in _setups(args.seconds):
         if name in args.envs:
             rows += bench_env(name, make_task, env, args.pops, args.repeats, threads, mesh,
-                              args.seconds, args.lapack, args.mjx_chunks)
+                              args.seconds, args.lapack, args.mjx_chunks, args.library_ops)
 
     def at256(backend):
         r = [r["ratio"] for r in rows

@@ -9,7 +9,7 @@ variant in turn, after compiling)
 ``bench_rollouts.py``): each member starts where its training episode starts and follows
 its DMP servo targets, each held for the environment's frame skip. Timed:
 
-- ``full``: ``mjx.step`` with the tuned solver (what the episodes run);
+- ``full``: ``mjx.step`` with the tuned solver, lowered as XLA does (see ``--fused``);
 - ``solver_1_1``: the same with 1 Newton iteration and 1 line-search step;
 - ``no_constraints``: contacts and joint limits disabled (no constraint solve);
 - ``kinematics``: the position stage alone (``mjx.fwd_position``: kinematics, CoM,
@@ -36,6 +36,12 @@ giving the same states bit for bit (checked; the row's ``same_as_full``):
 factorizations and triangular solves (row ``lapack``), instead of the small-matrix
 kernels that :mod:`jaxdmp_envs.lapack` installs; its states agree to float rounding,
 not bit for bit.
+
+``--fused``: the full step traced inside :func:`jaxdmp_envs.fused.scope`, as the
+environments' episodes run it (row ``fused``): its small dots and sums lower as XLA
+loop code instead of YNNPACK calls, so that the solver's loops run as single kernels;
+its states agree with ``full`` to float rounding. ``full`` is ``mjx.step`` as MJX
+lowers it.
 """
 
 from __future__ import annotations
@@ -55,7 +61,7 @@ import jax.numpy as jnp
 import mujoco
 import mujoco.rollout
 import numpy as np
-from jaxdmp_envs import lapack, quadruped, walker
+from jaxdmp_envs import fused, lapack, quadruped, walker
 from mujoco import mjx
 from mujoco.mjx._src import solver
 
@@ -109,6 +115,10 @@ def loop_form(form: str | None):
     """Trace MJX's solver with its loops written as ``form`` (None: as MJX has them)."""
     if form == "lapack":
         with lapack.small_kernels(False):
+            yield
+        return
+    if form == "fused":
+        with fused.scope():
             yield
         return
     saved = solver.solve, solver._while_loop_scan
@@ -179,12 +189,14 @@ def _steps_fn(m: mujoco.MjModel, kinematics: bool, chunk: int, form=None):
 
 
 def profile(env_name: str, popsize: int, steps: int, repeats: int,
-            loop_forms: bool = False, chunks=(), with_lapack: bool = False) -> list[dict]:
+            loop_forms: bool = False, chunks=(), with_lapack: bool = False,
+            with_fused: bool = False) -> list[dict]:
     rows = []
     chunk = (walker if env_name == "walker" else quadruped).EVAL_BATCH
     cases = [(v, None, chunk) for v in ("full", "solver_1_1", "no_constraints", "kinematics")]
     cases += [("full", form, chunk) for form in (LOOP_FORMS if loop_forms else ())]
     cases += [("full", "lapack", chunk)] if with_lapack else []
+    cases += [("full", "fused", chunk)] if with_fused else []
     cases += [("full", None, c) for c in chunks if c != chunk]
     inputs, (s0, ctrl64) = _population(env_name, popsize, steps)
     args = tuple(jnp.asarray(a) for a in inputs)
@@ -228,10 +240,12 @@ def main(argv=None) -> int:
                     help="also time the full step vmapped in chunks of these sizes")
     ap.add_argument("--lapack", action="store_true",
                     help="also time the full step with jaxlib's LAPACK kernels")
+    ap.add_argument("--fused", action="store_true",
+                    help="also time the full step as the episodes lower it (jaxdmp_envs.fused)")
     ap.add_argument("--out", default="profile_step.json")
     args = ap.parse_args(argv)
     rows = profile(args.env, args.popsize, args.steps, args.repeats, args.loop_forms,
-                   args.chunks, args.lapack)
+                   args.chunks, args.lapack, args.fused)
     full = rows[0]["us_per_step"]
     print(f"{args.env}, population {args.popsize}, {args.steps} steps, one CPU device")
     print("variant          steps/s   us/step   share of full   same states")

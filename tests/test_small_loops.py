@@ -5,8 +5,7 @@ its Newton iterations) as ``while`` loops; with the option that importing jaxdmp
 sets, XLA compiles them as single kernels. The states must be those of XLA's default
 execution, one kernel per operation and iteration: to float32 rounding, because a dot
 inside a loop compiled as one kernel is XLA's own loop code, not a library call, and
-sums in another order. (The walker's and the quadruped's Newton loops keep their
-library calls, and their training is bit for bit the same: the benchmarks page.)
+sums in another order.
 """
 
 import json
