@@ -41,10 +41,10 @@ import contextvars
 import functools
 import math
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
+from jaxdmp_envs import lapack
 
 KEY = "jaxdmp_fused"  # the XLA metadata key that marks the scope
 SMALL_DOT_MACS = 4096  # dots with at most this many multiply-adds per batch element
@@ -69,19 +69,10 @@ def scope():
     return set_xla_metadata(**{KEY: "on"})
 
 
-@contextlib.contextmanager
 def library_ops():
     """Lower (trace and compile) inside this block as XLA does, the scope ignored: for
-    comparisons. Clears JAX's caches on entry and on exit (:func:`jax.clear_caches`),
-    since lowered functions are kept without this choice in their keys; programs
-    already compiled keep their lowering."""
-    jax.clear_caches()
-    token = _ON.set(False)
-    try:
-        yield
-    finally:
-        _ON.reset(token)
-        jax.clear_caches()
+    comparisons (:func:`jaxdmp_envs.lapack.lowering_choice`)."""
+    return lapack.lowering_choice(_ON, False)
 
 
 def _sum(x: jnp.ndarray, axes: tuple[int, ...]) -> jnp.ndarray:

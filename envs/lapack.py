@@ -130,20 +130,25 @@ _SMALL_IMPL = ({_linalg.cholesky_p: cholesky, _linalg.triangular_solve_p: triang
 
 
 @contextlib.contextmanager
-def small_kernels(enabled: bool):
-    """Lower (trace and compile) inside this block with the small-matrix kernels on or
-    off: ``False`` gives jaxlib's LAPACK calls, for comparisons. JAX keeps lowered
-    functions in memory without this choice in their keys, so the block clears JAX's
-    caches on entry and on exit (:func:`jax.clear_caches`): nothing lowered outside is
-    reused inside, or the other way round. Programs already compiled keep their
-    kernels."""
+def lowering_choice(choice: contextvars.ContextVar, value):
+    """Set ``choice``, a lowering rule's switch, to ``value`` for what is lowered (traced
+    and compiled) inside this block. JAX keeps lowered functions in memory without the
+    choice in their keys, so the block clears JAX's caches on entry and on exit
+    (:func:`jax.clear_caches`): nothing lowered outside is reused inside, or the other
+    way round. Programs already compiled keep their lowering."""
     jax.clear_caches()
-    token = _SMALL.set(enabled)
+    token = choice.set(value)
     try:
         yield
     finally:
-        _SMALL.reset(token)
+        choice.reset(token)
         jax.clear_caches()
+
+
+def small_kernels(enabled: bool):
+    """Lower inside this block with the small-matrix kernels on or off: ``False`` gives
+    jaxlib's LAPACK calls, for comparisons (:func:`lowering_choice`)."""
+    return lowering_choice(_SMALL, enabled)
 
 
 def is_small(prim, *shapes: tuple[int, ...], dtype=np.float32, **_) -> bool:
