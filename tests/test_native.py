@@ -2,6 +2,10 @@
 episode record against what the metrics read from MuJoCo's data before."""
 
 import functools
+import json
+import os
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -74,22 +78,58 @@ def _episodes(name):
     return rec, env.record(jax.tree.map(jnp.asarray, nat(plans))), q, plans
 
 
-@pytest.mark.parametrize("name", ["walker", "quadruped"])
-def test_native_and_mjx_agree_on_training_populations(robots, name):
-    """Same fall outcome and distances within 0.2 m (or 3% of the distance walked) for at
-    least 95% of 64 gaits drawn from training populations (MJX float32 against C MuJoCo
-    float64, 10 s each). Gaits that walk the whole 10 s cover 8-9 m, over which float32
-    rounding moves the walker by 0.2-0.4 m for a few of them (2-4%)."""
-    metrics = jax.jit(jax.vmap(robots[name][5]))
-    rec_mjx, rec_nat, q, _ = _episodes(name)
+def _agreement(name, metrics, episodes):
+    """(fraction of the gaits with the same fall outcome and distances within 0.2 m or
+    3% of the distance walked, fraction with the same fall, fraction close, fraction
+    standing on MJX)."""
+    rec_mjx, rec_nat, q, _ = episodes
     a, b = metrics(rec_mjx, q), metrics(rec_nat, q)
     same_fall = np.asarray(a["fell"]) == np.asarray(b["fell"])
     da, db = np.asarray(a["distance_m"]), np.asarray(b["distance_m"])
     close = np.abs(da - db) <= np.maximum(0.2, 0.03 * np.abs(db))
-    agree = same_fall & close
-    assert np.mean(agree) >= 0.95, (np.mean(same_fall), np.mean(close))
-    print(name, "agree", np.mean(agree), "standing", np.mean(~np.asarray(a["fell"])))
-    assert np.sum(~np.asarray(a["fell"])) >= N_GAITS // 4  # not only early falls
+    return (float(np.mean(same_fall & close)), float(np.mean(same_fall)),
+            float(np.mean(close)), float(np.mean(~np.asarray(a["fell"]))))
+
+
+# The same comparison with MJX in float64 (jax_enable_x64, set before JAX starts, so in a
+# process of its own): the physics both backends run, without float32's rounding.
+_X64_SCRIPT = """
+import json, sys
+sys.path.insert(0, {tests!r})
+import jax
+import test_native as t
+name = {name!r}
+print(json.dumps(t._agreement(name, jax.jit(jax.vmap(t._robots()[name][5])),
+                              t._episodes(name))))
+"""
+
+
+@pytest.mark.parametrize("name", ["walker", "quadruped"])
+def test_native_and_mjx_agree_on_training_populations(name):
+    """The same physics: with MJX in float64, the same fall outcome and distances within
+    0.2 m (or 3% of the distance walked) for at least 95% of 64 gaits drawn from
+    training populations (10 s each), against C MuJoCo's float64."""
+    script = _X64_SCRIPT.format(tests=os.path.dirname(__file__), name=name)
+    env = dict(os.environ, JAX_ENABLE_X64="1", JAX_PLATFORMS="cpu")
+    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                         text=True, timeout=1200)
+    assert out.returncode == 0, out.stderr[-2000:]
+    agree, same_fall, close, standing = json.loads(out.stdout.strip().splitlines()[-1])
+    assert agree >= 0.95, (same_fall, close)
+    assert standing >= 0.25  # not only early falls
+
+
+@pytest.mark.parametrize("name", ["walker", "quadruped"])
+def test_float32_mjx_agrees_with_native_to_its_rounding(robots, name):
+    """MJX in float32, as training runs it, against C MuJoCo's float64 on the same 64
+    gaits: at least 90% agree. Gaits that walk the whole 10 s cover 8-10 m, and float32
+    rounding alone moves some of them by 0.2-0.7 m (the walker's MJX with and without
+    the fused lowering of jaxdmp_envs.fused differ that much on 4 of the 64), so this
+    bar is lower than the float64 one above."""
+    agree, same_fall, close, standing = _agreement(
+        name, jax.jit(jax.vmap(robots[name][5])), _episodes(name))
+    assert agree >= 0.90, (same_fall, close)
+    assert standing >= 0.25  # not only early falls
 
 
 @pytest.mark.parametrize("name", ["walker", "quadruped"])
