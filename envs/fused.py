@@ -8,8 +8,8 @@ body calls no library routine, and touches few bytes, as one kernel for the whol
 (:func:`jaxdmp.devices.request_small_loop_kernels`). In a vmapped MJX step, XLA hands
 two kinds of small operations to YNNPACK, a library: batched matrix products with a
 dimension of 8 or more (the walker's Newton Hessian ``J^T D J``, 7 x 12 x 7 per
-episode) and sums over arrays of 4096 elements or more (the line search's costs at
-three step sizes, summed over the constraint rows). Each is one library call per
+episode) and sums over arrays of 4096 elements or more (in a batch of 128 episodes,
+the line search's costs at three step sizes, summed over the constraint rows). Each is one library call per
 iteration of the Newton loop and of its line search, and each splits its loop into
 kernels that run one after another, a few hundred nanoseconds of dispatch apiece,
 which for arrays this small costs more than their arithmetic (the benchmarks page
@@ -30,8 +30,8 @@ optimizer) nothing changes, so the C MuJoCo backend's episodes and training stay
 for bit what they were. ``with library_ops():`` lowers as XLA does, to compare.
 
 The scope is JAX's ``set_xla_metadata`` with the key :data:`KEY`: JAX carries it into
-every equation traced inside, nested ``jit`` s included, and keys its lowering caches
-on it, so the same operation outside the scope keeps XLA's lowering.
+every equation traced inside, in nested jitted functions too, and keys its lowering
+caches on it, so the same operation outside the scope keeps XLA's lowering.
 """
 
 from __future__ import annotations
