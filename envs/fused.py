@@ -9,11 +9,11 @@ body calls no library routine, and touches few bytes, as one kernel for the whol
 two kinds of small operations to YNNPACK, a library: batched matrix products with a
 dimension of 8 or more (the walker's Newton Hessian ``J^T D J``, 7 x 12 x 7 per
 episode) and sums over arrays of 4096 elements or more (in a batch of 128 episodes,
-the line search's costs at three step sizes, summed over the constraint rows). Each is one library call per
-iteration of the Newton loop and of its line search, and each splits its loop into
-kernels that run one after another, a few hundred nanoseconds of dispatch apiece,
-which for arrays this small costs more than their arithmetic (the benchmarks page
-measures both).
+the line search's costs at three step sizes, summed over the constraint rows). Each
+is one library call per iteration of the Newton loop and of its line search, and
+each splits its loop into kernels that run one after another, a few hundred
+nanoseconds of dispatch apiece, which for arrays this small costs more than their
+arithmetic (the benchmarks page measures both).
 
 What
 ----
@@ -54,11 +54,8 @@ try:  # JAX's internal lowering tables; without them nothing is changed
     from jax._src.interpreters import mlir
     from jax._src.lax import lax as _lax
     from jax.experimental.xla_metadata import set_xla_metadata
-
-    _PRIMS = (_lax.dot_general_p, _lax.reduce_sum_p)
 except (ImportError, AttributeError):  # pragma: no cover - a JAX without them
     mlir = None
-    _PRIMS = ()
 
 
 def scope():
@@ -103,11 +100,7 @@ def dot(lhs: jnp.ndarray, rhs: jnp.ndarray, dimension_numbers) -> jnp.ndarray:
     a = a.reshape(a.shape[:nb + nl] + (1,) * nr + a.shape[nb + nl:])
     b = b.reshape(b.shape[:nb] + (1,) * nl + b.shape[nb:])
     prod = a * b
-    if not nc:
-        return prod
-    if 0 in prod.shape:
-        return prod.sum(axis=tuple(range(prod.ndim - nc, prod.ndim)))
-    return _sum(prod, tuple(range(prod.ndim - nc, prod.ndim)))
+    return _sum(prod, tuple(range(prod.ndim - nc, prod.ndim))) if nc else prod
 
 
 def _in_scope(ctx) -> bool:
@@ -130,15 +123,13 @@ def _dot_lowering(xla_rule, ctx, lhs, rhs, *, dimension_numbers, **params):
 
 def _sum_lowering(xla_rule, ctx, x, *, axes, **params):
     (aval,) = ctx.avals_in
-    if _in_scope(ctx) and _floats(aval) and axes and 0 not in aval.shape:
+    if _in_scope(ctx) and _floats(aval) and axes:
         f = functools.partial(_sum, axes=tuple(axes))
         return mlir.lower_fun(f, multiple_results=False)(ctx, x)
     return xla_rule(ctx, x, axes=axes, **params)
 
 
-_RULES = {}  # primitive -> (XLA's CPU rule, ours), filled by install()
-if _PRIMS:
-    _OURS = {_lax.dot_general_p: _dot_lowering, _lax.reduce_sum_p: _sum_lowering}
+_RULES = {}  # primitive -> our rule around the one it replaces, filled by install()
 
 
 def install() -> bool:
@@ -148,10 +139,10 @@ def install() -> bool:
     this module looks)."""
     if mlir is None:
         return False
-    for prim in _PRIMS:
+    for prim, ours in ((_lax.dot_general_p, _dot_lowering), (_lax.reduce_sum_p, _sum_lowering)):
         if prim not in _RULES:
             entry = (mlir._platform_specific_lowerings["cpu"].get(prim)
                      or mlir._lowerings[prim])
-            _RULES[prim] = functools.partial(_OURS[prim], entry.rule)
+            _RULES[prim] = functools.partial(ours, entry.rule)
         mlir.register_lowering(prim, _RULES[prim], platform="cpu")
     return True

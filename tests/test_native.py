@@ -78,11 +78,12 @@ def _episodes(name):
     return rec, env.record(jax.tree.map(jnp.asarray, nat(plans))), q, plans
 
 
-def _agreement(name, metrics, episodes):
-    """(fraction of the gaits with the same fall outcome and distances within 0.2 m or
-    3% of the distance walked, fraction with the same fall, fraction close, fraction
-    standing on MJX)."""
-    rec_mjx, rec_nat, q, _ = episodes
+def _agreement(name):
+    """For :func:`_episodes` of ``name``: (fraction of the gaits with the same fall
+    outcome and distances within 0.2 m or 3% of the distance walked, fraction with the
+    same fall, fraction close, fraction standing on MJX)."""
+    metrics = jax.jit(jax.vmap(_robots()[name][5]))
+    rec_mjx, rec_nat, q, _ = _episodes(name)
     a, b = metrics(rec_mjx, q), metrics(rec_nat, q)
     same_fall = np.asarray(a["fell"]) == np.asarray(b["fell"])
     da, db = np.asarray(a["distance_m"]), np.asarray(b["distance_m"])
@@ -96,11 +97,8 @@ def _agreement(name, metrics, episodes):
 _X64_SCRIPT = """
 import json, sys
 sys.path.insert(0, {tests!r})
-import jax
-import test_native as t
-name = {name!r}
-print(json.dumps(t._agreement(name, jax.jit(jax.vmap(t._robots()[name][5])),
-                              t._episodes(name))))
+import test_native
+print(json.dumps(test_native._agreement({name!r})))
 """
 
 
@@ -120,14 +118,13 @@ def test_native_and_mjx_agree_on_training_populations(name):
 
 
 @pytest.mark.parametrize("name", ["walker", "quadruped"])
-def test_float32_mjx_agrees_with_native_to_its_rounding(robots, name):
+def test_float32_mjx_agrees_with_native_to_its_rounding(name):
     """MJX in float32, as training runs it, against C MuJoCo's float64 on the same 64
     gaits: at least 90% agree. Gaits that walk the whole 10 s cover 8-10 m, and float32
     rounding alone moves some of them by 0.2-0.7 m (the walker's MJX with and without
     the fused lowering of jaxdmp_envs.fused differ that much on 4 of the 64), so this
     bar is lower than the float64 one above."""
-    agree, same_fall, close, standing = _agreement(
-        name, jax.jit(jax.vmap(robots[name][5])), _episodes(name))
+    agree, same_fall, close, standing = _agreement(name)
     assert agree >= 0.90, (same_fall, close)
     assert standing >= 0.25  # not only early falls
 
