@@ -2,7 +2,10 @@
 
 A checkpoint is an ``.npz`` file. The optimizer's state is stored leaf by leaf under
 its field names (``state/.mean``, ``state/.C``, ...), the history under
-``history/<field>``, with the generation count and the run's configuration (JSON).
+``history/<field>``, the generations that passed the criterion (the champion's
+candidates, :class:`jaxdmp.training.Passes`) under ``passes/<field>`` and
+``passes/metrics/<name>``, with the generation count and the run's configuration
+(JSON).
 Loading matches the names against the state of the run being resumed, so a
 checkpoint of another optimizer or another parameter shape is refused with a
 :class:`CheckpointError` that says why. Writes are atomic: a failed or interrupted
@@ -19,7 +22,7 @@ import jax
 import numpy as np
 
 from jaxdmp.optimize import Generation
-from jaxdmp.training import History, Progress
+from jaxdmp.training import History, Passes, Progress
 
 
 class CheckpointError(ValueError):
@@ -39,8 +42,12 @@ def save(path: str, progress: Progress, config: dict) -> None:
                                                                    h.generation, strict=True)})
     arrays["history/criterion_met"] = np.asarray(h.criterion_met)
     arrays["history/wall_s"] = np.asarray(h.wall_s)
-    if progress.criterion_params is not None:
-        arrays["criterion_params"] = np.asarray(progress.criterion_params)
+    arrays["history/passed"] = np.asarray(h.passed)
+    passes = progress.passes
+    if passes is not None:
+        arrays.update({"passes/generation": passes.generation, "passes/params": passes.params,
+                       "passes/alone": passes.alone})
+        arrays.update({f"passes/metrics/{k}": v for k, v in passes.metrics.items()})
     tmp = path + ".tmp.npz"
     try:
         np.savez(tmp, generation=progress.generation, config=json.dumps(config), **arrays)
@@ -70,8 +77,20 @@ def load(path: str, state_template) -> tuple[Progress, dict]:
         config = json.loads(str(data["config"]))
         generation = int(data["generation"])
         fields = [data[f"history/{f}"] for f in Generation._fields]
-        history = History(Generation(*fields), data["history/criterion_met"].astype(bool),
-                          data["history/wall_s"])
+        met = data["history/criterion_met"].astype(bool)
+        history = History(Generation(*fields), met, data["history/wall_s"],
+                          data.get("history/passed", _passed(met)).astype(np.int8))
+        passes = None
+        if "passes/generation" in data:
+            prefix = "passes/metrics/"
+            passes = Passes(data["passes/generation"], data["passes/params"],
+                            data["passes/alone"].astype(bool),
+                            {k[len(prefix):]: v for k, v in data.items()
+                             if k.startswith(prefix)})
+        elif "criterion_params" in data:  # a checkpoint that kept the first pass alone
+            first = np.flatnonzero(met)[:1] + 1
+            passes = Passes(first.astype(np.int64), data["criterion_params"][None],
+                            np.zeros(1, bool), {})
     except (KeyError, ValueError) as exc:
         raise CheckpointError(f"{path} is not a jaxdmp checkpoint (no {exc})") from None
     leaves = []
@@ -86,4 +105,14 @@ def load(path: str, state_template) -> tuple[Progress, dict]:
         raise CheckpointError(f"{path}: {len(history)} history rows for {generation} "
                               "generations")
     state = jax.tree.unflatten(jax.tree.structure(state_template), leaves)
-    return Progress(generation, state, history, data.get("criterion_params")), config
+    return Progress(generation, state, history, passes), config
+
+
+def _passed(criterion_met: np.ndarray) -> np.ndarray:
+    """``history/passed`` for a checkpoint without it: the generation that first met the
+    criterion passed; the others are not known (-1)."""
+    passed = np.full(len(criterion_met), -1, np.int8)
+    hits = np.flatnonzero(criterion_met)
+    if len(hits):
+        passed[hits[0]] = 1
+    return passed

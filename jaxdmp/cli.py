@@ -4,17 +4,20 @@
 
 Writes to ``--out``: ``result.json``, ``history.csv`` (one row per generation),
 ``best_params.npz``, ``learning_curve.png``, any task-specific outputs, and
-``checkpoint.npz`` every ``--checkpoint-every`` generations, at the end and on
-Ctrl-C. ``--resume`` continues from the checkpoint and ends exactly where the
-uninterrupted run with the same seed ends (generation g always uses the key
-``fold_in(seed_key, g)``).
+``checkpoint.npz`` every ``--checkpoint-every`` generations, at the end, on Ctrl-C and
+on SIGTERM. The parameters it saves, renders and reports are the run's champion (the
+latest that met the task's criterion) when there is one, else the task's rule (the
+CMA-ES mean or the best candidate); ``--report`` chooses. ``--resume`` continues from
+the checkpoint and ends exactly where the uninterrupted run with the same seed ends
+(generation g always uses the key ``fold_in(seed_key, g)``).
 
 Exit codes: 0 done; 2 a usage error (a bad flag, an unknown env, a resume with other
 flags); 3 an input or output error (an output folder that is a file, read-only or in
 use by another run, a disk that fills up, an unreadable or foreign checkpoint, an
 env's model file that does not load); 4 a
 distributed failure (a peer process that never arrives or stops responding within
-``--peer-timeout`` seconds); 130 interrupted (Ctrl-C; the checkpoint is written).
+``--peer-timeout`` seconds); 130 interrupted (Ctrl-C) and 143 terminated (SIGTERM, as a
+cluster's scheduler sends before it kills a job), the checkpoint written either way.
 Every one of them ends with one line on stderr that says what happened.
 """
 
@@ -31,10 +34,26 @@ from jaxdmp.devices import request_cpu_devices
 
 CHECKPOINT = "checkpoint.npz"
 LOCK = ".jaxdmp-train.lock"  # held by the run that writes to an output folder
-EXIT_USAGE, EXIT_IO, EXIT_DISTRIBUTED, EXIT_INTERRUPTED = 2, 3, 4, 130
+EXIT_USAGE, EXIT_IO, EXIT_DISTRIBUTED, EXIT_INTERRUPTED, EXIT_TERMINATED = 2, 3, 4, 130, 143
 EPILOG = ("exit codes: 0 done, 2 usage error, 3 input/output error (output folder, disk, "
           "checkpoint, model file), 4 distributed failure (a peer process missing or dead), "
-          "130 interrupted (checkpoint written)")
+          "130 interrupted by Ctrl-C, 143 terminated by SIGTERM (checkpoint written)")
+
+
+class Terminated(BaseException):
+    """Raised in the main thread by SIGTERM (:func:`on_sigterm`): a ``BaseException``,
+    like ``KeyboardInterrupt``, so that no ``except Exception`` on the way swallows it."""
+
+
+def on_sigterm() -> None:
+    """Make SIGTERM raise :class:`Terminated` in the main thread, so that a run stopped
+    by a scheduler ends as one stopped by Ctrl-C: checkpoint written, exit 143."""
+    import signal
+
+    def handler(signum, frame):
+        raise Terminated()
+
+    signal.signal(signal.SIGTERM, handler)
 
 
 class Failure(Exception):
@@ -76,6 +95,10 @@ def parse_args(argv=None) -> argparse.Namespace:
                     help="train the robots under random pushes, slopes, masses, friction "
                          "and rough ground, one draw per generation (MJX; the robustness "
                          "suite's distribution)")
+    ap.add_argument("--report", default=None, choices=tasks.REPORTS,
+                    help="the parameters the outputs save, render and describe: champion (the "
+                         "default: the latest that met the task's criterion, else the task's "
+                         "rule), mean (the final CMA-ES mean) or best (the best candidate)")
     ap.add_argument("--stop-on", default="none", metavar="CONDITIONS",
                     help="stop before --generations when one of these holds, comma-separated: "
                          "criterion (the task's), tolx, tolfun, tolstagnation, conditioncov, "
@@ -157,6 +180,10 @@ def main(argv=None) -> int:
     except Failure as exc:
         print(f"jaxdmp-train: {exc}", file=sys.stderr)
         return exc.code
+    except Terminated:  # before the training started: nothing to keep
+        print("jaxdmp-train: terminated (SIGTERM) before the first generation; nothing "
+              "was written", file=sys.stderr)
+        return EXIT_TERMINATED
 
 
 def _num_processes(argv) -> int:
@@ -205,6 +232,8 @@ def supervise(argv: list[str]) -> int:
                              preexec_fn=_die_with_parent)
     tail: deque[str] = deque(maxlen=200)
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # the child handles Ctrl-C
+    # and SIGTERM, which this process passes on to it
+    before = signal.signal(signal.SIGTERM, lambda signum, frame: child.send_signal(signum))
     try:
         for line in child.stderr:
             sys.stderr.write(line)
@@ -212,9 +241,11 @@ def supervise(argv: list[str]) -> int:
         code = child.wait()
     finally:
         signal.signal(signal.SIGINT, previous)
+        signal.signal(signal.SIGTERM, before)
     text = "".join(tail)
     lost = code < 0 or any(m in text for m in _PEER_MARKERS)
-    if code in (0, EXIT_USAGE, EXIT_IO, EXIT_DISTRIBUTED, EXIT_INTERRUPTED) or not lost:
+    done = (0, EXIT_USAGE, EXIT_IO, EXIT_DISTRIBUTED, EXIT_INTERRUPTED, EXIT_TERMINATED)
+    if code in done or not lost:
         return code
     others = [i for i in range(args.num_processes) if i != args.process_id]
     named = sorted({int(t) for t in re.findall(r"task:(\d+)", text)} & set(others))
@@ -232,6 +263,7 @@ def supervise(argv: list[str]) -> int:
 
 def _main(argv=None) -> int:
     t_start = time.perf_counter()
+    on_sigterm()
     cpu_devices_flag(argv)
     args = parse_args(argv)  # every flag is checked before anything is compiled
     # the process that writes files checks and locks the output folder first
@@ -286,6 +318,10 @@ def _run(args, t_start: float) -> int:
     except ValueError as exc:
         print(f"jaxdmp-train: {exc}", file=sys.stderr)
         return 2
+    if args.report == "champion" and task.criterion is None:
+        print(f"jaxdmp-train: --report champion needs a task with a criterion, and --env "
+              f"{args.env} has none; use --report mean or best", file=sys.stderr)
+        return 2
     if args.x64:
         task = _float64(task)
     sigma = task.sigma if args.sigma is None else args.sigma
@@ -334,52 +370,59 @@ def _run(args, t_start: float) -> int:
         t_gen[0] = now
 
     def keep(p):
-        if lead and p.criterion_params is not None and (
-                last[0] is None or last[0].criterion_params is None):
-            np.save(os.path.join(args.out, "criterion_params.npy"), p.criterion_params)
         last[0] = p
         if lead and p.generation % args.checkpoint_every == 0:
             _write_checkpoint(ck_path, p, config, last_saved)
 
     last_saved = [None if resume is None else resume.generation]
-    interrupted = False
+    stopped_by = None  # "interrupted" (Ctrl-C) or "terminated" (SIGTERM)
     try:
         result = training.train(task, generations=args.generations, key=key, opt=opt,
                                 mesh=mesh, progress_fn=progress, checkpoint=keep,
                                 resume=resume, cache=cache,
                                 stop_on=() if args.stop_on == "none" else args.stop_on)
     except KeyboardInterrupt:
-        interrupted = True
+        stopped_by = "interrupted"
+    except Terminated:
+        stopped_by = "terminated"
     except jax.errors.JaxRuntimeError as exc:
         if jax.process_count() == 1:
             raise
         raise Failure(EXIT_DISTRIBUTED, _peer_lost(args, exc)) from None
     finally:
         bar.close()
+    code = {"interrupted": EXIT_INTERRUPTED, "terminated": EXIT_TERMINATED}.get(stopped_by, 0)
     if not lead:
-        return 130 if interrupted else 0
-    if interrupted:
+        return code
+    if stopped_by is not None:
         done = 0 if last[0] is None else last[0].generation
         if last[0] is not None:
             _write_checkpoint(ck_path, last[0], config, last_saved)
-        print(f"interrupted at generation {done}; checkpoint written to {ck_path} "
+        how = "interrupted" if stopped_by == "interrupted" else "terminated (SIGTERM)"
+        print(f"{how} at generation {done}; checkpoint written to {ck_path} "
               "(continue with --resume)", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return code
     if last_saved[0] != last[0].generation:  # the last generation's, unless keep() wrote it
         _write_checkpoint(ck_path, last[0], config, last_saved)
     startup["programs"] = result.programs
+    resume_hint = (f"the checkpoint of the whole run is in {ck_path}: run the same command "
+                   "with --resume to write them")
     try:
         r = outputs.write_outputs(args.out, task, result, config,
                                   devices=1 if mesh is None else mesh.size,
-                                  processes=jax.process_count(), startup=startup)
+                                  processes=jax.process_count(), startup=startup,
+                                  report=args.report)
     except OSError as exc:
-        raise Failure(EXIT_IO, f"could not write the outputs to {args.out} ({exc}); the "
-                      f"checkpoint of the whole run is in {ck_path}: free the space and "
-                      "run the same command with --resume to write them") from None
+        raise Failure(EXIT_IO, f"could not write the outputs to {args.out} ({exc}); free the "
+                      f"space: {resume_hint}") from None
+    except Terminated:
+        raise Failure(EXIT_TERMINATED, f"terminated (SIGTERM) while writing the outputs; "
+                      f"{resume_hint}") from None
     stopped = ("" if result.stop.reason == "generations" else
                f"stopped on {', '.join(result.stop.conditions)}; ")
     print(f"best cost {r['best_cost']:.6g} after {r['rollouts']} rollouts, "
-          f"{r['wall_s']:.1f} s; {stopped}wrote {args.out}/result.json")
+          f"{r['wall_s']:.1f} s; {stopped}{outputs.summary_line(r)}; "
+          f"wrote {args.out}/result.json")
     return 0
 
 

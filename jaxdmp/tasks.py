@@ -22,6 +22,11 @@ import jaxdmp
 from jaxdmp.toy import TAU, toy_signal
 
 
+# What a run can report: its champion (the latest parameters that met the criterion),
+# the final CMA-ES mean, or the best candidate (jaxdmp.training.TrainResult.reported).
+REPORTS = ("champion", "mean", "best")
+
+
 @dataclasses.dataclass(frozen=True)
 class Task:
     """An optimisation problem over DMP parameters.
@@ -37,11 +42,13 @@ class Task:
     describe : one line for logs and result.json
     save_outputs : optional ``save_outputs(x, out_dir) -> list[str]`` for extra files
         (trajectory plots, videos) written at the end of training
-    criterion : optional ``criterion(metrics) -> bool``, the task's success test; the
-        training command records the first rollout count at which the best parameters
-        so far pass it
-    final : which parameters the run reports and saves: "best" (the best candidate
-        evaluated) or "mean" (the CMA-ES mean, the robust choice for stochastic costs)
+    criterion : optional ``criterion(metrics) -> bool``, the task's success test, checked
+        on the parameters that ``final`` names; training records the first rollout
+        count at which they pass it, and keeps the latest that did as the run's
+        champion, which it reports
+    final : which parameters the criterion checks, and the run reports when no
+        champion exists: "best" (the best candidate evaluated) or "mean" (the CMA-ES
+        mean, the robust choice for stochastic costs)
     episodes : optional :class:`jaxdmp.optimize.Episodes` that ``cost`` and
         ``metrics`` are made of; given one, training runs each criterion check's
         episodes in the next generation's batch (:func:`jaxdmp.train`)

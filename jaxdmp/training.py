@@ -1,8 +1,11 @@
 """The training loop: CMA-ES generations over a :class:`jaxdmp.tasks.Task`.
 
 :func:`train` runs a task's generations (each one jitted: ask, the population's
-rollouts in one vmapped call, tell), checks the task's criterion on the reported
-parameters and returns a :class:`TrainResult`. For a task with
+rollouts in one vmapped call, tell), checks the task's criterion on the parameters the
+task's rule names (the CMA-ES mean, or the best candidate) and returns a
+:class:`TrainResult`. The latest parameters that passed the check are the run's
+*champion* (:class:`Champion`), which the run hands back: CMA-ES moves on after a
+gait first walks, and its final mean can fail the criterion that an earlier one met. For a task with
 :class:`jaxdmp.optimize.Episodes`, a check's episodes run in the next generation's
 batch of episodes (on a CPU, MJX takes little longer for 17 episodes than for 12), and
 that generation is recorded once its check's result is known. It writes no files: the training
@@ -24,7 +27,7 @@ from jax.sharding import Mesh
 
 from jaxdmp import optimize, programs, staged, stopping, strategies
 from jaxdmp.optimize import Generation, Optimizer
-from jaxdmp.tasks import Task
+from jaxdmp.tasks import REPORTS, Task
 
 
 class History(NamedTuple):
@@ -34,8 +37,10 @@ class History(NamedTuple):
     ----------
     generation : :class:`jaxdmp.optimize.Generation` of NumPy arrays (float64, the
         costs and step sizes widened exactly from the optimizer's dtype; int64)
-    criterion_met : bool, whether the reported parameters had met the task's criterion
+    criterion_met : bool, whether the checked parameters had met the task's criterion
         by the end of this generation (always False for a task without one)
+    passed : int8, this generation's check: 1 passed, 0 failed, -1 not checked (no
+        criterion, or parameters that did not change since the last check)
     wall_s : float64, seconds from the start of the run (resumed runs included) to the
         end of this generation and its criterion check (which may run with the next
         generation's episodes)
@@ -44,13 +49,14 @@ class History(NamedTuple):
     generation: Generation
     criterion_met: np.ndarray
     wall_s: np.ndarray
+    passed: np.ndarray
 
     @staticmethod
     def empty() -> History:
         counts = ("n_failed", "n_tied_best")
         return History(Generation(*[np.zeros(0, np.int64 if f in counts else np.float64)
                                     for f in Generation._fields]),
-                       np.zeros(0, bool), np.zeros(0))
+                       np.zeros(0, bool), np.zeros(0), np.zeros(0, np.int8))
 
     def __len__(self) -> int:
         return len(self.wall_s)
@@ -62,14 +68,82 @@ class History(NamedTuple):
     def first(self, n: int) -> History:
         """The records of the first ``n`` generations."""
         return History(Generation(*[a[:n] for a in self.generation]), self.criterion_met[:n],
-                       self.wall_s[:n])
+                       self.wall_s[:n], self.passed[:n])
 
-    def append(self, g: Generation, criterion_met: bool, wall_s: float) -> History:
-        """This history with one more generation."""
+    def append(self, g: Generation, passed: int, wall_s: float) -> History:
+        """This history with one more generation, whose check ``passed`` (1 passed, 0
+        failed, -1 not checked)."""
         gen = Generation(*[np.append(a, np.asarray(b, a.dtype)) for a, b in
                            zip(self.generation, g, strict=True)])
-        return History(gen, np.append(self.criterion_met, bool(criterion_met)),
-                       np.append(self.wall_s, float(wall_s)))
+        return History(gen, np.append(self.criterion_met, passed == 1 or self.met()),
+                       np.append(self.wall_s, float(wall_s)),
+                       np.append(self.passed, np.int8(passed)))
+
+
+class Passes(NamedTuple):
+    """Every generation whose checked parameters passed the task's criterion, in order:
+    the candidates for the run's :class:`Champion`.
+
+    Attributes
+    ----------
+    generation : (k,) int64, the generations (1-based) at whose end they passed
+    params : (k, n) the flat parameters (the optimizer's dtype)
+    alone : (k,) bool, whether the check ran alone; False for a check whose episodes
+        ran in a generation's batch (:func:`jaxdmp.optimize.generation_checked`), which
+        :func:`champion` confirms alone before it counts
+    metrics : ``{name: (k,) float64}``, the task's metrics from that check
+    """
+
+    generation: np.ndarray
+    params: np.ndarray
+    alone: np.ndarray
+    metrics: dict
+
+    @staticmethod
+    def empty(n: int, dtype=np.float32) -> Passes:
+        return Passes(np.zeros(0, np.int64), np.zeros((0, n), dtype), np.zeros(0, bool), {})
+
+    @property
+    def size(self) -> int:
+        """How many passes (a NamedTuple's ``len`` is its number of fields)."""
+        return len(self.generation)
+
+    def append(self, generation: int, params, alone: bool, metrics: dict) -> Passes:
+        """These passes and one more."""
+        params = np.asarray(params)
+        names = list(self.metrics) + [k for k in metrics if k not in self.metrics]
+        nan = np.full(self.size, np.nan)  # a metric that earlier passes lack
+        return Passes(np.append(self.generation, np.int64(generation)),
+                      np.concatenate([self.params.astype(params.dtype), params[None]]),
+                      np.append(self.alone, bool(alone)),
+                      {k: np.append(self.metrics.get(k, nan), np.float64(metrics.get(k, np.nan)))
+                       for k in names})
+
+    def at(self, i: int) -> tuple[int, np.ndarray, dict]:
+        """(generation, flat parameters, metrics) of pass ``i``."""
+        return (int(self.generation[i]), self.params[i],
+                {k: float(v[i]) for k, v in self.metrics.items()})
+
+
+class Champion(NamedTuple):
+    """The parameters a run hands back when it met its task's criterion: the latest
+    ones that passed the criterion's check, confirmed by a check alone.
+
+    Attributes
+    ----------
+    params : pytree like ``task.x0``
+    generation : int, the generation (1-based) at whose end they passed
+    metrics : ``{name: float}``, the task's metrics from the check alone (they meet the
+        criterion)
+    refuted : generations after ``generation`` whose parameters passed a check in a
+        generation's batch of episodes but not the check alone (float rounding in a
+        batch of another size decides a borderline gait)
+    """
+
+    params: Any
+    generation: int
+    metrics: dict
+    refuted: tuple[int, ...] = ()
 
 
 class Progress(NamedTuple):
@@ -81,13 +155,29 @@ class Progress(NamedTuple):
     generation : int, generations done
     state : the optimizer's state (an evosax ``State``)
     history : :class:`History` of the generations done
-    criterion_params : flat parameters that first met the criterion, or None
+    passes : :class:`Passes` of the generations done, or None (none yet)
     """
 
     generation: int
     state: Any
     history: History
-    criterion_params: np.ndarray | None = None
+    passes: Passes | None = None
+
+
+class Reported(NamedTuple):
+    """Parameters a run reports (:meth:`TrainResult.reported`).
+
+    Attributes
+    ----------
+    name : "champion", "mean" (the final CMA-ES mean) or "best" (the best candidate)
+    params : pytree like ``task.x0``
+    generation : int, the generation (1-based) they come from: the champion's, the
+        last one for the mean, the one that found the best candidate
+    """
+
+    name: str
+    params: Any
+    generation: int
 
 
 class TrainResult(NamedTuple):
@@ -95,21 +185,26 @@ class TrainResult(NamedTuple):
 
     Attributes
     ----------
-    params : pytree like ``task.x0``, the parameters the task reports (``task.final``:
-        the best candidate evaluated or the CMA-ES mean)
+    params : pytree like ``task.x0``, the parameters the run reports: the champion
+        when there is one, else the task's rule (``task.final``: the best candidate
+        evaluated or the CMA-ES mean); :meth:`reported` says which
     best_params : pytree, the best candidate evaluated
     best_cost : float, its cost
     mean : pytree, the final mean of the search distribution
     history : :class:`History`
     state : the optimizer's final state
-    criterion_params : pytree, the first reported parameters that met the criterion,
-        or None
+    criterion_params : pytree, the first checked parameters that met the criterion, or
+        None
     criterion_generation : int, the generation (1-based) at whose end they did, or None
     programs : where the programs of the generation, the check and the generation with
         the check (:class:`Programs`) came from ("jit", or the program cache's
         "loaded", "exported", "traced"; "staged" for a check with a host stage; None
         for none)
     stop : :class:`jaxdmp.stopping.Stop`, why and at which generation the run ended
+    champion : :class:`Champion`, or None when no check passed (or none that a check
+        alone confirmed)
+    passes : :class:`Passes`, every generation whose checked parameters passed
+    final : the task's rule when there is no champion, "best" or "mean"
     """
 
     params: Any
@@ -122,10 +217,31 @@ class TrainResult(NamedTuple):
     criterion_generation: int | None
     programs: dict
     stop: stopping.Stop = stopping.Stop("generations", 0)
+    champion: Champion | None = None
+    passes: Passes | None = None
+    final: str = "best"
 
     def criterion_rollouts(self, popsize: int) -> int | None:
         g = self.criterion_generation
         return None if g is None else g * popsize
+
+    def reported(self, rule: str | None = None) -> Reported:
+        """The parameters to report under ``rule``: "champion" (the champion; the
+        task's rule when there is none), "mean" (the final CMA-ES mean), "best" (the
+        best candidate evaluated); None, the default, is "champion"."""
+        rule = rule or "champion"
+        if rule not in REPORTS:
+            raise ValueError(f"report must be one of {', '.join(REPORTS)}; got {rule!r}")
+        if rule == "champion":
+            if self.champion is not None:
+                return Reported("champion", self.champion.params, self.champion.generation)
+            rule = self.final
+        if rule == "mean":
+            return Reported("mean", self.mean, len(self.history))
+        so_far = self.history.generation.best_so_far
+        found = np.flatnonzero(so_far <= so_far[-1]) if len(so_far) else ()
+        return Reported("best", self.best_params,
+                        int(found[0]) + 1 if len(found) else len(self.history))
 
 
 class ProgramCache(NamedTuple):
@@ -146,7 +262,8 @@ class ProgramCache(NamedTuple):
 
 
 def reported_flat(task: Task, state) -> jax.Array:
-    """The flat parameter vector a run reports: the best candidate or the CMA-ES mean."""
+    """The flat parameter vector the task's rule names, which the criterion checks: the
+    best candidate or the CMA-ES mean."""
     return state.mean if task.final == "mean" else state.best_solution
 
 
@@ -185,11 +302,11 @@ class Programs(NamedTuple):
     step : ``step(state, g) -> (state, Generation)``, generation ``g`` (0-based);
         ``step.source`` says where its program came from ("loaded", "exported",
         "traced" or "jit")
-    check : ``check(flat) -> bool``, the task's criterion on flat parameters; None
-        without a criterion
-    checked : ``checked(state, g) -> (state, Generation, met)``, generation ``g`` with
-        the criterion check of the parameters ``state`` reports in the same batch of
-        episodes (``met``, a bool array), for a task with
+    check : ``check(flat) -> (met, metrics)``, the task's criterion (a bool array) and
+        metrics of flat parameters; None without a criterion
+    checked : ``checked(state, g) -> (state, Generation, met, metrics)``, generation
+        ``g`` with the criterion check of the parameters ``state`` reports in the same
+        batch of episodes, for a task with
         :class:`jaxdmp.optimize.Episodes` whose physics runs in JAX; else None, as in a
         multi-process run
     """
@@ -241,7 +358,7 @@ def programs_for(task: Task, opt: Optimizer, key: jax.Array, state, *,
             k = jax.random.fold_in(jax.random.wrap_key_data(key_data), g)
             state, m, metrics = optimize.generation_checked(
                 opt, task.episodes, state, k, lambda s: to_tree(reported_flat(task, s)), mesh)
-            return state, m, task.criterion(metrics)
+            return state, m, task.criterion(metrics), metrics
 
         fused = compiled(generation_checked, (state, key_data, 0), "generation-checked", mesh)
 
@@ -301,7 +418,7 @@ def _check(task: Task, opt: Optimizer, state, compiled, cache) -> Callable | Non
         # the criterion without a host callback: plan, host physics, finish
         crit = staged.Staged(lambda flat: task.metrics.plan(to_tree(flat)),
                              task.metrics.simulate, task.metrics.result_shape,
-                             lambda flat, p, r: task.criterion(task.metrics.finish(
+                             lambda flat, p, r: _judged(task, task.metrics.finish(
                                  to_tree(flat), p, r)))
         if cache is None:
             check = staged.split(crit)
@@ -312,9 +429,14 @@ def _check(task: Task, opt: Optimizer, state, compiled, cache) -> Callable | Non
         return check
 
     def criterion(flat):
-        return task.criterion(task.metrics(to_tree(flat)))
+        return _judged(task, task.metrics(to_tree(flat)))
 
     return compiled(criterion, (reported_flat(task, state),), "check")
+
+
+def _judged(task: Task, metrics: dict) -> tuple[jax.Array, dict]:
+    """(the task's criterion on ``metrics``, ``metrics``): what a check returns."""
+    return task.criterion(metrics), metrics
 
 
 def _staged_step(task: Task, opt: Optimizer, state, key_data, compiled) -> Callable:
@@ -416,7 +538,7 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
     if jax.process_count() > 1:  # the state lives on every device of every process
         state = optimize.replicate(state, mesh)
     step, check, checked = programs_for(task, opt, key, state, mesh=mesh, cache=cache)
-    history, criterion_params = progress.history, progress.criterion_params
+    history, passes = progress.history, progress.passes
     wall_before = float(history.wall_s[-1]) if len(history) else 0.0
     t0 = time.perf_counter()
 
@@ -428,18 +550,27 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
 
     def wanted(before: History, m) -> bool:  # whether the state after m needs a check
         improved = not len(before) or float(m.best_so_far) < before.generation.best_so_far[-1]
-        return check is not None and not before.met() and (improved or task.final == "mean")
+        return check is not None and (improved or task.final == "mean")
 
-    def record(g, state, m, met: bool):  # generation g is done, with its check's result
-        nonlocal history, criterion_params, held
-        if met:  # keep the first parameters that pass
-            criterion_params = np.asarray(optimize.local(reported_flat(task, state)))
-        history = history.append(m, met or history.met(), wall_before + time.perf_counter() - t0)
+    def record(g, state, m, verdict):  # generation g is done, with its check's verdict
+        nonlocal history, passes, held
+        passed = -1
+        if verdict is not None:  # (met, metrics, alone)
+            met, metrics, alone = optimize.local(verdict)
+            passed = int(bool(met))
+            if passed:
+                flat = np.asarray(optimize.local(reported_flat(task, state)))
+                passes = (passes or Passes.empty(flat.size, flat.dtype)).append(
+                    g + 1, flat, alone, metrics)
+        history = history.append(m, passed, wall_before + time.perf_counter() - t0)
         if progress_fn is not None:
             progress_fn(g, m)
         held = stops(state)
         if checkpoint is not None:
-            checkpoint(Progress(g + 1, state, history, criterion_params))
+            checkpoint(Progress(g + 1, state, history, passes))
+
+    def alone(state):  # the check of the parameters ``state`` reports, run alone
+        return (*check(optimize.local(reported_flat(task, state))), True)
 
     # With ``checked``, a generation whose state needs a check is recorded after the
     # next one: the next generation's program runs the check's episodes beside the
@@ -454,9 +585,9 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
         if held:
             break
         if checked is not None and (pending is not None or fuse):
-            state_g, m, met = checked(state, g)
+            state_g, m, met, metrics = checked(state, g)
             if pending is not None:
-                record(*pending, bool(met))
+                record(*pending, (met, metrics, False))
                 pending = None
                 if held:  # stopped at the generation before: as if g never ran
                     break
@@ -468,25 +599,46 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
         if checked is not None and fuse:
             pending = (g, state, m)
         else:
-            met = bool(check(optimize.local(reported_flat(task, state)))) if fuse else False
-            record(g, state, m, met)
+            record(g, state, m, alone(state) if fuse else None)
     if pending is not None:  # the last generation's check
         g, state, m = pending
-        record(g, state, m, bool(check(optimize.local(reported_flat(task, state)))))
+        record(g, state, m, alone(state))
     state = optimize.local(state)
     stop = stopping.Stop(held[0] if held else "generations", len(history), held)
     to_tree = optimize.unravel(opt)
     hits = np.flatnonzero(history.criterion_met)
-    return TrainResult(
-        params=to_tree(reported_flat(task, state)),
+    champ = champion(passes, check, to_tree) if passes is not None else None
+    result = TrainResult(
+        params=None,
         best_params=to_tree(state.best_solution),
         best_cost=float(state.best_fitness),
         mean=opt.es.get_mean(state),
         history=history,
         state=state,
-        criterion_params=None if criterion_params is None else to_tree(criterion_params),
+        criterion_params=None if passes is None else to_tree(passes.params[0]),
         criterion_generation=int(hits[0]) + 1 if len(hits) else None,
         programs=dict(generation=step.source, check=getattr(check, "source", None),
                       checked=getattr(checked, "source", None)),
         stop=stop,
+        champion=champ,
+        passes=passes,
+        final=task.final,
     )
+    return result._replace(params=result.reported().params)
+
+
+def champion(passes: Passes, check: Callable, to_tree: Callable) -> Champion | None:
+    """The latest of ``passes`` that a check alone confirms: a pass from a check in a
+    generation's batch is checked again alone (``check(flat) -> (met, metrics)``), and
+    the check alone's metrics are the champion's. None when no pass is confirmed."""
+    refuted = []
+    for i in reversed(range(passes.size)):
+        generation, flat, metrics = passes.at(i)
+        if not passes.alone[i]:
+            met, alone_metrics = optimize.local(check(flat))
+            if not bool(met):
+                refuted.append(generation)
+                continue
+            metrics = {k: float(v) for k, v in alone_metrics.items()}
+        return Champion(to_tree(flat), generation, metrics, tuple(sorted(refuted)))
+    return None

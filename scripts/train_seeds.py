@@ -6,7 +6,10 @@
 Runs ``jaxdmp-train`` once per seed (in this process; the persistent compilation cache
 makes every seed after the first start fast), then prints a table and writes
 ``OUT/summary.json``: per seed, the rollouts and wall time at which the criterion was
-first met, and the reported parameters' metrics at the end.
+first met, which parameters the run reported (its champion, or the task's rule without
+one) and their metrics, whether they meet the criterion as the run's ``result.json``
+says, whether the saved ``best_params.npz``, evaluated again here by the task's
+metrics, meets it (``saved_meets_criterion``), and whether the final CMA-ES mean does.
 """
 
 from __future__ import annotations
@@ -16,7 +19,9 @@ import json
 import os
 import sys
 
-from jaxdmp import cli
+import jax
+
+from jaxdmp import cli, outputs, tasks
 
 
 def main(argv=None) -> int:
@@ -36,6 +41,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     out = args.out or os.path.join("runs", f"{args.env}-seeds")
     rows = []
+    verify = None  # the saved parameters' metrics and criterion, evaluated here
     for seed in range(args.first_seed, args.first_seed + args.seeds):
         run_dir = os.path.join(out, f"seed{seed}")
         flags = ["--env", args.env, "--popsize", str(args.popsize), "--generations",
@@ -55,11 +61,20 @@ def main(argv=None) -> int:
         with open(os.path.join(run_dir, "result.json")) as f:
             r = json.load(f)
         m = r["metrics"]
-        rows.append(dict(seed=seed, criterion_rollouts=r.get("criterion_rollouts"),
-                         criterion_wall_s=r.get("criterion_wall_s"), rollouts=r["rollouts"],
-                         wall_s=r["wall_s"], **{k: m[k] for k in m}))
-    header = ["seed", "criterion_rollouts", "criterion_wall_s", "speed_mps", "fell",
-              "step_frequency_hz", "wall_s"]
+        row = dict(seed=seed, criterion_rollouts=r.get("criterion_rollouts"),
+                   criterion_wall_s=r.get("criterion_wall_s"), rollouts=r["rollouts"],
+                   wall_s=r["wall_s"], reported=r["reported_params"],
+                   reported_generation=r["reported_generation"],
+                   reported_meets_criterion=r["reported_meets_criterion"],
+                   final_mean_meets_criterion=r["final_mean_meets_criterion"],
+                   **{k: m[k] for k in m})
+        if r["reported_meets_criterion"] is not None:
+            verify = verify or saved_check(args)
+            row["saved_meets_criterion"] = verify(os.path.join(run_dir, "best_params.npz"))
+        rows.append(row)
+    header = ["seed", "criterion_rollouts", "criterion_wall_s", "reported",
+              "reported_generation", "reported_meets_criterion", "saved_meets_criterion",
+              "final_mean_meets_criterion", "speed_mps", "fell", "step_frequency_hz", "wall_s"]
     if args.env.startswith("walker"):  # the gait-quality measures the criterion reads
         header[-1:-1] = ["alternation", "step_length_left_m", "step_length_right_m",
                          "limit_fraction_max", "targets_outside_fraction", "pitch_rms_rad",
@@ -70,15 +85,37 @@ def main(argv=None) -> int:
                          (f"{row[k]:.3g}" if isinstance(row[k], float) else str(row[k]))
                          for k in header))
     hits = [r["criterion_rollouts"] for r in rows if r["criterion_rollouts"] is not None]
+    handed = [r for r in rows if r["criterion_rollouts"] is not None]
     summary = dict(env=args.env, physics=args.physics, feedback=args.feedback,
                    randomize=args.randomize, popsize=args.popsize,
                    generations=args.generations,
                    seeds=args.seeds, met=len(hits), rows=rows,
-                   mean_criterion_rollouts=sum(hits) / len(hits) if hits else None)
+                   mean_criterion_rollouts=sum(hits) / len(hits) if hits else None,
+                   saved_meet_criterion=sum(bool(r.get("saved_meets_criterion"))
+                                            for r in handed))
     with open(os.path.join(out, "summary.json"), "w") as f:
         json.dump(summary, f, indent=2)
-    print(f"criterion met in {len(hits)}/{args.seeds} seeds; wrote {out}/summary.json")
+    print(f"criterion met in {len(hits)}/{args.seeds} seeds; the saved parameters of "
+          f"{summary['saved_meet_criterion']} of those {len(handed)} meet it; "
+          f"wrote {out}/summary.json")
     return 0
+
+
+def saved_check(args):
+    """``check(path) -> bool``: whether the parameters saved at ``path`` (a run's
+    ``best_params.npz``) meet the task's criterion, from the task's metrics evaluated
+    here (not the training's programs)."""
+    kwargs = {k: v for k, v in dict(init=args.init, physics=args.physics,
+                                    feedback=args.feedback, randomize=args.randomize).items()
+              if v not in (None, "mjx", "none", False)}
+    task = tasks.make(args.env, **kwargs)
+    metrics = jax.jit(task.metrics)
+
+    def check(path):
+        x = outputs.read_params(path, task.x0)
+        return bool(task.criterion(jax.device_get(metrics(x))))
+
+    return check
 
 
 if __name__ == "__main__":

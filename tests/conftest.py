@@ -42,3 +42,30 @@ def script():
         return module
 
     return load
+
+
+@pytest.fixture(scope="session")
+def drifting_task():
+    """``drifting_task(in_batch=False)``: a task whose CMA-ES mean meets its criterion
+    early and fails it later, as a walker's mean that walks and then drifts to a gait
+    that falls. The cost pulls the mean of x (4,) from 0 to 1; the criterion asks for
+    ``x[0] < 0.5`` at every checked condition. With ``in_batch``, the task declares its
+    episodes, so that its checks run in the next generation's batch."""
+    import jax.numpy as jnp
+
+    from jaxdmp import optimize, tasks
+
+    def run(x, c):
+        j = jnp.sum((x - 1.0 - c) ** 2)
+        return j, {"cost": j, "x0": x[0] + c}
+
+    eps = optimize.Episodes(run, lambda key: 0.05 * jax.random.normal(key),
+                            jnp.array([0.0, 0.02, -0.02]),
+                            lambda j, m: {"cost": jnp.max(j), "x0": jnp.max(m["x0"])})
+
+    def make(in_batch: bool = False):
+        return tasks.Task(name="drift", x0=jnp.zeros(4), cost=eps.cost(), metrics=eps.metrics,
+                          sigma=0.3, final="mean", criterion=lambda m: m["x0"] < 0.5,
+                          episodes=eps if in_batch else None)
+
+    return make

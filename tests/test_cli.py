@@ -148,3 +148,87 @@ def test_x64_runs_in_float64_resumes_and_equals_itself(tmp_path):
     assert json.loads((a / "result.json").read_text())["x64"] is True
     # a float32 resume of a float64 run is refused
     assert run(c, "--generations", "8", "--resume") == 2
+
+
+def test_a_run_reports_its_champion_and_report_mean_the_final_mean(tmp_path, monkeypatch,
+                                                                    capsys, drifting_task):
+    """The drifting task's final mean fails the criterion it met: the run hands back
+    its champion, and ``--report mean`` the final mean, as the command did before it
+    kept champions; the training itself is the same."""
+    monkeypatch.setitem(tasks._REGISTRY, "drift", drifting_task)
+    monkeypatch.setenv("JAXDMP_PROGRAM_CACHE", "off")  # the task is not in the digest
+    flags = ["--env", "drift", "--popsize", "8", "--seed", "3", "--generations", "12",
+             "--no-progress"]
+    champ, mean = tmp_path / "champion", tmp_path / "mean"
+    assert cli.main([*flags, "--out", str(champ)]) == 0
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    assert cli.main([*flags, "--out", str(mean), "--report", "mean"]) == 0
+    mean_line = capsys.readouterr().out.strip().splitlines()[-1]
+    rc, rm = (json.loads((d / "result.json").read_text()) for d in (champ, mean))
+    g = rc["champion"]["generation"]
+    assert rc["reported_params"] == "champion" and rc["reported_generation"] == g
+    assert rc["reported_meets_criterion"] is True and rc["metrics"]["x0"] < 0.5
+    assert rc["final_mean_meets_criterion"] is False and rc["final_mean_metrics"]["x0"] >= 0.5
+    assert f"reported the champion (generation {g}), which meets the criterion" in line
+    assert rm["reported_params"] == "mean" and rm["reported_generation"] == 12
+    assert rm["metrics"] == rm["final_mean_metrics"] == rc["final_mean_metrics"]
+    assert rm["reported_meets_criterion"] is False
+    assert (f"reported the final mean (generation 12), which does not meet the criterion "
+            f"(the champion is generation {g})") in mean_line
+    with np.load(mean / "checkpoint.npz") as ck:
+        np.testing.assert_array_equal(np.load(mean / "best_params.npz")["params"],
+                                      ck["state/.mean"])
+        np.testing.assert_array_equal(np.load(champ / "best_params.npz")["params"],
+                                      ck["passes/params"][-1])
+        assert int(ck["passes/generation"][-1]) == g
+    rows = [list(csv.DictReader((d / "history.csv").open())) for d in (champ, mean)]
+    for a, b in zip(*rows, strict=True):
+        assert {k: v for k, v in a.items() if k != "wall_s"} == {
+            k: v for k, v in b.items() if k != "wall_s"}
+    assert rows[0][g - 1]["criterion_passed"] == "1"
+    assert {r["criterion_passed"] for r in rows[0][g:]} == {"0"}
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--report", "last"], "argument --report: invalid choice: 'last'"),
+    (["--report", "champion"], "--report champion needs a task with a criterion"),
+])
+def test_bad_report_exits_2_with_one_line(tmp_path, capsys, flags, message):
+    try:
+        code = run(tmp_path, "--generations", "1", *flags)
+    except SystemExit as e:
+        code = e.code
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert [x for x in err.splitlines() if message in x]
+
+
+@pytest.mark.slow
+def test_sigterm_writes_a_checkpoint_exits_143_and_resumes_to_the_same_end(tmp_path):
+    """A scheduler's SIGTERM ends the run as Ctrl-C does: the checkpoint of the last
+    generation recorded, one line, exit 143; the resumed run ends where the
+    uninterrupted one ends."""
+    out = tmp_path / "stopped"
+    cmd = [sys.executable, "-m", "jaxdmp.cli", *ARGS, "--generations", "100000",
+           "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ck = out / "checkpoint.npz"
+    deadline = time.time() + 120
+    while not ck.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    assert ck.exists(), proc.stderr.read() if proc.poll() is not None else "no checkpoint"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert "terminated (SIGTERM) at generation" in err and "continue with --resume" in err
+    assert "Traceback" not in err
+    done = int(np.load(ck)["generation"])
+    assert done >= 2
+    end = str(done + 2)
+    assert run(out, "--generations", end, "--resume") == 0
+    assert run(tmp_path / "whole", "--generations", end) == 0
+    ra, rb = (json.loads((d / "result.json").read_text()) for d in (out, tmp_path / "whole"))
+    assert ra["best_cost"] == rb["best_cost"] and ra["metrics"] == rb["metrics"]
+    np.testing.assert_array_equal(np.load(out / "best_params.npz")["params"],
+                                  np.load(tmp_path / "whole" / "best_params.npz")["params"])

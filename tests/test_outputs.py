@@ -36,11 +36,25 @@ def test_every_file_holds_what_the_result_says(run, tmp_path):
                                rtol=1e-6)
     rows = list(csv.reader(open(tmp_path / "history.csv")))
     assert tuple(rows[0]) == outputs.HISTORY_HEADER and len(rows) == 13
-    col = {name: [float(x[i]) for x in rows[1:]] for i, name in enumerate(rows[0])}
+    col = {name: [float(x[i]) if x[i] else None for x in rows[1:]]
+           for i, name in enumerate(rows[0])}
     gen = result.history.generation
     for name in gen._fields:
         assert col[name] == [float(v) for v in getattr(gen, name)], name
     assert col["criterion_met"] == [float(m) for m in result.history.criterion_met]
+    # final="best": checked when the best improved (passed 1 or 0), else not (empty)
+    assert col["criterion_passed"] == [None if p < 0 else float(p)
+                                       for p in result.history.passed]
+    assert col["criterion_passed"][0] is not None
+    # the champion (the latest that passed) is what is reported and saved
+    champ = result.champion
+    assert champ.generation == int(np.flatnonzero(result.history.passed == 1)[-1]) + 1
+    assert r["reported_params"] == "champion" and r["reported_generation"] == champ.generation
+    assert r["reported_meets_criterion"] is True and r["metrics"] == champ.metrics
+    assert r["champion"] == dict(generation=champ.generation, passes=result.passes.size,
+                                 refuted=[])
+    np.testing.assert_allclose(r["final_mean_metrics"]["cost"],
+                               float(jnp.sum((result.mean["w"] - 1) ** 2)), rtol=1e-6)
     assert col["worst_cost"][0] >= col["median_cost"][0] >= col["best_cost"][0]
     assert r["stopped"] == dict(reason="generations", generation=12, conditions=[])
     with np.load(tmp_path / "best_params.npz") as p:

@@ -32,7 +32,8 @@ def _history(best, median=None, worst=None, tied=None):
                      best if median is None else np.asarray(median, float),
                      best if worst is None else np.asarray(worst, float),
                      np.ones(n, int) if tied is None else np.asarray(tied))
-    return training.History(gen, np.zeros(n, bool), np.arange(n, dtype=float))
+    return training.History(gen, np.zeros(n, bool), np.arange(n, dtype=float),
+                            np.full(n, -1, np.int8))
 
 
 def holds(history, state, name, lam=6, **tol):

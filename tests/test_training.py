@@ -230,11 +230,84 @@ def test_a_resumed_run_runs_each_generation_with_the_same_program(checked_run, m
 
     full_calls, rest_calls = [], []
     monkeypatch.setattr(training, "programs_for", counted(full_calls))
-    jaxdmp.train(episodes_task(), generations=30, mesh=mesh, **KW)
-    g = r.criterion_generation
-    # generation 0 alone; 1 .. g with the check of the one before; the rest alone
-    assert full_calls == ([("step", 0)] + [("checked", i) for i in range(1, g + 1)]
-                          + [("step", i) for i in range(g + 1, 30)])
+    full = jaxdmp.train(episodes_task(), generations=30, mesh=mesh, **KW)
+    # generation 0 alone, every later one with the check of the one before (the mean
+    # moves every generation, so every generation's is checked, the criterion met or
+    # not), then the last generation's check alone, and the confirmation alone of the
+    # latest pass in a batch where that check failed
+    assert full_calls[:31] == ([("step", 0)] + [("checked", i) for i in range(1, 30)]
+                               + [("check", None)])
+    confirmations = 0 if full.history.passed[-1] == 1 else 1 + len(full.champion.refuted)
+    assert full_calls[31:] == [("check", None)] * confirmations
     monkeypatch.setattr(training, "programs_for", counted(rest_calls))
+    g = r.criterion_generation
     jaxdmp.train(episodes_task(), generations=30, mesh=mesh, resume=kept[g // 2], **KW)
     assert rest_calls == full_calls[g // 2 + 1:]
+
+
+@pytest.mark.parametrize("in_batch", [False, True])
+def test_a_mean_that_drifts_off_the_criterion_hands_back_its_champion(drifting_task, mesh,
+                                                                      in_batch):
+    task = drifting_task(in_batch)
+    r = jaxdmp.train(task, generations=12, mesh=mesh, **KW)
+    passed = r.history.passed
+    assert np.all(passed >= 0)  # final="mean": every generation's mean is checked
+    last = int(np.flatnonzero(passed == 1)[-1]) + 1
+    assert passed[0] == 1 and passed[-1] == 0 and r.criterion_generation == 1
+    # the final mean fails the criterion; the champion, the latest mean that passed, meets it
+    assert not bool(task.criterion(task.metrics(r.mean)))
+    assert r.champion.generation == last and r.champion.refuted == ()
+    assert r.champion.metrics["x0"] < 0.5
+    np.testing.assert_allclose(r.champion.metrics["x0"],
+                               float(task.metrics(r.champion.params)["x0"]), rtol=1e-6)
+    np.testing.assert_array_equal(r.params, r.champion.params)
+    assert r.reported() == ("champion", r.champion.params, last)
+    assert r.reported("mean").name == "mean" and r.reported("mean").generation == 12
+    np.testing.assert_array_equal(r.reported("mean").params, r.mean)
+    np.testing.assert_array_equal(r.reported("best").params, r.best_params)
+    assert r.passes.size == int(np.sum(passed == 1))
+    np.testing.assert_array_equal(r.passes.generation, np.flatnonzero(passed == 1) + 1)
+    assert r.passes.alone.all() != in_batch  # checks in a batch are confirmed alone after
+
+
+def test_a_pass_in_a_batch_counts_only_once_a_check_alone_confirms_it():
+    """The champion is the latest pass that a check alone confirms: a pass in a
+    generation's batch that the check alone refutes (float rounding on a borderline
+    gait) is passed over, and named."""
+    passes = training.Passes.empty(2)
+    for g, alone in ((3, True), (5, False), (8, False)):
+        passes = passes.append(g, np.full(2, float(g), np.float32), alone, {"x": g})
+    calls = []
+
+    def check(flat):  # the check alone: generation 8's parameters fail it
+        calls.append(float(flat[0]))
+        return flat[0] < 7, {"x": flat[0] + 0.5}
+
+    champ = training.champion(passes, check, lambda flat: flat)
+    assert calls == [8.0, 5.0]  # the latest first, down to the first confirmed
+    assert champ.generation == 5 and champ.refuted == (8,)
+    assert champ.metrics == {"x": 5.5}  # the check alone's metrics
+    np.testing.assert_array_equal(champ.params, [5.0, 5.0])
+    # a pass that a check alone made is its own confirmation
+    assert training.champion(passes._replace(alone=np.ones(3, bool)), check,
+                             lambda f: f).generation == 8
+    assert training.champion(training.Passes.empty(2), check, lambda f: f) is None
+
+
+def test_a_resumed_run_keeps_the_champion_bit_for_bit(drifting_task, mesh, tmp_path):
+    task = drifting_task(in_batch=True)
+    kept = []
+    full = jaxdmp.train(task, generations=12, mesh=mesh, checkpoint=kept.append, **KW)
+    g = full.champion.generation
+    template = optimize.init(training.optimizer(task, popsize=8), task.x0, KW["key"])
+    for at in (1, g - 1, g, g + 1):  # before the champion, at it and after
+        path = str(tmp_path / f"ck{at}.npz")
+        checkpoint.save(path, kept[at - 1], {})
+        progress, _ = checkpoint.load(path, template)
+        rest = jaxdmp.train(task, generations=12, mesh=mesh, resume=progress, **KW)
+        assert rest.champion.generation == g and rest.champion.metrics == full.champion.metrics
+        np.testing.assert_array_equal(rest.champion.params, full.champion.params)
+        for a, b in zip(rest.passes, full.passes, strict=True):
+            for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+                np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(rest.history.passed, full.history.passed)

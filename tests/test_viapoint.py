@@ -46,6 +46,9 @@ def test_training_meets_the_criterion_within_dmpbbos_budget(tmp_path):
     assert np.median(counts) <= 375, counts
     png = (tmp_path / "seed0" / "viapoint.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10000
-    crit = np.load(tmp_path / "seed0" / "criterion_params.npy")
-    m = tasks.make("viapoint").metrics(jnp.asarray(crit).reshape(2, 10))
+    # what the run hands back is its champion, and it meets the criterion
+    r = json.loads((tmp_path / "seed0" / "result.json").read_text())
+    assert r["reported_params"] == "champion" and r["reported_meets_criterion"] is True
+    saved = np.load(tmp_path / "seed0" / "best_params.npz")["params"]
+    m = tasks.make("viapoint").metrics(jnp.asarray(saved))
     assert float(m["viapoint_error_m"]) < viapoint.CRITERION_M
