@@ -28,8 +28,6 @@ import os
 import sys
 import time
 
-import numpy as np
-
 from jaxdmp.devices import request_cpu_devices
 
 CHECKPOINT = "checkpoint.npz"

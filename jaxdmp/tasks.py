@@ -21,7 +21,6 @@ import jax.numpy as jnp
 import jaxdmp
 from jaxdmp.toy import TAU, toy_signal
 
-
 # What a run can report: its champion (the latest parameters that met the criterion),
 # the final CMA-ES mean, or the best candidate (jaxdmp.training.TrainResult.reported).
 REPORTS = ("champion", "mean", "best")
