@@ -4,35 +4,19 @@ The robots' episodes run on MuJoCo MJX (:mod:`jaxdmp_envs.common`, Brax ``Env``s
 on C MuJoCo's rollout (:mod:`jaxdmp_envs.native`), with the same models, records and
 metrics. Importing the package registers the Brax environments, so that
 ``brax.envs.get_environment("jaxdmp_walker")`` creates the five-link biped and
-``"jaxdmp_quadruped"`` the cat-sized quadruped. It also lowers large batched
-Cholesky factorizations and triangular solves on the CPU in sub-batches that jaxlib
-runs inline (:mod:`jaxdmp_envs.lapack`), which keeps vmapped MJX programs from hanging,
-and lowers the physics step's small dots and sums as XLA's own loop code, so that the
-solver's loops compile as single kernels (:mod:`jaxdmp_envs.fused`).
-Importing it first asks XLA to compile small loops, such as MJX's line search, as
-single kernels (:func:`jaxdmp.devices.request_small_loop_kernels`), before anything
-here starts JAX's backends.
+``"jaxdmp_quadruped"`` the cat-sized quadruped. It changes nothing else in the process:
+no environment variable, no XLA flag, no lowering rule. The physics step opens
+:func:`jaxdmp.cpu.scope`, where the CPU speed-ups apply once a program has asked for
+them with :func:`jaxdmp.accelerate_cpu`.
 """
 
 import contextlib
 import io
 
-from jaxdmp_envs import fused, lapack, opengl
+from jaxdmp_envs import opengl
 
-# Importing jaxdmp asks XLA for the small-loop kernels, before the MJX and Brax imports
-# below start JAX's backends (lapack and opengl start nothing).
-import jaxdmp  # noqa: F401, E402
-
-# Large batched LAPACK calls in sub-batches on the CPU: jaxlib 0.10's split batches can
-# deadlock the 2-core thread pool when MJX runs two at once (see jaxdmp_envs.lapack).
-lapack.install()
-
-# MJX's small dots and sums as XLA loop code inside the physics step, so that its
-# solver loops compile as single kernels (see jaxdmp_envs.fused).
-fused.install()
-
-# Before mujoco loads: an OpenGL backend whose library is there, or none (videos only).
-opengl.choose_backend()
+# mujoco, imported so that a MUJOCO_GL whose library does not load cannot crash it
+opengl.import_mujoco()
 
 # MJX reports on stdout, at every import, that the optional mujoco-warp (its GPU
 # backend) is not installed; these environments run MJX's JAX implementation.

@@ -20,8 +20,10 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from brax.envs.base import Env, State
-from jaxdmp_envs import fused, opengl
+from jaxdmp_envs import opengl
 from mujoco import mjx
+
+from jaxdmp.cpu import scope
 
 ASSETS = Path(__file__).resolve().parent / "assets"
 
@@ -152,13 +154,13 @@ class GaitEnv(Env):
         """``mjx.Data`` at (qpos, qvel) with the servo targets ``ctrl``, after a forward
         pass (so that its kinematics and sensors are those of this state)."""
         d = mjx.make_data(self.sys).replace(qpos=qpos, qvel=qvel, ctrl=ctrl)
-        with fused.scope():
+        with scope():
             return mjx.forward(self.sys, d)
 
     def pipeline_step(self, d: mjx.Data, ctrl: jax.Array) -> mjx.Data:
         """``n_frames`` physics steps with the servo targets ``ctrl``."""
         d = d.replace(ctrl=ctrl)
-        with fused.scope():
+        with scope():
             return jax.lax.fori_loop(0, self._n_frames, lambda _, d: mjx.step(self.sys, d), d)
 
     # -- actions ---------------------------------------------------------------------
@@ -389,29 +391,60 @@ def finite_or(value: jax.Array, ok: jax.Array, penalty: float) -> jax.Array:
 
 # --- outputs -------------------------------------------------------------------------
 
-def render_video(mj_model: mujoco.MjModel, qpos: np.ndarray, dt: float, path: str | Path,
-                 fps: int = 20, size=(360, 480), camera: str = "side") -> str:
-    """Render ``qpos`` (n, nq), sampled every ``dt`` s, to a GIF or MP4 at ``fps``.
-
-    Needs an offscreen OpenGL context (:mod:`jaxdmp_envs.opengl` picks EGL or OSMesa
-    when their libraries load; Mesa's EGL works without a GPU). Shadows, reflections
-    and the skybox are off: with Mesa's software renderer they took three quarters of
-    each frame's time. Returns the path written.
-    """
-    import imageio.v2 as imageio
-
-    data = mujoco.MjData(mj_model)
-    stride = max(1, round(1.0 / (fps * dt)))
-    frames = []
-    with mujoco.Renderer(mj_model, *size) as renderer:
-        for q in np.asarray(qpos)[::stride]:
+def render_frames(mj_model: mujoco.MjModel, qpos: np.ndarray, size=(360, 480),
+                  camera: str = "side", context=None) -> list[np.ndarray]:
+    """RGB frames (height, width, 3) uint8 of each pose in ``qpos`` (n, nq), seen from
+    the named camera, in an offscreen OpenGL context of class ``context`` (default:
+    :func:`jaxdmp_envs.opengl.context_class`'s). Shadows, reflections and the skybox
+    are off: with Mesa's software renderer they took three quarters of each frame's
+    time."""
+    if context is None:
+        context, why = opengl.context_class()
+        if context is None:
+            raise RuntimeError(f"no offscreen OpenGL ({why})")
+    height, width = size
+    gl = context(width, height)
+    gl.make_current()
+    con = None
+    try:
+        scene = mujoco.MjvScene(mj_model, maxgeom=10000)
+        option, cam = mujoco.MjvOption(), mujoco.MjvCamera()
+        cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        cam.fixedcamid = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        if cam.fixedcamid < 0:
+            raise ValueError(f"the model has no camera {camera!r}")
+        con = mujoco.MjrContext(mj_model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, con)
+        rect = mujoco.MjrRect(0, 0, width, height)
+        data = mujoco.MjData(mj_model)
+        frames = []
+        for q in np.asarray(qpos):
             data.qpos[:] = q
             mujoco.mj_forward(mj_model, data)
-            renderer.update_scene(data, camera=camera)
+            mujoco.mjv_updateScene(mj_model, data, option, None, cam,
+                                   mujoco.mjtCatBit.mjCAT_ALL, scene)
             for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
                          mujoco.mjtRndFlag.mjRND_SKYBOX):
-                renderer.scene.flags[flag] = False
-            frames.append(renderer.render())
+                scene.flags[flag] = False
+            mujoco.mjr_render(rect, scene, con)
+            rgb = np.empty((height, width, 3), np.uint8)
+            mujoco.mjr_readPixels(rgb, None, rect, con)
+            frames.append(np.flipud(rgb))
+        return frames
+    finally:
+        if con is not None:
+            con.free()
+        gl.free()
+
+
+def render_video(mj_model: mujoco.MjModel, qpos: np.ndarray, dt: float, path: str | Path,
+                 fps: int = 20, size=(360, 480), camera: str = "side") -> str:
+    """Render ``qpos`` (n, nq), sampled every ``dt`` s, to a GIF or MP4 at ``fps``
+    (:func:`render_frames`). Returns the path written."""
+    import imageio.v2 as imageio
+
+    stride = max(1, round(1.0 / (fps * dt)))
+    frames = render_frames(mj_model, np.asarray(qpos)[::stride], size, camera)
     path = str(path)
     if path.endswith(".gif"):
         imageio.mimsave(path, frames, duration=1000.0 / fps, loop=0)
@@ -428,22 +461,24 @@ def save_episode_outputs(env: GaitEnv, run_episode, weights, dt: float, out_dir,
     each name after ``prefix``.
 
     ``run_episode(weights) -> (EpisodeRecord, targets (n + 1, nu))``, jitted;
-    ``plot(plt, t, qpos, targets) -> figure`` draws the joint plot; the video renders
+    ``plot(fig, t, qpos, targets)`` draws the joint plot on a matplotlib ``Figure``
+    (made here without pyplot, so that matplotlib's backend stays as it is); the video
+    renders
     ``mj_model`` (default ``env.mj_model``; a model with the ground the episode ran on).
     Returns the paths.
     """
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     out = Path(out_dir)
     rec, q = jax.device_get(run_episode(jnp.asarray(weights)))
     t = np.arange(q.shape[0]) * dt
     paths = [str(out / f"{prefix}trajectories.npz")]
     np.savez(paths[0], t=t, qpos=rec.qpos, targets=q, joints=np.array(joints))
-    fig = plot(plt, t, rec.qpos, q)
+    fig = Figure(figsize=(8, 5))
+    plot(fig, t, rec.qpos, q)
     fig.tight_layout()
     paths.append(str(out / f"{prefix}joint_trajectories.png"))
     fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
     return paths + try_render_video(env.mj_model if mj_model is None else mj_model, rec.qpos,
                                     dt, out / f"{prefix}gait.gif")
 

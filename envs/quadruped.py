@@ -430,8 +430,8 @@ def save_gait_outputs(env: Quadruped, g: Gait, weights, cfg: GaitConfig, out_dir
     ``mj_model`` (default ``env.mj_model``)."""
     run = run or jax.jit(lambda w: episode(env, g, w, cfg))
 
-    def plot(plt, t, qpos, q):
-        fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    def plot(fig, t, qpos, q):
+        axes = fig.subplots(2, 1, sharex=True)
         for leg, ax in zip(("LF", "RF"), axes, strict=True):
             for j in ("hip", "knee"):
                 i = JOINTS.index(f"{leg}_{j}")

@@ -37,8 +37,10 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from jaxdmp_envs import common, fused
+from jaxdmp_envs import common
 from mujoco import mjx
+
+from jaxdmp.cpu import scope
 
 TERRAIN_RANGE = 0.3  # m: the heightfield spans heights -0.15 .. +0.15 m about the floor
 FLAT_START = 0.6  # m: the ground is flat within this distance of the start (x = 0)
@@ -293,7 +295,7 @@ def start(env: common.GaitEnv, m: mjx.Model, q0: jax.Array,
     """The episode's first state on model ``m``: ``env.reset_to(q0, root_vx)``'s."""
     d = mjx.make_data(m).replace(qpos=env.initial_qpos(q0), qvel=env.initial_qvel(root_vx),
                                  ctrl=q0)
-    with fused.scope():
+    with scope():
         return mjx.forward(m, d)
 
 
@@ -306,7 +308,7 @@ def advance(env: common.GaitEnv, m: mjx.Model, d: mjx.Data, q: jax.Array, c: Con
     on = (i >= c.push_window[0]) & (i < c.push_window[1])
     push = jnp.where(on, jnp.asarray(c.push, env.dtype), 0.0)
     d = d.replace(ctrl=u, xfrc_applied=jnp.zeros((m.nbody, 6), env.dtype).at[trunk, :3].set(push))
-    with fused.scope():
+    with scope():
         return jax.lax.fori_loop(0, env.n_frames, lambda _, d: mjx.step(m, d), d)
 
 

@@ -600,8 +600,8 @@ def save_gait_outputs(env: Walker, weights, cfg: GaitConfig, out_dir,
     video renders ``mj_model`` (default ``env.mj_model``)."""
     run = run or jax.jit(lambda w: episode(env, w, cfg, gait=gait))
 
-    def plot(plt, t, qpos, q):
-        fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    def plot(fig, t, qpos, q):
+        axes = fig.subplots(2, 1, sharex=True)
         for i, name in enumerate(JOINTS):
             ax = axes[i // 2]
             line, = ax.plot(t, qpos[:, env.joint_qpos[i]], label=name)

@@ -14,11 +14,10 @@ Cartesian poses (a position and a unit quaternion) have :class:`CartesianDMP` an
 CMA-ES on a task (:func:`jaxdmp.train`, imported on first use so that ``import jaxdmp``
 does not load the optimizer).
 
-Importing it asks XLA's CPU compiler to run small loops as single kernels
-(:func:`jaxdmp.devices.request_small_loop_kernels`), set before JAX starts its
-backends: faster small scans and vmapped MJX steps, with the same bits wherever a loop
-holds no dot (a dot inside a loop run as one kernel can round differently; the
-robots' episodes are bit for bit the same).
+Importing it changes nothing in the process. :func:`accelerate_cpu`, called before
+JAX's first computation, enables the CPU speed-ups for vmapped physics
+(:mod:`jaxdmp.cpu.speedups`); :func:`request_cpu_devices` asks for one CPU device per
+core.
 """
 
 from jaxdmp.cartesian import (
@@ -28,7 +27,7 @@ from jaxdmp.cartesian import (
     PoseTrajectory,
     cartesian_params,
 )
-from jaxdmp.devices import request_cpu_devices, request_small_loop_kernels, shard_batch
+from jaxdmp.cpu import accelerate_cpu, request_cpu_devices, shard_batch
 from jaxdmp.dmp import (
     DMP,
     DiscreteDMP,
@@ -44,9 +43,8 @@ from jaxdmp.dmp import (
 from jaxdmp.fit import finite_difference, fit, resample
 from jaxdmp.integrate import Trajectory, rollout, step
 
-request_small_loop_kernels()  # no import above starts JAX's backends
-
 __all__ = [
+    "accelerate_cpu",
     "CartesianDMP",
     "CartesianParams",
     "DMP",
@@ -66,7 +64,6 @@ __all__ = [
     "initial_state",
     "resample",
     "request_cpu_devices",
-    "request_small_loop_kernels",
     "rhythmic_params",
     "rollout",
     "shard_batch",

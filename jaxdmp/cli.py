@@ -28,7 +28,7 @@ import os
 import sys
 import time
 
-from jaxdmp.devices import request_cpu_devices
+from jaxdmp.cpu import accelerate_cpu, request_cpu_devices
 
 CHECKPOINT = "checkpoint.npz"
 LOCK = ".jaxdmp-train.lock"  # held by the run that writes to an output folder
@@ -263,6 +263,7 @@ def _main(argv=None) -> int:
     t_start = time.perf_counter()
     on_sigterm()
     cpu_devices_flag(argv)
+    accelerate_cpu()  # before JAX's first computation; version-gated, JAXDMP_CPU_SPEEDUPS=off
     args = parse_args(argv)  # every flag is checked before anything is compiled
     # the process that writes files checks and locks the output folder first
     lock = output_folder(args.out) if args.process_id == 0 else None

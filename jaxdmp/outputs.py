@@ -180,17 +180,15 @@ def plot_learning_curve(history: History, popsize: int, path: str, title: str = 
     """The best cost so far and each generation's best, against rollouts (skipped,
     with a line on stderr, without matplotlib: the plot extra)."""
     try:
-        import matplotlib
+        from matplotlib.figure import Figure  # no pyplot: matplotlib's backend stays as it is
     except ImportError:
         print(f"no matplotlib: {path} skipped (pip install 'jaxdmp[plot]')", file=sys.stderr)
         return
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     best, so_far = history.generation.best_cost, history.generation.best_so_far
     x = popsize * np.arange(1, len(history) + 1)
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+    fig = Figure(figsize=(6, 3.6))
+    ax = fig.subplots()
     ax.plot(x, so_far, label="best so far")
     ax.plot(x, best, ".", ms=3, alpha=0.6, label="generation best")
     ax.set_xlabel("rollouts")
@@ -201,4 +199,3 @@ def plot_learning_curve(history: History, popsize: int, path: str, title: str = 
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)

@@ -82,9 +82,11 @@ def _versions() -> tuple:
 
 
 def entry_digest(name: str, key) -> str:
+    from jaxdmp.cpu import speedups
+
     devices = tuple((d.platform, d.device_kind) for d in jax.devices())
     parts = (name, repr(key), devices, jax.process_count(), bool(jax.config.jax_enable_x64),
-             _versions(), source_digest())
+             _versions(), source_digest(), speedups.enabled())
     return hashlib.sha256(repr(parts).encode()).hexdigest()[:24]
 
 

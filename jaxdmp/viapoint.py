@@ -87,15 +87,14 @@ def plot(base: DiscreteParams, weights, n_steps: int, dt: float, k: int, path: s
     """The paths before (the initial weights) and after (``weights``) training, with the
     via-point; skipped without matplotlib. Returns ``path``."""
     try:
-        import matplotlib
+        from matplotlib.figure import Figure  # no pyplot: matplotlib's backend stays as it is
     except ImportError:
         return path
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     before = rollout(DMP, base, n_steps=n_steps, dt=dt)
     after = rollout(DMP, base._replace(weights=jnp.asarray(weights)), n_steps=n_steps, dt=dt)
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.8))
+    fig = Figure(figsize=(9, 3.8))
+    axes = fig.subplots(1, 2)
     for tr, name, style in ((before, "before", "--"), (after, "after", "-")):
         axes[0].plot(tr.y[:, 0], tr.y[:, 1], style, label=name)
         axes[0].plot(*np.asarray(tr.y[k]), "o", ms=4, color=axes[0].lines[-1].get_color())
@@ -107,5 +106,4 @@ def plot(base: DiscreteParams, weights, n_steps: int, dt: float, k: int, path: s
         ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

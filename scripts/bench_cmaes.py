@@ -9,6 +9,11 @@ table and writes JSON with the rows and each setting's ratio to pycma.
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # before anything starts JAX's backends, as jaxdmp-train does
+    from jaxdmp.cpu import accelerate_cpu
+
+    accelerate_cpu()
+
 import argparse
 import json
 

@@ -20,6 +20,11 @@ single ``CartesianDMP`` rollout (its Cython steps).
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # before anything starts JAX's backends, as jaxdmp-train does
+    from jaxdmp.cpu import accelerate_cpu
+
+    accelerate_cpu()
+
 import argparse
 import json
 import platform

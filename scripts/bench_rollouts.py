@@ -40,10 +40,11 @@ also times ``jaxdmp-train`` from its launch to the end of its first generation, 
 a cold and then a warm
 compilation cache.
 
-Importing jaxdmp has XLA compile small loops (MJX's line search among them) as one
-kernel each (:func:`jaxdmp.devices.request_small_loop_kernels`). To time MJX with
-XLA's default instead, run it with this in ``XLA_FLAGS``:
-``--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=1024``.
+It runs with the CPU speed-ups on, as ``jaxdmp-train`` does (:func:`jaxdmp.accelerate_cpu`:
+small loops, MJX's line search among them, as one kernel each, and the physics step's
+fused dots and sums and small-matrix kernels). ``JAXDMP_CPU_SPEEDUPS=off`` times MJX
+with XLA's own lowering; ``--lapack`` and ``--library-ops`` add rows without one of
+the lowerings each.
 """
 
 from __future__ import annotations
@@ -53,6 +54,8 @@ import sys
 
 if __name__ == "__main__":  # one CPU device per core, before JAX starts (as training does)
     from jaxdmp.cli import cpu_devices_flag
+    from jaxdmp.cpu import accelerate_cpu
+    accelerate_cpu()  # the CPU speed-ups, as jaxdmp-train does
 
     cpu_devices_flag(sys.argv[1:])
 
@@ -66,9 +69,10 @@ import jax  # noqa: E402
 import mujoco  # noqa: E402
 import mujoco.rollout  # noqa: E402
 import numpy as np  # noqa: E402
-from jaxdmp_envs import common, fused, lapack, native, quadruped, walker  # noqa: E402
+from jaxdmp_envs import common, native, quadruped, walker  # noqa: E402
 
 from jaxdmp import optimize  # noqa: E402
+from jaxdmp.cpu import fused, lapack  # noqa: E402
 
 
 def _best_of_each(repeats, *calls):

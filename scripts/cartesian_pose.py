@@ -8,6 +8,11 @@ orientation (as a rotation vector from the start) against time, and prints the e
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # before anything starts JAX's backends, as jaxdmp-train does
+    from jaxdmp.cpu import accelerate_cpu
+
+    accelerate_cpu()
+
 import argparse
 
 import jax.numpy as jnp

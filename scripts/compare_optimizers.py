@@ -32,6 +32,8 @@ import sys
 
 if __name__ == "__main__":
     from jaxdmp.cli import cpu_devices_flag
+    from jaxdmp.cpu import accelerate_cpu
+    accelerate_cpu()  # the CPU speed-ups, as jaxdmp-train does
 
     cpu_devices_flag(sys.argv[1:])  # one CPU device per core, as the training command
 

@@ -16,6 +16,11 @@ never bound (the rows a model without those limits has), alternating the two
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # before anything starts JAX's backends, as jaxdmp-train does
+    from jaxdmp.cpu import accelerate_cpu
+
+    accelerate_cpu()
+
 import argparse
 import glob
 import json

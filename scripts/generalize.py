@@ -8,6 +8,11 @@ goals, new starts, three time scales, and a run pushed mid-way, and saves the fi
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # before anything starts JAX's backends, as jaxdmp-train does
+    from jaxdmp.cpu import accelerate_cpu
+
+    accelerate_cpu()
+
 import argparse
 import os
 

@@ -7,6 +7,11 @@ one batched call. Writes a figure of the paths and prints each one's clearance.
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # before anything starts JAX's backends, as jaxdmp-train does
+    from jaxdmp.cpu import accelerate_cpu
+
+    accelerate_cpu()
+
 import argparse
 
 import jax.numpy as jnp

@@ -34,6 +34,11 @@ evaluation that met each criterion, and the best speed without a fall.
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # before anything starts JAX's backends, as jaxdmp-train does
+    from jaxdmp.cpu import accelerate_cpu
+
+    accelerate_cpu()
+
 import argparse
 import functools
 import json

@@ -19,6 +19,8 @@ import time
 T0 = time.perf_counter()
 if __name__ == "__main__":
     from jaxdmp.cli import cpu_devices_flag
+    from jaxdmp.cpu import accelerate_cpu
+    accelerate_cpu()  # the CPU speed-ups, as jaxdmp-train does
 
     cpu_devices_flag([])
 

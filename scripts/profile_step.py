@@ -32,19 +32,25 @@ giving the same states bit for bit (checked; the row's ``same_as_full``):
 
 ``--chunks 8 16 64``: the full step in chunks of those sizes too.
 
-``--lapack``: the full step compiled with jaxlib's LAPACK calls for its Cholesky
-factorizations and triangular solves (row ``lapack``), instead of the small-matrix
-kernels that :mod:`jaxdmp_envs.lapack` installs; its states agree to float rounding,
-not bit for bit.
+``--fused``: the full step traced inside :func:`jaxdmp.cpu.scope`, as the
+environments' episodes run it (row ``fused``): with :func:`jaxdmp.accelerate_cpu`'s
+lowerings, its small dots and sums lower as XLA loop code instead of YNNPACK calls, and
+its small Cholesky factorizations and triangular solves as unrolled XLA ops
+(:mod:`jaxdmp.cpu.lapack`), so that the solver's loops run as single kernels; its
+states agree with ``full`` to float rounding. ``full`` is ``mjx.step`` as MJX lowers
+it.
 
-``--fused``: the full step traced inside :func:`jaxdmp_envs.fused.scope`, as the
-environments' episodes run it (row ``fused``): its small dots and sums lower as XLA
-loop code instead of YNNPACK calls, so that the solver's loops run as single kernels;
-its states agree with ``full`` to float rounding. ``full`` is ``mjx.step`` as MJX
-lowers it.
+``--lapack``: the ``fused`` step with jaxlib's LAPACK calls for its Cholesky
+factorizations and triangular solves (row ``lapack``), instead of the small-matrix
+kernels; its states agree to float rounding, not bit for bit.
 """
 
 from __future__ import annotations
+
+if __name__ == "__main__":  # before anything starts JAX's backends, as jaxdmp-train does
+    from jaxdmp.cpu import accelerate_cpu
+
+    accelerate_cpu()
 
 import argparse
 import contextlib
@@ -61,11 +67,12 @@ import jax.numpy as jnp
 import mujoco
 import mujoco.rollout
 import numpy as np
-from jaxdmp_envs import fused, lapack, quadruped, walker
+from jaxdmp_envs import quadruped, walker
 from mujoco import mjx
 from mujoco.mjx._src import solver
 
 from jaxdmp import optimize
+from jaxdmp.cpu import lapack, scope
 
 LOOP_FORMS = ("ls_while", "newton_scan", "ls_unrolled")
 
@@ -114,11 +121,11 @@ def _newton_scan_solve():
 def loop_form(form: str | None):
     """Trace MJX's solver with its loops written as ``form`` (None: as MJX has them)."""
     if form == "lapack":
-        with lapack.small_kernels(False):
+        with scope(), lapack.small_kernels(False):
             yield
         return
     if form == "fused":
-        with fused.scope():
+        with scope():
             yield
         return
     saved = solver.solve, solver._while_loop_scan

@@ -16,6 +16,11 @@ survival, over every gait and condition, is under ``overall_survival``.
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # before anything starts JAX's backends, as jaxdmp-train does
+    from jaxdmp.cpu import accelerate_cpu
+
+    accelerate_cpu()
+
 import argparse
 import json
 import os

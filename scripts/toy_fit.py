@@ -8,6 +8,11 @@ K = 20 von Mises basis functions, alpha_z = 4, beta_z = 1; the DMP starts at y =
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # before anything starts JAX's backends, as jaxdmp-train does
+    from jaxdmp.cpu import accelerate_cpu
+
+    accelerate_cpu()
+
 import argparse
 import json
 import os

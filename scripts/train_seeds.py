@@ -14,14 +14,22 @@ metrics, meets it (``saved_meets_criterion``), and whether the final CMA-ES mean
 
 from __future__ import annotations
 
-import argparse
-import json
-import os
 import sys
 
-import jax
+if __name__ == "__main__":  # before anything starts JAX's backends, as jaxdmp-train does
+    from jaxdmp.cli import cpu_devices_flag
+    from jaxdmp.cpu import accelerate_cpu
 
-from jaxdmp import cli, outputs, tasks
+    cpu_devices_flag(sys.argv[1:])
+    accelerate_cpu()
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import os  # noqa: E402
+
+import jax  # noqa: E402
+
+from jaxdmp import cli, outputs, tasks  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -12,10 +12,12 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
-try:  # the OpenGL backend for videos, chosen before any test module imports mujoco
-    import jaxdmp_envs  # noqa: E402,F401
-except ImportError:  # the core library alone
-    pass
+import jaxdmp  # noqa: E402
+
+# The CPU speed-ups, as the training command turns them on (before JAX's first
+# computation); CI runs the tests that compare results a second time with
+# JAXDMP_CPU_SPEEDUPS=off, which makes this call change nothing.
+SPEEDUPS = jaxdmp.accelerate_cpu()
 
 jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)

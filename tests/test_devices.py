@@ -1,10 +1,10 @@
-"""One CPU device per core, and batches split over devices."""
+"""One CPU device per core, batches split over devices, and the CPU speed-ups' switch."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxdmp import devices
+from jaxdmp.cpu import devices, speedups
 
 
 def test_request_sets_the_count_once_and_the_users_choice_wins(monkeypatch):
@@ -30,39 +30,25 @@ def test_shard_batch_splits_the_batch_axis_and_replicates_the_rest():
 
 
 def test_small_loop_option_merges_with_the_users_flags_and_theirs_wins(monkeypatch):
-    monkeypatch.setattr(devices, "_backends_started", lambda: False)
+    monkeypatch.setattr(speedups, "_backends_started", lambda: False)
     option = "xla_cpu_small_while_loop_byte_threshold"
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_foo=1")
-    assert devices.request_small_loop_kernels(5000)
+    assert speedups._small_loops(5000) is None
     assert devices.os.environ["XLA_FLAGS"] == (
         f"--xla_cpu_foo=1 --xla_backend_extra_options={option}=5000")
-    assert not devices.request_small_loop_kernels()  # already set: kept
+    assert "user's value is kept" in speedups._small_loops(5000)  # already set: kept
     monkeypatch.setenv("XLA_FLAGS", "--xla_backend_extra_options=a=1 --xla_cpu_foo=1")
-    assert devices.request_small_loop_kernels()
+    assert speedups._small_loops(speedups.SMALL_LOOP_BYTES) is None
     assert devices.os.environ["XLA_FLAGS"] == (
-        f"--xla_backend_extra_options=a=1,{option}={devices.SMALL_LOOP_BYTES} "
+        f"--xla_backend_extra_options=a=1,{option}={speedups.SMALL_LOOP_BYTES} "
         "--xla_cpu_foo=1")
     monkeypatch.setenv("XLA_FLAGS", f"--xla_backend_extra_options={option}=1024")
-    assert not devices.request_small_loop_kernels()  # the user's value wins
+    assert speedups._small_loops(5000) is not None  # the user's value wins
     assert devices.os.environ["XLA_FLAGS"].endswith("=1024")
 
 
 def test_small_loop_option_is_not_set_once_the_backends_run(monkeypatch):
     jax.devices()  # started
     monkeypatch.setenv("XLA_FLAGS", "")
-    assert not devices.request_small_loop_kernels()
+    assert "backends have started" in speedups._small_loops(5000)
     assert devices.os.environ["XLA_FLAGS"] == ""
-
-
-def test_importing_jaxdmp_sets_the_small_loop_option_before_the_backends_start():
-    import subprocess
-    import sys
-
-    code = ("import os, jaxdmp; from jax._src import xla_bridge; "
-            "print(os.environ['XLA_FLAGS']); print(xla_bridge.backends_are_initialized())")
-    env = dict(devices.os.environ, XLA_FLAGS="--xla_cpu_foo=1")
-    out = subprocess.run([sys.executable, "-c", code], env=env, text=True,
-                         capture_output=True, check=True).stdout.split("\n")
-    assert out[0] == ("--xla_cpu_foo=1 --xla_backend_extra_options="
-                      f"xla_cpu_small_while_loop_byte_threshold={devices.SMALL_LOOP_BYTES}")
-    assert out[1] == "False"

@@ -1,16 +1,19 @@
-"""How the physics step's small dots and sums lower on the CPU (jaxdmp_envs.fused): as
+"""How the physics step's small dots and sums lower on the CPU (jaxdmp.cpu.fused): as
 XLA loop code inside the scope, agreeing with XLA's own lowering to float rounding, and
 unchanged outside it."""
 
 import jax
 import jax.numpy as jnp
-import jaxdmp_envs  # noqa: F401  (installs the lowering)
 import numpy as np
 import pytest
 from jax import lax
-from jaxdmp_envs import fused, walker
+from jaxdmp_envs import walker
 
-pytestmark = pytest.mark.skipif(jax.default_backend() != "cpu", reason="a CPU lowering")
+from jaxdmp.cpu import fused, scope, speedups
+
+pytestmark = [pytest.mark.skipif(jax.default_backend() != "cpu", reason="a CPU lowering"),
+              pytest.mark.skipif("fused" not in speedups.enabled(),
+                                 reason="the speed-ups are off (JAXDMP_CPU_SPEEDUPS=off)")]
 
 # (lhs shape, rhs shape, dimension numbers): MJX's patterns, vmapped over 128 episodes
 DOTS = [
@@ -73,7 +76,7 @@ def test_inside_the_scope_no_library_call_outside_xla_unchanged():
         pytest.skip("this jaxlib hands neither operation to YNNPACK")
 
     def scoped(*xs):
-        with fused.scope():
+        with scope():
             return jax.jit(_physics_like)(*xs)  # a nested jit, as MJX's functions are
 
     assert _ynn_calls(scoped, *args) == 0

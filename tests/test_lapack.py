@@ -1,19 +1,33 @@
-"""How Cholesky factorizations and triangular solves lower on the CPU (jaxdmp_envs.lapack):
-small matrices as unrolled XLA ops that agree with LAPACK, large batches in sub-batches
-that stay below jaxlib's split."""
+"""How Cholesky factorizations and triangular solves lower on the CPU inside the physics
+step's scope (jaxdmp.cpu.lapack): small matrices as unrolled XLA ops that agree with
+LAPACK, large batches in sub-batches that stay below jaxlib's split; outside the
+scope, as jaxlib lowers them."""
 
+import functools
 import itertools
 import re
 
 import jax
 import jax.numpy as jnp
-import jaxdmp_envs  # noqa: F401  (installs the lowering)
 import numpy as np
 import pytest
 from jax._src.lax import linalg
-from jaxdmp_envs import lapack
 
-pytestmark = pytest.mark.skipif(jax.default_backend() != "cpu", reason="a CPU lowering")
+from jaxdmp.cpu import lapack, scope, speedups
+
+pytestmark = [pytest.mark.skipif(jax.default_backend() != "cpu", reason="a CPU lowering"),
+              pytest.mark.skipif("lapack" not in speedups.enabled(),
+                                 reason="the speed-ups are off (JAXDMP_CPU_SPEEDUPS=off)")]
+
+
+def scoped(fn):
+    """``fn`` traced inside the physics step's scope, where the rules apply."""
+    @functools.wraps(fn)
+    def inside(*args):
+        with scope():
+            return fn(*args)
+
+    return inside
 
 
 def _spd(batch, n):
@@ -27,9 +41,10 @@ def _solve(h):
     return jax.scipy.linalg.cho_solve(c, jnp.ones(h.shape[:-1])[..., None])[..., 0]
 
 
-def _calls(fn, x):
-    """(target, batch of its first operand) of every LAPACK custom call in fn's program."""
-    text = jax.jit(fn).lower(x).as_text()
+def _calls(fn, x, inside: bool = True):
+    """(target, batch of its first operand) of every LAPACK custom call in fn's program,
+    traced inside the scope (or outside)."""
+    text = jax.jit(scoped(fn) if inside else fn).lower(x).as_text()
     return [(name, int(dims[0]) if len(dims) > 2 else 1)
             for name, dims in ((m.group(1), m.group(2).split("x")[:-1]) for m in re.finditer(
                 r"custom_call @(lapack_\w+)\(.*?\) .*?: \(tensor<([0-9x]+x?f32)>", text))]
@@ -38,12 +53,13 @@ def _calls(fn, x):
 def _lapack(fn, *args):
     """``fn`` compiled with jaxlib's own lowerings (LAPACK calls)."""
     with lapack.small_kernels(False):
-        return jax.jit(fn).lower(*args).compile()(*args)
+        return jax.jit(scoped(fn)).lower(*args).compile()(*args)
 
 
 def test_small_matrices_lower_to_xla_ops_and_large_ones_to_lapack():
     small = _calls(_solve, _spd((32,), 7))  # the walker's Hessian: no LAPACK call
     assert small == []
+    assert len(_calls(_solve, _spd((32,), 7), inside=False)) == 3  # outside: jaxlib's
     with lapack.small_kernels(False):
         assert len(_calls(_solve, _spd((32,), 7))) == 3
     assert len(_calls(_solve, _spd((32,), lapack.SMALL_ORDER + 1))) == 3
@@ -54,18 +70,19 @@ def test_small_matrices_lower_to_xla_ops_and_large_ones_to_lapack():
 @pytest.mark.parametrize("n", [1, 2, 7, lapack.SMALL_ORDER])
 def test_small_cholesky_agrees_with_lapack_and_the_closed_form(n):
     h = _spd((5, 3), n)
-    ours = np.asarray(jax.jit(jnp.linalg.cholesky)(h))
+    ours = np.asarray(jax.jit(scoped(jnp.linalg.cholesky))(h))
     np.testing.assert_allclose(ours, np.asarray(_lapack(jnp.linalg.cholesky, h)),
                                rtol=2e-6, atol=2e-6)
     assert np.array_equal(ours, np.tril(ours))
     np.testing.assert_allclose(ours @ np.swapaxes(ours, -1, -2), h, rtol=1e-5, atol=1e-4)
-    np.testing.assert_allclose(jax.jit(_solve)(h), _lapack(_solve, h), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(jax.jit(scoped(_solve))(h), _lapack(_solve, h), rtol=1e-5,
+                               atol=1e-6)
 
 
 def test_small_cholesky_reads_the_lower_triangle_and_gives_nan_where_not_definite():
     h = _spd((4,), 6)
     junk = h + jnp.triu(jnp.full((6, 6), 100.0), 1)  # the upper triangle is not read
-    chol = jax.jit(lambda x: linalg.cholesky(x, symmetrize_input=False))
+    chol = jax.jit(scoped(lambda x: linalg.cholesky(x, symmetrize_input=False)))
     assert np.array_equal(chol(junk), chol(h))
     for bad in (chol(h.at[2].set(-jnp.eye(6))), _lapack(chol, h.at[2].set(-jnp.eye(6)))):
         bad = np.asarray(bad)  # ours, then LAPACK's: NaN in that matrix's triangle only
@@ -87,7 +104,7 @@ def test_small_triangular_solve_agrees_with_lapack(left_side, lower, transpose_a
         return linalg.triangular_solve(a, b, left_side=left_side, lower=lower,
                                        transpose_a=transpose_a, unit_diagonal=unit_diagonal)
 
-    ours = np.asarray(jax.jit(solve)(a, b))
+    ours = np.asarray(jax.jit(scoped(solve))(a, b))
     np.testing.assert_allclose(ours, _lapack(solve, a, b), rtol=1e-5, atol=1e-5)
     t = np.asarray((jnp.tril if lower else jnp.triu)(a), np.float64)  # what is read
     if unit_diagonal:
@@ -105,11 +122,11 @@ def test_small_kernels_under_grad_and_in_float64():
     def total(x):
         return jnp.sum(_solve(x) ** 2)
 
-    g, g_ref = jax.jit(jax.grad(total))(h), _lapack(jax.grad(total), h)
+    g, g_ref = jax.jit(jax.grad(scoped(total)))(h), _lapack(jax.grad(total), h)
     np.testing.assert_allclose(g, g_ref, rtol=1e-4, atol=1e-6)
     with jax.enable_x64(True):
         h64 = jnp.asarray(h, jnp.float64)
-        ours = jax.jit(_solve)(h64)
+        ours = jax.jit(scoped(_solve))(h64)
         assert ours.dtype == jnp.float64
         np.testing.assert_allclose(ours, np.linalg.solve(np.asarray(h64), np.ones((6, 5, 1)))[..., 0],
                                    rtol=1e-12)
@@ -127,7 +144,7 @@ def test_the_split_threshold_of_jaxlib():
 
 
 def test_a_batch_below_the_split_is_one_call_as_before():
-    assert lapack.install()  # idempotent: installing again changes nothing
+    lapack.install()  # idempotent: installing again changes nothing
     calls = _calls(_solve, _spd((32,), 18))  # the quadruped's (above SMALL_ORDER)
     assert sorted(calls) == [("lapack_spotrf_ffi", 32), ("lapack_strsm_ffi", 32),
                              ("lapack_strsm_ffi", 32)]
@@ -142,7 +159,7 @@ def test_a_batch_above_the_split_runs_in_sub_batches_bit_identical():
     assert {name for name, _ in calls} == {"lapack_spotrf_ffi", "lapack_strsm_ffi"}
     assert all(b * lapack.matrix_cost(linalg.cholesky_p, (n, n)) < lapack.SPLIT_WORK
                for name, b in calls if name == "lapack_spotrf_ffi")
-    out = np.asarray(jax.jit(_solve)(h))
+    out = np.asarray(jax.jit(scoped(_solve))(h))
     one = jax.jit(_solve)
     ref = np.stack([np.stack([np.asarray(one(h[i, j])) for j in range(7)]) for i in range(3)])
     assert np.array_equal(out, ref)
@@ -152,7 +169,7 @@ def test_a_batch_above_the_split_runs_in_sub_batches_bit_identical():
 
 def test_not_positive_definite_gives_nan_in_that_matrix_only():
     h = _spd((20,), 40).at[11].set(-jnp.eye(40))  # above the split
-    chol = np.asarray(jax.jit(jnp.linalg.cholesky)(h))
+    chol = np.asarray(jax.jit(scoped(jnp.linalg.cholesky))(h))
     assert np.isnan(chol[11][np.tril_indices(40)]).all()
     assert np.isfinite(np.delete(chol, 11, axis=0)).all()
 
@@ -163,7 +180,7 @@ def test_vmap_and_grad_through_sub_batches():
     def total(x):
         return jnp.sum(_solve(x))
 
-    g = jax.jit(jax.grad(total))(h)
+    g = jax.jit(jax.grad(scoped(total)))(h)
     eps = 1e-2
     d = jnp.zeros_like(h).at[:, 0, 0].set(eps)
     fd = (jax.vmap(total)(h + d) - jax.vmap(total)(h - d)) / (2 * eps)

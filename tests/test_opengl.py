@@ -11,21 +11,29 @@ import pytest
 from jaxdmp_envs import opengl
 
 
-def test_a_backend_is_kept_only_when_its_library_loads(monkeypatch):
-    present = set()
-    monkeypatch.setattr(opengl, "loads", lambda lib: lib in present)
-    env = {"MUJOCO_GL": "osmesa"}
-    assert opengl.choose_backend(env) == "disable" and env["MUJOCO_GL"] == "disable"
-    present.add("libOSMesa.so.8")
-    env = {"MUJOCO_GL": "osmesa"}
-    assert opengl.choose_backend(env) == "osmesa"
-    env = {}
-    assert opengl.choose_backend(env) == "osmesa"  # no EGL: the next that loads
-    present.add("libEGL.so.1")
-    env = {}
-    assert opengl.choose_backend(env) == "egl" and env["MUJOCO_GL"] == "egl"
-    env = {"MUJOCO_GL": "glfw"}  # a backend with a window: the user's choice stands
-    assert opengl.choose_backend(env) == "glfw"
+def test_the_backend_is_chosen_at_render_time_and_the_environment_is_left_as_it_was(
+        monkeypatch):
+    import mujoco  # noqa: F401  (MUJOCO_GL is read at its import, not here)
+
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    monkeypatch.delenv("PYOPENGL_PLATFORM", raising=False)
+    monkeypatch.setattr(opengl, "_unavailable", [])
+    before = dict(os.environ)
+    monkeypatch.setattr(opengl, "loads", lambda lib: False)
+    assert opengl.context_class() == (None, "neither libEGL nor libOSMesa loads")
+    assert opengl.DEBIAN_PACKAGES in opengl.missing_message()
+    monkeypatch.setenv("MUJOCO_GL", "disable")
+    assert opengl.context_class() == (None, "MUJOCO_GL=disable")
+    monkeypatch.delenv("MUJOCO_GL")
+    monkeypatch.undo()  # the real loader: EGL where libEGL loads (CI installs Mesa's)
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    monkeypatch.delenv("PYOPENGL_PLATFORM", raising=False)
+    monkeypatch.setattr(opengl, "_unavailable", [])
+    if not opengl.backend_available("egl"):
+        pytest.skip("no libEGL here")
+    cls, why = opengl.context_class()
+    assert why is None and cls.__module__ == "mujoco.egl"
+    assert dict(os.environ) == {k: v for k, v in before.items()}  # PYOPENGL_PLATFORM put back
 
 
 def test_the_loader_check_is_real():
@@ -58,7 +66,9 @@ def _without_opengl(command: str) -> str:
 def test_walker_trains_on_a_machine_without_opengl(tmp_path):
     """The README's first command on a machine without libEGL and libOSMesa: it trains,
     writes its outputs and skips the video with one line naming the packages. With
-    MUJOCO_GL=egl or osmesa set, ``import mujoco`` used to crash inside PyOpenGL."""
+    MUJOCO_GL=egl or osmesa set, whose library does not load, ``import mujoco`` alone
+    crashes inside PyOpenGL; ``import jaxdmp_envs`` works, and leaves MUJOCO_GL as it
+    was."""
     _namespace_or_skip()
     py = sys.executable
     for asked in ("", "egl", "osmesa"):
@@ -77,7 +87,7 @@ def test_walker_trains_on_a_machine_without_opengl(tmp_path):
         assert r.returncode == 0, r.stderr[-3000:]
         assert "Failed to import warp" not in r.stdout
         if asked != "":
-            assert r.stdout.strip().splitlines()[-1] == "disable"
+            assert r.stdout.strip().splitlines()[-1] == asked
             continue
         skipped = [line for line in r.stdout.splitlines() if line.startswith("video skipped")]
         assert len(skipped) == 1 and opengl.DEBIAN_PACKAGES in skipped[0], r.stdout

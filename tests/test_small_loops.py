@@ -1,11 +1,11 @@
-"""Small loops compiled as one kernel (jaxdmp.devices.request_small_loop_kernels).
+"""Small loops compiled as one kernel (jaxdmp.accelerate_cpu's ``small_loops``).
 
 MJX's constraint solver runs its line search (and, where no library call is inside,
-its Newton iterations) as ``while`` loops; with the option that importing jaxdmp
-sets, XLA compiles them as single kernels. The states must be those of XLA's default
-execution, one kernel per operation and iteration: to float32 rounding, because a dot
-inside a loop compiled as one kernel is XLA's own loop code, not a library call, and
-sums in another order.
+its Newton iterations) as ``while`` loops; with the option that
+:func:`jaxdmp.accelerate_cpu` sets, XLA compiles them as single kernels. The states
+must be those of XLA's default execution, one kernel per operation and iteration: to
+float32 rounding, because a dot inside a loop compiled as one kernel is XLA's own loop
+code, not a library call, and sums in another order.
 """
 
 import json
@@ -23,7 +23,10 @@ pytest.importorskip("mujoco.mjx")
 # so the solver's loops run; the smallest MJX model that compiles them (seconds).
 SCRIPT = textwrap.dedent('''
     import json
-    import jaxdmp_envs  # noqa: F401  (asks for the loop option before JAX starts)
+    import os, sys
+    import jaxdmp
+    if sys.argv[1] == "on":
+        assert jaxdmp.accelerate_cpu(fused=False, lapack=False).enabled == ("small_loops",)
     import jax, jax.numpy as jnp, mujoco, numpy as np
     from mujoco import mjx
     XML = """<mujoco><option timestep="0.005"/><worldbody>
@@ -46,24 +49,23 @@ SCRIPT = textwrap.dedent('''
 ''')
 
 
-def _run(xla_flags: str) -> subprocess.Popen:
-    env = dict(os.environ, XLA_FLAGS=xla_flags, JAX_PLATFORMS="cpu")
-    return subprocess.Popen([sys.executable, "-c", SCRIPT], env=env, text=True,
+def _run(mode: str) -> subprocess.Popen:
+    """The script with the small-loop option asked for ("on") or not ("off")."""
+    env = {k: v for k, v in os.environ.items() if k != "JAXDMP_CPU_SPEEDUPS"}
+    env.update(XLA_FLAGS="--xla_force_host_platform_device_count=1", JAX_PLATFORMS="cpu")
+    return subprocess.Popen([sys.executable, "-c", SCRIPT, mode], env=env, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
 def test_mjx_solver_loops_run_as_one_kernel_with_the_same_states():
-    count = "--xla_force_host_platform_device_count=1"
-    runs = {"jaxdmp": _run(count),  # the option as importing jaxdmp_envs sets it
-            "xla_default": _run(f"{count} --xla_backend_extra_options="
-                                "xla_cpu_small_while_loop_byte_threshold=1024")}
+    runs = {"on": _run("on"), "xla_default": _run("off")}
     out = {}
     for name, proc in runs.items():
         stdout, stderr = proc.communicate(timeout=600)
         assert proc.returncode == 0, stderr[-2000:]
         out[name] = json.loads(stdout.strip().splitlines()[-1])
-    assert out["jaxdmp"]["small_calls"] >= 1  # at least the line search: one kernel
-    assert out["xla_default"]["small_calls"] == 0  # the user's setting wins
-    assert out["jaxdmp"]["min_height"] < 0.06  # the ball reached the plane: contacts
-    np.testing.assert_allclose(out["jaxdmp"]["qpos"], out["xla_default"]["qpos"],
+    assert out["on"]["small_calls"] >= 1  # at least the line search: one kernel
+    assert out["xla_default"]["small_calls"] == 0  # importing jaxdmp asks for nothing
+    assert out["on"]["min_height"] < 0.06  # the ball reached the plane: contacts
+    np.testing.assert_allclose(out["on"]["qpos"], out["xla_default"]["qpos"],
                                rtol=0, atol=1e-5)  # the same physics, float32 rounding

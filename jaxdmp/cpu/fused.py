@@ -1,42 +1,36 @@
-"""How MJX's small dots and sums lower on the CPU: as XLA's own loop code, so that the
-solver's loops compile as single kernels (jaxdmp_envs.fused).
+"""How a physics step's small dots and sums lower on the CPU: as XLA's own loop code,
+so that a solver's loops compile as single kernels (:func:`jaxdmp.cpu.accelerate_cpu`).
 
 Why
 ---
 XLA's CPU runtime runs a compiled program as a sequence of kernels, and a loop whose
 body calls no library routine, and touches few bytes, as one kernel for the whole loop
-(:func:`jaxdmp.devices.request_small_loop_kernels`). In a vmapped MJX step, XLA hands
-two kinds of small operations to YNNPACK, a library: batched matrix products with a
-dimension of 8 or more (the walker's Newton Hessian ``J^T D J``, 7 x 12 x 7 per
+(the small-loop option of :func:`jaxdmp.cpu.accelerate_cpu`). In a vmapped MJX step,
+XLA hands two kinds of small operations to YNNPACK, a library: batched matrix products
+with a dimension of 8 or more (the walker's Newton Hessian ``J^T D J``, 7 x 12 x 7 per
 episode) and sums over arrays of 4096 elements or more (in a batch of 128 episodes,
-the line search's costs at three step sizes, summed over the constraint rows). Each
-is one library call per iteration of the Newton loop and of its line search, and
-each splits its loop into kernels that run one after another, a few hundred
-nanoseconds of dispatch apiece, which for arrays this small costs more than their
-arithmetic (the benchmarks page measures both).
+the line search's costs at three step sizes, summed over the constraint rows). Each is
+one library call per iteration of the Newton loop and of its line search, and each
+splits its loop into kernels that run one after another, a few hundred nanoseconds of
+dispatch apiece, which for arrays this small costs more than their arithmetic (the
+benchmarks page measures both).
 
 What
 ----
-Inside :func:`scope` (the environments open it around ``mjx.forward`` and
+Inside :func:`jaxdmp.cpu.scope` (the environments open it around ``mjx.forward`` and
 ``mjx.step``), a float ``dot_general`` whose work per batch element is at most
-:data:`SMALL_DOT_MACS` multiply-adds lowers to a broadcast multiply and a sum over
-the contracted axes, and a float ``reduce_sum`` lowers to a ``reduce`` whose reducer
-is written ``a - (-b)``. That reducer computes ``a + b`` exactly (negation is exact in
+:data:`SMALL_DOT_MACS` multiply-adds lowers to a broadcast multiply and a sum over the
+contracted axes, and a float ``reduce_sum`` lowers to a ``reduce`` whose reducer is
+written ``a - (-b)``. That reducer computes ``a + b`` exactly (negation is exact in
 IEEE arithmetic, signed zeros and infinities included) but is not the plain ``add``
 that XLA's YNNPACK rewrite looks for, so both stay in XLA's fused loop code. The
 results agree with the library's to float rounding (the same products and sums, in
 another order); the tests compare both. Outside the scope (the DMP, the metrics, the
-optimizer) nothing changes, so the C MuJoCo backend's episodes and training stay bit
-for bit what they were. ``with library_ops():`` lowers as XLA does, to compare.
-
-The scope is JAX's ``set_xla_metadata`` with the key :data:`KEY`: JAX carries it into
-every equation traced inside, in nested jitted functions too, and keys its lowering
-caches on it, so the same operation outside the scope keeps XLA's lowering.
+optimizer) nothing changes. ``with library_ops():`` lowers as XLA does, to compare.
 """
 
 from __future__ import annotations
 
-import contextlib
 import contextvars
 import functools
 import math
@@ -44,32 +38,17 @@ import math
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
-from jaxdmp_envs import lapack
 
-KEY = "jaxdmp_fused"  # the XLA metadata key that marks the scope
+from jaxdmp.cpu.scoped import in_scope, lowering_choice
+
 SMALL_DOT_MACS = 4096  # dots with at most this many multiply-adds per batch element
-_ON = contextvars.ContextVar("jaxdmp_envs_fused", default=True)
-
-try:  # JAX's internal lowering tables; without them nothing is changed
-    from jax._src.interpreters import mlir
-    from jax._src.lax import lax as _lax
-    from jax.experimental.xla_metadata import set_xla_metadata
-except (ImportError, AttributeError):  # pragma: no cover - a JAX without them
-    mlir = None
-
-
-def scope():
-    """A context manager: the operations traced inside lower as this module says
-    (``with fused.scope(): d = mjx.step(m, d)``)."""
-    if mlir is None:  # pragma: no cover
-        return contextlib.nullcontext()
-    return set_xla_metadata(**{KEY: "on"})
+_ON = contextvars.ContextVar("jaxdmp_cpu_fused", default=True)
 
 
 def library_ops():
     """Lower (trace and compile) inside this block as XLA does, the scope ignored: for
-    comparisons (:func:`jaxdmp_envs.lapack.lowering_choice`)."""
-    return lapack.lowering_choice(_ON, False)
+    comparisons (:func:`jaxdmp.cpu.scope.lowering_choice`)."""
+    return lowering_choice(_ON, False)
 
 
 def _sum(x: jnp.ndarray, axes: tuple[int, ...]) -> jnp.ndarray:
@@ -104,45 +83,48 @@ def dot(lhs: jnp.ndarray, rhs: jnp.ndarray, dimension_numbers) -> jnp.ndarray:
 
 
 def _in_scope(ctx) -> bool:
-    meta = getattr(getattr(ctx, "jaxpr_eqn_ctx", None), "xla_metadata", None) or {}
-    return _ON.get() and meta.get(KEY) == "on"
+    return _ON.get() and in_scope(ctx)
 
 
 def _floats(*avals) -> bool:
     return all(np.dtype(a.dtype) in (np.float32, np.float64) for a in avals)
 
 
+def _lower(f, ctx, *operands):
+    from jax._src.interpreters import mlir  # JAX's internals: jaxdmp.cpu.speedups gates them
+
+    return mlir.lower_fun(f, multiple_results=False)(ctx, *operands)
+
+
 def _dot_lowering(xla_rule, ctx, lhs, rhs, *, dimension_numbers, **params):
     (la, ra), (out,) = ctx.avals_in, ctx.avals_out
     if (_in_scope(ctx) and _floats(la, ra, out) and la.dtype == ra.dtype == out.dtype
             and dot_macs(la.shape, ra.shape, dimension_numbers) <= SMALL_DOT_MACS):
-        f = functools.partial(dot, dimension_numbers=dimension_numbers)
-        return mlir.lower_fun(f, multiple_results=False)(ctx, lhs, rhs)
+        return _lower(functools.partial(dot, dimension_numbers=dimension_numbers), ctx, lhs, rhs)
     return xla_rule(ctx, lhs, rhs, dimension_numbers=dimension_numbers, **params)
 
 
 def _sum_lowering(xla_rule, ctx, x, *, axes, **params):
     (aval,) = ctx.avals_in
     if _in_scope(ctx) and _floats(aval) and axes:
-        f = functools.partial(_sum, axes=tuple(axes))
-        return mlir.lower_fun(f, multiple_results=False)(ctx, x)
+        return _lower(functools.partial(_sum, axes=tuple(axes)), ctx, x)
     return xla_rule(ctx, x, axes=axes, **params)
 
 
 _RULES = {}  # primitive -> our rule around the one it replaces, filled by install()
 
 
-def install() -> bool:
+def install() -> None:
     """Register this module's CPU lowerings for ``dot_general`` and ``reduce_sum``
-    (idempotent); outside :func:`scope` they call the rules they replace. Returns
-    whether they were installed (False on a JAX whose lowering tables are not where
-    this module looks)."""
-    if mlir is None:
-        return False
+    (idempotent); outside :func:`jaxdmp.cpu.scope` they call the rules they replace.
+    Reads JAX's internal lowering tables: :func:`jaxdmp.cpu.accelerate_cpu` calls it
+    only on the JAX versions it was tested on."""
+    from jax._src.interpreters import mlir
+    from jax._src.lax import lax as _lax
+
     for prim, ours in ((_lax.dot_general_p, _dot_lowering), (_lax.reduce_sum_p, _sum_lowering)):
         if prim not in _RULES:
             entry = (mlir._platform_specific_lowerings["cpu"].get(prim)
                      or mlir._lowerings[prim])
             _RULES[prim] = functools.partial(ours, entry.rule)
         mlir.register_lowering(prim, _RULES[prim], platform="cpu")
-    return True

@@ -1,4 +1,5 @@
-"""How batched Cholesky factorizations and triangular solves lower on the CPU, for MJX.
+"""How a physics step's batched Cholesky factorizations and triangular solves lower on
+the CPU (:func:`jaxdmp.cpu.accelerate_cpu`), inside :func:`jaxdmp.cpu.scope` only.
 
 Small matrices: unrolled XLA ops, not one LAPACK call per matrix
 ----------------------------------------------------------------
@@ -35,35 +36,29 @@ run; the training's chunks of 32 (62,000) never split.
 work reaches :data:`SPLIT_WORK` as a ``lax.map`` over sub-batches that stay below it,
 each one call of the same LAPACK routine, which runs in the calling thread. Each matrix
 goes through the same routine as before, so results are bit-identical; a batch below
-the limit (every training chunk) is one LAPACK call as before. :mod:`jaxdmp_envs`
-installs both rules on import.
+the limit (every training chunk) is one LAPACK call as before.
+
+Both rules apply inside :func:`jaxdmp.cpu.scope`, which the environments open around
+the physics step; everywhere else (``jaxdmp.fit``'s ridge regression, research code)
+``cholesky`` and ``triangular_solve`` lower as jaxlib lowers them.
 """
 
 from __future__ import annotations
 
-import contextlib
 import contextvars
 import functools
 import math
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
+from jax.lax import linalg as _linalg
+
+from jaxdmp.cpu.scoped import in_scope, lowering_choice
 
 SPLIT_WORK = 200_000  # jaxlib 0.10's kernels split a batch from this much work
 SMALL_ORDER = 12  # matrices up to this order lower to unrolled XLA ops (see above)
-_SMALL = contextvars.ContextVar("jaxdmp_envs_small_kernels", default=True)
-
-try:  # JAX's internal lowering rules; without them nothing is changed
-    from jax._src.interpreters import mlir
-    from jax._src.lax import linalg as _linalg
-
-    _RULES = {_linalg.cholesky_p: _linalg._cholesky_cpu_lowering,
-              _linalg.triangular_solve_p: _linalg._triangular_solve_cpu_lower}
-except (ImportError, AttributeError):  # pragma: no cover - a JAX without them
-    mlir = None
-    _RULES = {}
+_SMALL = contextvars.ContextVar("jaxdmp_cpu_small_kernels", default=True)
 
 
 def matrix_cost(prim, *shapes: tuple[int, ...], left_side: bool = True, **_) -> int:
@@ -125,29 +120,12 @@ def triangular_solve(a: jnp.ndarray, b: jnp.ndarray, *, left_side: bool, lower: 
     return x if left_side else jnp.swapaxes(x, -1, -2)
 
 
-_SMALL_IMPL = ({_linalg.cholesky_p: cholesky, _linalg.triangular_solve_p: triangular_solve}
-               if _RULES else {})
-
-
-@contextlib.contextmanager
-def lowering_choice(choice: contextvars.ContextVar, value):
-    """Set ``choice``, a lowering rule's switch, to ``value`` for what is lowered (traced
-    and compiled) inside this block. JAX keeps lowered functions in memory without the
-    choice in their keys, so the block clears JAX's caches on entry and on exit
-    (:func:`jax.clear_caches`): nothing lowered outside is reused inside, or the other
-    way round. Programs already compiled keep their lowering."""
-    jax.clear_caches()
-    token = choice.set(value)
-    try:
-        yield
-    finally:
-        choice.reset(token)
-        jax.clear_caches()
+_SMALL_IMPL = {_linalg.cholesky_p: cholesky, _linalg.triangular_solve_p: triangular_solve}
 
 
 def small_kernels(enabled: bool):
     """Lower inside this block with the small-matrix kernels on or off: ``False`` gives
-    jaxlib's LAPACK calls, for comparisons (:func:`lowering_choice`)."""
+    jaxlib's LAPACK calls, for comparisons (:func:`jaxdmp.cpu.scope.lowering_choice`)."""
     return lowering_choice(_SMALL, enabled)
 
 
@@ -159,6 +137,10 @@ def is_small(prim, *shapes: tuple[int, ...], dtype=np.float32, **_) -> bool:
 
 
 def _lowering(prim, lapack_rule, ctx, *operands, **params):
+    from jax._src.interpreters import mlir  # JAX's internals: jaxdmp.cpu.speedups gates them
+
+    if not in_scope(ctx):
+        return lapack_rule(ctx, *operands, **params)
     shapes = [aval.shape for aval in ctx.avals_in]
     if is_small(prim, *shapes, dtype=ctx.avals_in[0].dtype):
         kernel = functools.partial(_SMALL_IMPL[prim], **params)
@@ -177,13 +159,19 @@ def _lowering(prim, lapack_rule, ctx, *operands, **params):
     return mlir.lower_fun(mapped, multiple_results=False)(ctx, *operands)
 
 
-def install() -> bool:
-    """Lower ``cholesky`` and ``triangular_solve`` on the CPU as this module says: small
-    matrices as unrolled XLA ops, large batches in sub-batches that jaxlib runs inline
-    (idempotent). Returns whether the rules were installed (False on a JAX whose
-    internal lowering rules are not where this module looks)."""
-    if mlir is None:
-        return False
-    for prim, rule in _RULES.items():
-        mlir.register_lowering(prim, functools.partial(_lowering, prim, rule), platform="cpu")
-    return True
+_RULES = {}  # primitive -> our rule around jaxlib's, filled by install()
+
+
+def install() -> None:
+    """Lower ``cholesky`` and ``triangular_solve`` on the CPU as this module says inside
+    :func:`jaxdmp.cpu.scope`: small matrices as unrolled XLA ops, large batches in
+    sub-batches that jaxlib runs inline; outside it, as jaxlib does (idempotent). Reads
+    JAX's internal lowering tables: :func:`jaxdmp.cpu.accelerate_cpu` calls it only on
+    the JAX versions it was tested on."""
+    from jax._src.interpreters import mlir
+
+    for prim in _SMALL_IMPL:
+        if prim not in _RULES:
+            entry = mlir._platform_specific_lowerings["cpu"][prim]
+            _RULES[prim] = functools.partial(_lowering, prim, entry.rule)
+        mlir.register_lowering(prim, _RULES[prim], platform="cpu")
