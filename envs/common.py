@@ -24,6 +24,7 @@ from jaxdmp_envs import opengl
 from mujoco import mjx
 
 from jaxdmp.cpu import scope
+from jaxdmp.tasks import TaskFilesError
 
 ASSETS = Path(__file__).resolve().parent / "assets"
 
@@ -44,8 +45,6 @@ def load_mj_model(xml: str | Path, tuned: bool = True) -> mujoco.MjModel:
     jaxdmp.tasks.TaskFilesError : the file is missing or MuJoCo cannot load it (its
         message, with the file's path)
     """
-    from jaxdmp.tasks import TaskFilesError
-
     try:
         model = mujoco.MjModel.from_xml_path(str(xml))
     except (ValueError, OSError) as exc:  # MuJoCo raises ValueError for XML errors
@@ -105,7 +104,7 @@ class GaitEnv(Env):
 
     def __init__(self, tuned: bool = True, n_frames: int = 2, reset_noise_scale: float = 5e-3):
         self.mj_model = load_mj_model(self.xml, tuned=tuned)
-        # what makes one environment's programs differ from another's (jaxdmp.programs)
+        # what makes one environment's programs differ from another's (Task.cache_key)
         self.cache_key = (type(self).__name__, tuned, n_frames, reset_noise_scale)
         # the MJX model, on this process's device (MJX's default, jax.devices()[0], is
         # process 0's in a multi-process run, where other processes can't read it)

@@ -40,8 +40,8 @@ from jaxdmp_envs import common, native, robustness
 from mujoco import mjx
 
 import jaxdmp
-from jaxdmp.coupling import PhaseCoupling, reset_phase
-from jaxdmp.integrate import step_unchecked
+from jaxdmp.dmp.coupling import PhaseCoupling, reset_phase
+from jaxdmp.dmp.integrate import step_unchecked
 
 FEEDBACKS = ("none", "phase_reset", "phase_coupling")
 DOWN, UP = 0.002, 0.006  # m: contact hysteresis, as common.contact_states

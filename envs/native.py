@@ -5,7 +5,7 @@ in C MuJoCo (float64) on a thread pool that lives as long as the :class:`Native`
 object (one per training run, one thread per core); the metrics and costs are the same
 JAX functions the MJX path uses, fed the same :class:`jaxdmp_envs.common.Episode`
 (qpos and the MJCF sensors at every control instant). :func:`staged` puts the three
-together as a :class:`jaxdmp.staged.Staged` function.
+together as a :class:`jaxdmp.es.host.Staged` function.
 
 Open loop only: the targets are fixed before an episode starts.
 """
@@ -24,7 +24,7 @@ import mujoco.rollout
 import numpy as np
 from jaxdmp_envs.common import Episode, GaitEnv
 
-from jaxdmp.staged import Staged
+from jaxdmp.es.host import Staged
 
 PHYSICS = ("mjx", "native")
 SEGMENT = 50  # control instants (0.5 s at 100 Hz) per rollout call with Native(segment=SEGMENT)
@@ -187,7 +187,7 @@ class Native:
 
 
 def staged(native: Native, plan_fn: Callable, finish: Callable) -> Staged:
-    """A :class:`jaxdmp.staged.Staged` function over ``native``'s episodes:
+    """A :class:`jaxdmp.es.host.Staged` function over ``native``'s episodes:
     ``plan_fn(*args) -> Plan`` (any leading axes) and ``finish(*args, plan, episode)``."""
     return Staged(plan=plan_fn, simulate=native, result_shape=native.episode_shape,
                   finish=finish)

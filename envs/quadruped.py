@@ -31,8 +31,8 @@ from jaxdmp_envs import common, native, robustness
 from jaxdmp_envs import feedback as closed_loop
 
 import jaxdmp
-from jaxdmp import optimize, programs
-from jaxdmp.tasks import Task
+from jaxdmp import es
+from jaxdmp.training import Task
 
 XML = common.ASSETS / "quadruped.xml"
 LEGS = ("LF", "RF", "LH", "RH")
@@ -372,7 +372,7 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
             return scored(run_episode(w)[0])
 
         # deterministic (the key is unused), evaluated in chunks of EVAL_BATCH like the walker
-        episodes = optimize.Episodes(
+        episodes = es.Episodes(
             evaluate, lambda key: jnp.zeros(()), jnp.zeros(1),
             lambda j, m: summary(j[0], jax.tree.map(lambda a: a[0], m)), EVAL_BATCH)
         cost, task_metrics = episodes.cost(), episodes.metrics
@@ -382,22 +382,24 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
             def drawn(w, key):  # the cost on the model and condition drawn from the key
                 return scored(conditions(key, lambda sys, c, trunk: on(w, sys, c, trunk)[0]))[0]
 
-            cost = optimize.stochastic(drawn, batch_size=EVAL_BATCH)
+            cost = es.stochastic(drawn, batch_size=EVAL_BATCH)
             episodes = None  # the criterion's episode is not the cost's
 
-        run = programs.cached_jit(run_episode, name=f"{name}-episode", key=cache_key)
+        episode_out = es.Evaluator(run_episode)
     else:
         sim = native.Native(env)
 
         def plan(w):
             return native.plan(env, gait_targets(g, w, cfg.n_steps, cfg.dt))
 
-        cost = native.staged(sim, plan, lambda w, p, ep: scored(env.record(ep))[0])
-        task_metrics = native.staged(sim, plan, lambda w, p, ep: summary(*scored(env.record(ep))))
-        episode_out = native.staged_full(sim, plan, lambda w, p, ep: (env.record(ep), p.targets))
-        run = programs.cached_staged(episode_out, name=f"{name}-native-episode", key=cache_key)
+        cost = es.staged(native.staged(sim, plan, lambda w, p, ep: scored(env.record(ep))[0]))
+        task_metrics = es.staged(native.staged(
+            sim, plan, lambda w, p, ep: summary(*scored(env.record(ep)))))
+        episode_out = es.staged(native.staged_full(
+            sim, plan, lambda w, p, ep: (env.record(ep), p.targets)))
 
-    def save_outputs(w, out_dir):
+    def save_outputs(w, out_dir, compiler):
+        run = compiler.function(episode_out, "episode")
         paths = save_gait_outputs(env, g, w, cfg, out_dir, run=run)
         if loop is not None or randomize:  # and the gait on the evaluation's rough ground
             tm, rough = robustness.rough_run(env, "quadruped", on)
@@ -411,7 +413,8 @@ def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
                          f"weights, {t_max} s episodes, init={init}"
                          + ("" if loop is None else f", closed loop ({feedback})")
                          + (", randomized conditions" if randomize else ""),
-                save_outputs=save_outputs, criterion=criterion, episodes=episodes)
+                save_outputs=save_outputs, criterion=criterion, episodes=episodes,
+                cache_key=cache_key)
 
 
 def make_full_task(init: str = "sinusoid", t_max: float = 10.0, tuned: bool = True,

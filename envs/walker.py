@@ -25,8 +25,8 @@ from jaxdmp_envs import common, native, robustness
 from jaxdmp_envs import feedback as closed_loop
 
 import jaxdmp
-from jaxdmp import optimize, programs
-from jaxdmp.tasks import Task
+from jaxdmp import es
+from jaxdmp.training import Task
 
 XML = common.ASSETS / "walker.xml"
 JOINTS = ("hip_left", "hip_right", "knee_left", "knee_right")
@@ -539,7 +539,7 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
         def evaluate(w, root_vx=0.0):
             return scored(*run_episode(w, root_vx))
 
-        episodes = optimize.Episodes(evaluate, push, starts, summary, EVAL_BATCH)
+        episodes = es.Episodes(evaluate, push, starts, summary, EVAL_BATCH)
         cost, task_metrics = episodes.cost(), episodes.metrics
         if randomize:
             conditions = robustness.randomized(env, "walker", t_max)
@@ -549,27 +549,27 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
                                           lambda sys, c, trunk: on(w, sys, c, trunk,
                                                                    push(key))))[0]
 
-            cost = optimize.stochastic(drawn, batch_size=EVAL_BATCH)
+            cost = es.stochastic(drawn, batch_size=EVAL_BATCH)
             episodes = None  # the criterion's episodes are not the cost's
 
-        run = programs.cached_jit(run_episode, name=f"{name}-episode", key=cache_key)
+        episode_out = es.Evaluator(run_episode)
     else:
         sim = native.Native(env)
 
         def plan(w, root_vx):
             return native.plan(env, gait_targets(w, cfg.n_steps, cfg.dt, g), root_vx)
 
-        cost = optimize.stochastic(native.staged(
+        cost = es.staged(native.staged(
             sim, lambda w, key: plan(w, push(key)),
-            lambda w, key, p, ep: scored(env.record(ep), p.targets)[0]))
-        task_metrics = native.staged(
+            lambda w, key, p, ep: scored(env.record(ep), p.targets)[0]), keyed=True)
+        task_metrics = es.staged(native.staged(
             sim, lambda w: jax.vmap(lambda v: plan(w, v))(starts),
-            lambda w, p, ep: summary(*jax.vmap(scored)(env.record(ep), p.targets)))
-        episode_out = native.staged_full(sim, lambda w: plan(w, 0.0),
-                                         lambda w, p, ep: (env.record(ep), p.targets))
-        run = programs.cached_staged(episode_out, name=f"{name}-native-episode", key=cache_key)
+            lambda w, p, ep: summary(*jax.vmap(scored)(env.record(ep), p.targets))))
+        episode_out = es.staged(native.staged_full(
+            sim, lambda w: plan(w, 0.0), lambda w, p, ep: (env.record(ep), p.targets)))
 
-    def save_outputs(w, out_dir):
+    def save_outputs(w, out_dir, compiler):
+        run = compiler.function(episode_out, "episode")
         paths = save_gait_outputs(env, w, cfg, out_dir, gait=g, run=run)
         if loop is not None or randomize:  # and the gait on the evaluation's rough ground
             tm, rough = robustness.rough_run(env, "walker", on)
@@ -583,7 +583,8 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
                          f"{g.n_params} DMP weights, {t_max} s episodes, init={init}"
                          + ("" if loop is None else f", closed loop ({feedback})")
                          + (", randomized conditions" if randomize else ""),
-                save_outputs=save_outputs, criterion=criterion, episodes=episodes)
+                save_outputs=save_outputs, criterion=criterion, episodes=episodes,
+                cache_key=cache_key)
 
 
 def make_report_task(**kwargs) -> Task:

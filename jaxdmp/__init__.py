@@ -9,10 +9,15 @@ Pure functions over small parameter pytrees, jitted and batched:
 >>> params = jaxdmp.fit(dmp, t, y)                              # DiscreteParams
 >>> traj = jaxdmp.rollout(dmp, params, n_steps=1000, dt=1e-3)   # traj.y: (1001, 2)
 
-Cartesian poses (a position and a unit quaternion) have :class:`CartesianDMP` and
-:mod:`jaxdmp.cartesian`'s ``fit``, ``rollout`` and ``step``. Any of them is trained with
-CMA-ES on a task (:func:`jaxdmp.train`, imported on first use so that ``import jaxdmp``
-does not load the optimizer).
+The packages, from the bottom up (each imports only those above it in this list):
+
+- :mod:`jaxdmp.dmp`: the DMP core (formulations, fitting, integration, couplings,
+  Cartesian poses, final velocities);
+- :mod:`jaxdmp.cpu`: one device per core, and the opt-in CPU speed-ups;
+- :mod:`jaxdmp.es`: evolution strategies, one generation, how a population is evaluated;
+- :mod:`jaxdmp.training`: the task protocol, the training loop, checkpoints;
+- :mod:`jaxdmp.tasks`: the task registry and the library's own tasks;
+- :mod:`jaxdmp.cli`: the training command ``jaxdmp-train``.
 
 Importing it changes nothing in the process. :func:`accelerate_cpu`, called before
 JAX's first computation, enables the CPU speed-ups for vmapped physics
@@ -20,63 +25,67 @@ JAX's first computation, enables the CPU speed-ups for vmapped physics
 core.
 """
 
-from jaxdmp.cartesian import (
-    CartesianDMP,
-    CartesianParams,
-    PoseState,
-    PoseTrajectory,
-    cartesian_params,
-)
 from jaxdmp.cpu import accelerate_cpu, request_cpu_devices, shard_batch
 from jaxdmp.dmp import (
     DMP,
+    CartesianDMP,
+    CartesianParams,
     DiscreteDMP,
     DiscreteParams,
     DMPState,
+    PoseState,
+    PoseTrajectory,
     RhythmicDMP,
     RhythmicParams,
+    Trajectory,
+    cartesian,
+    cartesian_params,
+    coupling,
     discrete_params,
+    final_velocity,
+    finite_difference,
+    fit,
     forcing,
     initial_state,
+    resample,
     rhythmic_params,
+    rollout,
+    step,
 )
-from jaxdmp.fit import finite_difference, fit, resample
-from jaxdmp.integrate import Trajectory, rollout, step
+from jaxdmp.training import Task, TrainResult, minimize, train
 
 __all__ = [
-    "accelerate_cpu",
     "CartesianDMP",
     "CartesianParams",
     "DMP",
     "DMPState",
     "DiscreteDMP",
     "DiscreteParams",
-    "RhythmicDMP",
-    "RhythmicParams",
-    "Trajectory",
-    "discrete_params",
     "PoseState",
     "PoseTrajectory",
+    "RhythmicDMP",
+    "RhythmicParams",
+    "Task",
+    "TrainResult",
+    "Trajectory",
+    "accelerate_cpu",
+    "cartesian",
     "cartesian_params",
+    "coupling",
+    "discrete_params",
+    "final_velocity",
     "finite_difference",
     "fit",
     "forcing",
     "initial_state",
-    "resample",
+    "minimize",
     "request_cpu_devices",
+    "resample",
     "rhythmic_params",
     "rollout",
     "shard_batch",
     "step",
     "train",
 ]
-
-
-def __getattr__(name: str):
-    if name == "train":
-        from jaxdmp.training import train
-
-        return train
-    raise AttributeError(f"module 'jaxdmp' has no attribute {name!r}")
 
 __version__ = "0.1.0"

@@ -23,7 +23,7 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
-from jaxdmp import optimize  # noqa: E402
+from jaxdmp import es  # noqa: E402
 
 
 def sphere(x):
@@ -39,9 +39,10 @@ FUNCTIONS = {"sphere": sphere, "rosenbrock": rosenbrock}
 
 def ours(fn, popsize, constants, seed, target=1e-8, max_generations=5000):
     x0 = jnp.full(10, 0.5)
-    opt = optimize.cma_es(x0, sigma=0.5, popsize=popsize, constants=constants)
+    opt = es.cma_es(x0, sigma=0.5, popsize=popsize, constants=constants)
     key = jax.random.key(seed)
-    state, step = optimize.init(opt, x0, key), optimize.make_step(opt, fn, key)
+    state = es.init(opt, x0, key)
+    step = jax.jit(lambda s, g: es.generation(opt, fn, s, jax.random.fold_in(key, g)))
     for g in range(max_generations):
         state, m = step(state, g)
         if m.best_so_far < target:
@@ -69,7 +70,7 @@ def main(argv=None):
         for popsize in (10, 100):
             ref = [pycma(fn, popsize, s) for s in range(args.seeds)]
             row = dict(function=name, popsize=popsize, pycma=float(np.mean(ref)))
-            for c in optimize.CONSTANTS:
+            for c in es.CONSTANTS:
                 key = "pycma_constants" if c == "pycma" else c
                 row[key] = float(np.mean([ours(fn, popsize, c, s) for s in range(args.seeds)]))
                 row[f"{key}_over_pycma"] = row[key] / row["pycma"]

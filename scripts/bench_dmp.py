@@ -135,7 +135,7 @@ def bench_reference(methods):
 def bench_cartesian(batch: int = 1024):
     """Cartesian pose rollouts (1000 Euler steps of 1 ms): ours batched on one device,
     movement_primitives' ``CartesianDMP.open_loop`` one at a time (its Cython steps)."""
-    from jaxdmp import cartesian
+    from jaxdmp.dmp import cartesian
 
     dmp = cartesian.CartesianDMP(n_basis=N_BASIS, formulation="pastor2009")
     key = jax.random.key(11)

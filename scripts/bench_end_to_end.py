@@ -49,7 +49,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from jaxdmp_envs import common, quadruped, walker  # noqa: E402
 
-from jaxdmp import cli, optimize  # noqa: E402
+from jaxdmp import cli, es  # noqa: E402
 
 SETTINGS = {  # env -> (popsize, sigma, generations): the 5-seed tables' budgets
     "walker": (12, 0.1, 50),
@@ -137,9 +137,9 @@ def sequential_run(name, seed, popsize, generations, sigma):
     t0 = time.perf_counter()
     x0, evaluate, criterion = sequential_task(name)
     x0 = jnp.asarray(x0)
-    opt = optimize.cma_es(x0, sigma=sigma, popsize=popsize)
+    opt = es.cma_es(x0, sigma=sigma, popsize=popsize)
     key = jax.random.key(seed)
-    state = optimize.init(opt, x0, key)
+    state = es.init(opt, x0, key)
     ask = jax.jit(lambda k, s: opt.es.ask(k, s, opt.params))
     tell = jax.jit(lambda k, p, f, s: opt.es.tell(k, p, f, s, opt.params)[0])
     for g in range(generations):
@@ -156,7 +156,7 @@ def sequential_run(name, seed, popsize, generations, sigma):
         if name == "walker":  # the reported parameters: the mean (walker), the best (quadruped)
             w = opt.es.get_mean(state)
         elif float(state.best_fitness) < best_before:
-            w = optimize.unravel(opt)(state.best_solution)
+            w = es.unravel(opt)(state.best_solution)
         else:  # the training command checks only a new best
             continue
         if criterion(np.asarray(w)):

@@ -6,7 +6,7 @@ For the walker and the quadruped (trot) and each population size, the training t
 cost of a whole population (the initial gait plus noise: DMP targets, physics,
 metrics and cost, from the same initial states) runs through
 
-- mjx: the episodes under ``jit``, through :func:`jaxdmp.optimize.evaluate` exactly as
+- mjx: the episodes under ``jit``, through :func:`jaxdmp.es.evaluate` exactly as
   training evaluates a population: split over every device (one CPU device per core,
   as ``jaxdmp-train`` sets up; ``--no-shard`` for one device) and vmapped in chunks of
   32 (``lax.map``) on each;
@@ -60,6 +60,7 @@ if __name__ == "__main__":  # one CPU device per core, before JAX starts (as tra
     cpu_devices_flag(sys.argv[1:])
 
 import argparse  # noqa: E402
+import dataclasses  # noqa: E402
 import json  # noqa: E402
 import subprocess  # noqa: E402
 import tempfile  # noqa: E402
@@ -71,7 +72,7 @@ import mujoco.rollout  # noqa: E402
 import numpy as np  # noqa: E402
 from jaxdmp_envs import common, native, quadruped, walker  # noqa: E402
 
-from jaxdmp import optimize  # noqa: E402
+from jaxdmp import es  # noqa: E402
 from jaxdmp.cpu import fused, lapack  # noqa: E402
 
 
@@ -132,9 +133,9 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds, with_
     mj = env.mj_model
     key = jax.random.key(0)
     mjx_task, native_task = make_task("mjx"), make_task("native")
-    mjx_cost = jax.jit(lambda w: optimize.evaluate(mjx_task.cost, w, key, mesh))
-    stage = optimize.host_stage(native_task.cost)
-    keyed = isinstance(native_task.cost, optimize.StochasticCost)
+    mjx_cost = jax.jit(lambda w: es.evaluate(mjx_task.cost, w, key, mesh))
+    stage = native_task.cost.host
+    keyed = native_task.cost.keyed
     args = (lambda w: (w, key)) if keyed else (lambda w: (w,))
     axes = (0, None) if keyed else (0,)
     plan = jax.jit(jax.vmap(stage.plan, in_axes=axes))
@@ -163,15 +164,15 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds, with_
         for row, lowering in variants:  # the same program with another lowering
             t0 = time.perf_counter()
             with lowering:
-                fn = jax.jit(lambda w: optimize.evaluate(mjx_task.cost, w, key,
+                fn = jax.jit(lambda w: es.evaluate(mjx_task.cost, w, key,
                                                          mesh)).lower(w).compile()
             jax.block_until_ready(fn(w))
             mjx_rows.append((row, fn, time.perf_counter() - t0))
         for c in mjx_chunks:
             if c == mjx_task.cost.batch_size:
                 continue
-            cost_c = optimize.StochasticCost(mjx_task.cost.fn, batch_size=c)
-            fn = jax.jit(lambda w, f=cost_c: optimize.evaluate(f, w, key, mesh))
+            cost_c = dataclasses.replace(mjx_task.cost, batch_size=c)
+            fn = jax.jit(lambda w, f=cost_c: es.evaluate(f, w, key, mesh))
             t0 = time.perf_counter()
             jax.block_until_ready(fn(w))
             mjx_rows.append((f"mjx_chunk_{c}", fn, time.perf_counter() - t0))
@@ -272,7 +273,7 @@ def main(argv=None) -> int:
         print(f"wrote {args.out}")
         return 0
     threads = os.cpu_count() or 1
-    mesh = None if args.no_shard or jax.device_count() == 1 else optimize.population_mesh()
+    mesh = None if args.no_shard or jax.device_count() == 1 else es.population_mesh()
     devices = 1 if mesh is None else mesh.size
     print(f"{jax.devices()[0].platform}: population over {devices} device(s), {threads} native "
           f"threads, {args.seconds} s episodes (5 ms physics steps)")

@@ -18,7 +18,7 @@ import argparse
 import jax.numpy as jnp
 import numpy as np
 
-from jaxdmp import cartesian
+from jaxdmp.dmp import cartesian
 
 
 def demo(n: int = 101):

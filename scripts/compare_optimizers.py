@@ -1,11 +1,11 @@
 """Which optimizer learns the DMP tasks with the fewest rollouts: every ``--optimizer``
 on every task, with the same budgets and seeds.
 
-    python scripts/compare_optimizers.py --out compare_optimizers.json --plot docs/figures/optimizers.png
+    python scripts/compare_optimizers.py --out compare_optimizers.json --plot docs/figures/names.png
 
 For each task (the toy RL task, the walker, the quadruped's trot, the 96-parameter
 full quadruped and the via-point task) and each optimizer of
-:data:`jaxdmp.strategies.NAMES`, it trains ``--seeds`` seeds with the task's
+:data:`jaxdmp.es.NAMES`, it trains ``--seeds`` seeds with the task's
 population size, step size and rollout budget (those of the tasks' 5-seed tables;
 PGPE and OpenAI-ES sample in antithetic pairs, so an odd population gets one more
 member and the generations shrink to stay within the budget). Each run reports the
@@ -46,7 +46,9 @@ import time  # noqa: E402
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxdmp import optimize, outputs, strategies, tasks, training  # noqa: E402
+from jaxdmp import es, tasks, training  # noqa: E402
+from jaxdmp.cli import outputs, programs  # noqa: E402
+from jaxdmp.es import strategies  # noqa: E402
 
 BUDGETS = {  # task -> (popsize, sigma or None for the task's, generations)
     "toy": (12, None, 84),
@@ -80,17 +82,17 @@ def run_one(task, task_name, optimizer, seed, physics, generations=None) -> dict
     # as the training command: the population split over the devices, but for native
     # physics (its own thread pool)
     native = task_name in ROBOTS and physics == "native"
-    mesh = None if native or jax.device_count() == 1 else optimize.population_mesh()
+    mesh = None if native or jax.device_count() == 1 else es.population_mesh()
     keys = dict(env=task_name, physics=physics, optimizer=optimizer, popsize=lam, sigma=sigma,
                 devices=1 if mesh is None else mesh.size, script="compare_optimizers")
-    cache = training.ProgramCache(f"{task_name}-{optimizer}", dict(generation=keys, check=keys))
-    opt = training.optimizer(task, sigma=sigma, popsize=lam, name=optimizer, cache=cache)
+    cache = programs.ProgramCache(f"{task_name}-{optimizer}",
+                                  dict(generation=keys, check=dict(keys, task=task.cache_key)))
+    opt = training.optimizer(task, sigma=sigma, popsize=lam, name=optimizer, compiler=cache)
     t0 = time.perf_counter()
     r = training.train(task, generations=generations or gens, key=jax.random.key(seed),
-                       opt=opt, cache=cache, mesh=mesh)
+                       opt=opt, compiler=cache, mesh=mesh)
     wall = time.perf_counter() - t0
-    config = dict(env=task_name, init=None, physics=physics if task_name in ROBOTS else None)
-    final = outputs.task_metrics(task, r.params, config)
+    final = outputs.task_metrics(task, r.params, cache)
     h = r.history
     return dict(task=task_name, optimizer=optimizer, seed=seed, popsize=lam,
                 generations=len(h), rollouts=len(h) * lam,

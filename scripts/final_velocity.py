@@ -18,7 +18,7 @@ import argparse
 import jax.numpy as jnp
 import numpy as np
 
-from jaxdmp import final_velocity as fv
+from jaxdmp.dmp import final_velocity as fv
 
 
 def demo(n: int = 101):

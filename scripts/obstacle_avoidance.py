@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxdmp
-from jaxdmp import coupling
+from jaxdmp.dmp import coupling
 
 
 def main(argv=None) -> dict:

@@ -10,7 +10,7 @@ runs two generations and two checks to compile and warm up, then times ``--gener
 more of each, one after the other. Until the criterion is met, the training loop checks
 the CMA-ES mean after every generation (the task's episodes from its nominal and pushed
 starts); these check episodes are not counted as rollouts, but they take wall time.
-For a task with :class:`jaxdmp.optimize.Episodes` (MJX), it also times the program
+For a task with :class:`jaxdmp.es.Episodes` (MJX), it also times the program
 training runs instead: the generation with the check of the state before it, whose
 episodes run in the same batch as the population's.
 """
@@ -34,16 +34,16 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 import profile_step  # noqa: E402  (this folder's step profile: MJX's solver loop forms)
 
-from jaxdmp import optimize, tasks, training  # noqa: E402
+from jaxdmp import es, tasks, training  # noqa: E402
 
 
 def profile(env: str, physics: str, popsize: int, generations: int, seed: int = 0,
             loop_forms=()) -> dict:
     task = tasks.make(env, physics=physics)
     opt = training.optimizer(task, popsize=popsize)
-    mesh = None if jax.device_count() == 1 else optimize.population_mesh()
+    mesh = None if jax.device_count() == 1 else es.population_mesh()
     key = jax.random.key(seed)
-    state = optimize.init(opt, task.x0, key)
+    state = es.init(opt, task.x0, key)
     step, check, checked = training.programs_for(task, opt, key, state, mesh=mesh)
     if check is None:
         raise SystemExit(f"{env} has no criterion to check")
@@ -60,7 +60,7 @@ def profile(env: str, physics: str, popsize: int, generations: int, seed: int = 
         after, m = step(state, g)
         jax.block_until_ready(m)
         t1 = time.perf_counter()
-        bool(check(optimize.local(training.reported_flat(task, after))))
+        bool(check(es.local(training.reported_flat(task, after))))
         t2 = time.perf_counter()
         if checked is not None:  # the same generation, checking the state before it
             ref = jax.device_get(checked(state, g))

@@ -6,7 +6,7 @@ Repeats what the training command does before its first generation ends, timing 
 stage: imports, making the task, the CMA-ES state, tracing the jitted generation
 (population split over one CPU device per core), the generation with the criterion
 check in its batch, and the check alone, or loading them
-from the program cache (:mod:`jaxdmp.programs`), then compiling (a load from the
+from the program cache (:mod:`jaxdmp.cli.programs`), then compiling (a load from the
 persistent compilation cache when it is warm) and running each. Run it twice: the
 first run fills both caches.
 """
@@ -28,8 +28,9 @@ import argparse  # noqa: E402
 
 import jax  # noqa: E402
 
-from jaxdmp import cli, optimize, tasks, training  # noqa: E402
-from jaxdmp.cache import enable_compilation_cache  # noqa: E402
+from jaxdmp import cli, es, tasks, training  # noqa: E402
+from jaxdmp.cli.cache import enable_compilation_cache  # noqa: E402
+from jaxdmp.cli.programs import ProgramCache  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -41,21 +42,19 @@ def main(argv=None) -> int:
     import jaxdmp_envs  # noqa: F401
 
     marks = [("imports", time.perf_counter())]
-    mesh = optimize.population_mesh() if jax.device_count() > 1 else None
+    mesh = es.population_mesh() if jax.device_count() > 1 else None
     flags = cli.parse_args(["--env", args.env, "--popsize", str(args.popsize)]
                            + ([] if mesh is not None else ["--no-shard"]))
-    keys = cli.program_keys(flags, mesh)  # as jaxdmp-train: load before the task
-    loaded = training.load_programs(args.env, keys, mesh)
-    marks.append(("start loading the programs", time.perf_counter()))
     task = tasks.make(args.env)
     marks.append(("make the task", time.perf_counter()))
-    cache = training.ProgramCache(args.env, keys, loaded)
-    opt = training.optimizer(task, popsize=args.popsize, cache=cache)
+    cache = ProgramCache(args.env, cli.program_keys(flags, mesh, task), mesh).load()
+    marks.append(("start loading the programs", time.perf_counter()))
+    opt = training.optimizer(task, popsize=args.popsize, compiler=cache)
     key = jax.random.key(0)
-    state = optimize.init(opt, task.x0, key)
+    state = es.init(opt, task.x0, key)
     marks.append(("CMA-ES state", time.perf_counter()))
     step, check, checked = training.programs_for(task, opt, key, state, mesh=mesh,
-                                                 cache=cache)
+                                                 compiler=cache)
     marks.append(("trace (cold) the programs", time.perf_counter()))
     state, m = step(state, 0)
     jax.block_until_ready(m)
@@ -64,7 +63,7 @@ def main(argv=None) -> int:
         jax.block_until_ready(checked(state, 1))
         marks.append(("compile or load, run generation+check", time.perf_counter()))
     if check is not None:
-        jax.block_until_ready(check(optimize.local(state.mean)))
+        jax.block_until_ready(check(es.local(state.mean)))
         marks.append(("compile or load, run check", time.perf_counter()))
     sources = (f"generation {step.source}" + (f", check {check.source}" if check else "")
                + (f", generation+check {checked.source}" if checked else ""))

@@ -71,7 +71,7 @@ from jaxdmp_envs import quadruped, walker
 from mujoco import mjx
 from mujoco.mjx._src import solver
 
-from jaxdmp import optimize
+from jaxdmp import es
 from jaxdmp.cpu import lapack, scope
 
 LOOP_FORMS = ("ls_while", "newton_scan", "ls_unrolled")
@@ -149,9 +149,9 @@ def _population(env_name: str, popsize: int, steps: int):
     env = walker.Walker() if env_name == "walker" else quadruped.Quadruped()
     make_task = walker.make_task if env_name == "walker" else quadruped.make_task
     task = make_task(t_max=-(-steps // env.n_frames) * float(env.dt), physics="native")
-    stage = optimize.host_stage(task.cost)
+    stage = es.host_stage(task.cost)
     w = bench_rollouts.population(task.x0, popsize)
-    if isinstance(task.cost, optimize.StochasticCost):
+    if isinstance(task.cost, es.Evaluator):
         p = jax.vmap(stage.plan, in_axes=(0, None))(w, jax.random.key(0))
     else:
         p = jax.vmap(stage.plan)(w)

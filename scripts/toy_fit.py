@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxdmp
-from jaxdmp.toy import REPORT_TAU, TAU, toy_signal
+from jaxdmp.tasks.toy import REPORT_TAU, TAU, toy_signal
 
 DMP = jaxdmp.RhythmicDMP(n_basis=20, alpha_z=4.0, beta_z=1.0)
 

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxdmp import optimize, tasks
+from jaxdmp import es, tasks
 
 
 def main(argv=None):
@@ -38,7 +38,7 @@ def main(argv=None):
 
     key = jax.random.key(args.seed)
     base = tasks.make("toy")
-    opt = optimize.cma_es(base.x0, sigma=1.0, popsize=args.popsize)
+    opt = es.cma_es(base.x0, sigma=1.0, popsize=args.popsize)
     inits, x0s, sigmas, keys = [], [], [], []
     for init in ("imitation", "random"):
         for sigma in args.sigmas:
@@ -49,7 +49,7 @@ def main(argv=None):
                 x0s.append(task.x0)
                 sigmas.append(sigma)
                 keys.append(k)
-    runs = jax.jit(jax.vmap(lambda x0, k, s: optimize.run(
+    runs = jax.jit(jax.vmap(lambda x0, k, s: es.run(
         opt, base.cost, x0, k, generations=args.generations, sigma=s)))
     t0 = time.perf_counter()
     _, history = runs(jnp.stack(x0s), jnp.stack(keys), jnp.asarray(sigmas))

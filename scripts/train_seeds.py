@@ -29,7 +29,8 @@ import os  # noqa: E402
 
 import jax  # noqa: E402
 
-from jaxdmp import cli, outputs, tasks  # noqa: E402
+from jaxdmp import cli, tasks  # noqa: E402
+from jaxdmp.cli import outputs  # noqa: E402
 
 
 def main(argv=None) -> int:

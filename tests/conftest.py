@@ -55,13 +55,13 @@ def drifting_task():
     episodes, so that its checks run in the next generation's batch."""
     import jax.numpy as jnp
 
-    from jaxdmp import optimize, tasks
+    from jaxdmp import es, tasks
 
     def run(x, c):
         j = jnp.sum((x - 1.0 - c) ** 2)
         return j, {"cost": j, "x0": x[0] + c}
 
-    eps = optimize.Episodes(run, lambda key: 0.05 * jax.random.normal(key),
+    eps = es.Episodes(run, lambda key: 0.05 * jax.random.normal(key),
                             jnp.array([0.0, 0.02, -0.02]),
                             lambda j, m: {"cost": jnp.max(j), "x0": jnp.max(m["x0"])})
 

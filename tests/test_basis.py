@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxdmp import basis
+from jaxdmp.dmp import basis
 
 
 @pytest.mark.parametrize("overlap", [0.1, 0.5, 0.9])

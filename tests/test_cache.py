@@ -4,7 +4,7 @@ import os
 import subprocess
 import sys
 
-from jaxdmp import cache
+from jaxdmp.cli import cache
 
 
 def test_cache_folder_default_override_and_off(monkeypatch, tmp_path):

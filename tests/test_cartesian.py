@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import jaxdmp
-from jaxdmp import cartesian as C
+from jaxdmp.dmp import cartesian as C
 
 T = np.linspace(0.0, 1.0, 101)
 S = 10 * T**3 - 15 * T**4 + 6 * T**5  # a minimum-jerk profile: at rest at both ends

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import jaxdmp
-from jaxdmp import checkpoint, optimize, tasks, training
+from jaxdmp import es, tasks, training
+from jaxdmp.training import checkpoint
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +30,7 @@ def test_a_checkpoint_names_its_arrays_and_refuses_another_run(full, tmp_path):
         assert {"state/.mean", "state/.C", "state/.std", "history/best_cost",
                 "history/criterion_met"} <= set(ck.files)
         np.testing.assert_array_equal(ck["state/.mean"], full.state.mean)
-    other = optimize.init(optimize.cma_es(jnp.zeros(5), sigma=0.5, popsize=8), jnp.zeros(5),
+    other = es.init(es.cma_es(jnp.zeros(5), sigma=0.5, popsize=8), jnp.zeros(5),
                           KW["key"])
     shapes = r"\.best_solution is shape \(4,\), expected shape \(5,\)"
     with pytest.raises(checkpoint.CheckpointError, match=shapes):

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from jaxdmp import cli, tasks
+from jaxdmp.tasks import registry
 
 ARGS = ["--env", "toy", "--popsize", "6", "--seed", "3", "--no-progress", "--checkpoint-every", "2"]
 
@@ -111,7 +112,7 @@ def flat_task():
 
 
 def test_stop_on_ends_the_run_and_result_json_says_why(tmp_path, monkeypatch, capsys):
-    monkeypatch.setitem(tasks._REGISTRY, "flat", flat_task)
+    monkeypatch.setitem(registry._REGISTRY, "flat", flat_task)
     flags = ["--env", "flat", "--popsize", "6", "--no-progress", "--generations", "50"]
     assert cli.main([*flags, "--out", str(tmp_path), "--stop-on", "flatfitness,tolx"]) == 0
     assert "stopped on flatfitness" in capsys.readouterr().out
@@ -155,7 +156,7 @@ def test_a_run_reports_its_champion_and_report_mean_the_final_mean(tmp_path, mon
     """The drifting task's final mean fails the criterion it met: the run hands back
     its champion, and ``--report mean`` the final mean, as the command did before it
     kept champions; the training itself is the same."""
-    monkeypatch.setitem(tasks._REGISTRY, "drift", drifting_task)
+    monkeypatch.setitem(registry._REGISTRY, "drift", drifting_task)
     monkeypatch.setenv("JAXDMP_PROGRAM_CACHE", "off")  # the task is not in the digest
     flags = ["--env", "drift", "--popsize", "8", "--seed", "3", "--generations", "12",
              "--no-progress"]

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import jaxdmp
-from jaxdmp import coupling
+from jaxdmp.dmp import coupling
 
 DMP = jaxdmp.DiscreteDMP(n_basis=10)
 
@@ -133,7 +133,7 @@ def test_phase_coupling_synchronises_at_the_closed_form_rate():
     psi0 = jnp.asarray([0.5, 1.5, 2.5])  # three runs at once
     state = jaxdmp.initial_state(dmp, params)._replace(phase=psi0, y=jnp.zeros((3, 1)),
                                                        z=jnp.zeros((3, 1)))
-    step = jax.jit(lambda s, m: jaxdmp.integrate._step(dmp, params, s, dt, "rk4",
+    step = jax.jit(lambda s, m: jaxdmp.dmp.integrate._step(dmp, params, s, dt, "rk4",
                                                         coupling.PhaseCoupling(m, k)))
     measured = jnp.zeros(3)
     for _ in range(1000):  # 1 s = 2 tau; the measured phase held at each step's midpoint

@@ -281,7 +281,7 @@ def test_in_place_and_stacked_scans_agree_in_value_and_derivative():
     """The forward pass writes into carried buffers; derivatives come from the stacked
     form (custom_jvp). Both must give the same trajectory, and grad through either the
     same gradient."""
-    from jaxdmp import integrate
+    from jaxdmp.dmp import integrate
 
     dmp = jaxdmp.DiscreteDMP(n_basis=6, formulation="ijspeert2013")
     p = random_discrete(jax.random.key(15), dmp, n_dofs=2)
@@ -318,7 +318,7 @@ def test_sharded_batch_rollout_equals_one_device():
     np.testing.assert_allclose(np.asarray(b.y), np.asarray(a.y), rtol=1e-6, atol=1e-6)
     # each device integrates its own half: the scan carries 3 of the 6 rollouts (the
     # initial state is made inside the jit; made outside, it ran replicated)
-    from jaxdmp import integrate
+    from jaxdmp.dmp import integrate
 
     hlo = integrate.rollout_unchecked.lower(dmp, sharded, None, DT, 100, "euler", None, 1.0,
                                    True).compile().as_text()

@@ -13,7 +13,8 @@ import time
 import numpy as np
 import pytest
 
-from jaxdmp import checkpoint, cli
+from jaxdmp import cli
+from jaxdmp.training import checkpoint
 
 ARGS = ["--env", "toy", "--popsize", "6", "--seed", "3", "--no-progress", "--checkpoint-every", "5"]
 

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxdmp import final_velocity as F
+from jaxdmp.dmp import final_velocity as F
 
 T = np.linspace(0.0, 1.0, 101)
 DEMO = np.stack([T**3, 2 * T**3 - T**4, np.sin(T**3)], -1)  # at rest at 0, moving at 1 s

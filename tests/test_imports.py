@@ -44,7 +44,7 @@ def test_importing_jaxdmp_and_jaxdmp_envs_changes_nothing():
         import jax, matplotlib
         import mujoco  # what MuJoCo's own import does (under MUJOCO_GL=egl: PyOpenGL's platform)
         before = snapshot()
-        import jaxdmp, jaxdmp_envs, jaxdmp.cli, jaxdmp.outputs, jaxdmp_envs.walker
+        import jaxdmp, jaxdmp_envs, jaxdmp.cli, jaxdmp.cli.outputs, jaxdmp_envs.walker
         import jaxdmp_envs.quadruped, jaxdmp_envs.robustness, jaxdmp_envs.native
         after = snapshot()
         print(json.dumps(dict(same=before == after, before=before, after=after)))
@@ -70,7 +70,8 @@ def test_writing_the_outputs_leaves_matplotlibs_backend_as_it_was(tmp_path):
         import matplotlib
         matplotlib.use("svg")
         import jax, jax.numpy as jnp, jaxdmp
-        from jaxdmp import outputs, tasks
+        from jaxdmp import tasks
+        from jaxdmp.cli import outputs
         task = tasks.make("viapoint")
         r = jaxdmp.train(task, generations=2, popsize=6, key=jax.random.key(0))
         outputs.write_outputs({str(tmp_path)!r}, task, r, dict(env="viapoint", popsize=6,
@@ -221,7 +222,8 @@ def test_every_module_imports_first():
     """Each module of both packages imports first, the packages' other modules not
     loaded yet, as ``python -c "import jaxdmp.X"`` would: no import order in which a
     cycle leaves a name undefined (one interpreter, the packages unloaded each time)."""
-    mods = sorted(_modules(ROOT / "jaxdmp", "jaxdmp") | _modules(ROOT / "envs", "jaxdmp_envs"))
+    mods = sorted(m for m in _modules(ROOT / "jaxdmp", "jaxdmp") | _modules(ROOT / "envs", "jaxdmp_envs")
+                  if not m.endswith(".__main__"))  # running the command is not importing it
     code = textwrap.dedent(f"""
         import importlib, sys
         failed = []

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import jaxdmp
-from jaxdmp import integrate
+from jaxdmp.dmp import integrate
 
 
 def unforced(tau=0.5, alpha_z=25.0):

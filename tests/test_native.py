@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from jaxdmp_envs import common, native, quadruped, walker
 
-from jaxdmp import cli, optimize, tasks
+from jaxdmp import cli, es, tasks
 
 N_GAITS = 64
 
@@ -40,8 +40,8 @@ def robots():
 def _population(x0, sigma, n, seed):
     """One CMA-ES population around ``x0``: what a training run's first generation
     evaluates."""
-    opt = optimize.cma_es(jnp.asarray(x0), sigma=sigma, popsize=n)
-    state = optimize.init(opt, jnp.asarray(x0), jax.random.key(seed))
+    opt = es.cma_es(jnp.asarray(x0), sigma=sigma, popsize=n)
+    state = es.init(opt, jnp.asarray(x0), jax.random.key(seed))
     return opt.es.ask(jax.random.key(seed + 1), state, opt.params)[0]
 
 
@@ -53,11 +53,11 @@ def _episodes(name):
     env, x0, sigma, push, targets_fn, _ = _robots()[name]
     nat = native.Native(env)
     task = tasks.make(name, physics="native")
-    opt = optimize.cma_es(task.x0, sigma=sigma, popsize=16)
-    state = optimize.init(opt, task.x0, jax.random.key(0))
-    ask = jax.jit(lambda s, k: optimize.generation_ask(opt, task.cost, s, k))
-    tell = jax.jit(lambda s, k, *a: optimize.generation_tell(opt, task.cost, s, k, *a))
-    stage = task.cost.fn if isinstance(task.cost, optimize.StochasticCost) else task.cost
+    opt = es.cma_es(task.x0, sigma=sigma, popsize=16)
+    state = es.init(opt, task.x0, jax.random.key(0))
+    ask = jax.jit(lambda s, k: es.generation_ask(opt, task.cost, s, k))
+    tell = jax.jit(lambda s, k, *a: es.generation_tell(opt, task.cost, s, k, *a))
+    stage = task.cost.host
     for g in range(20):
         k = jax.random.fold_in(jax.random.key(0), g)
         pop, state, plans = ask(state, k)

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 import jaxdmp
-from jaxdmp import outputs, tasks
+from jaxdmp import tasks
+from jaxdmp.cli import outputs
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +70,7 @@ def test_the_plot_is_skipped_with_a_line_without_matplotlib(tmp_path):
             "    def find_spec(self, n, p=None, t=None):\n"
             "        if n.split('.')[0] == 'matplotlib': raise ImportError(n)\n"
             "sys.meta_path.insert(0, B())\n"
-            "from jaxdmp import outputs\n"
+            "from jaxdmp.cli import outputs\n"
             "from jaxdmp.training import History\n"
             f"outputs.plot_learning_curve(History.empty(), 8, {str(tmp_path / 'c.png')!r})\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)

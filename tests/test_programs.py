@@ -11,7 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxdmp import optimize, programs
+from jaxdmp import es
+from jaxdmp.cli import programs
 
 
 def cost(x):
@@ -26,19 +27,19 @@ def cache(monkeypatch, tmp_path):
 
 
 def make_generation(mesh):
-    opt = optimize.cma_es(jnp.zeros(5), sigma=0.3, popsize=8)
-    state = optimize.init(opt, jnp.zeros(5), jax.random.key(0))
+    opt = es.cma_es(jnp.zeros(5), sigma=0.3, popsize=8)
+    state = es.init(opt, jnp.zeros(5), jax.random.key(0))
 
     def generation(state, key_data, g):
         k = jax.random.fold_in(jax.random.wrap_key_data(key_data), g)
-        return optimize.generation(opt, cost, state, k, mesh)
+        return es.generation(opt, cost, state, k, mesh)
 
     return generation, state, jax.random.key_data(jax.random.key(1))
 
 
 @pytest.mark.parametrize("sharded", [False, True], ids=["one-device", "mesh"])
 def test_exported_then_loaded_program_equals_jit(cache, sharded):
-    mesh = optimize.population_mesh() if sharded else None
+    mesh = es.population_mesh() if sharded else None
     generation, state, key_data = make_generation(mesh)
     args = (state, key_data, 0)
     first = programs.load_or_export(generation, args, name="gen", key="test", mesh=mesh)
@@ -53,19 +54,19 @@ def test_exported_then_loaded_program_equals_jit(cache, sharded):
         r = state
         for g in range(3):
             r, ref_m = jax.jit(generation)(r, key_data, g)
-        np.testing.assert_array_equal(np.asarray(optimize.local(s.mean)), np.asarray(r.mean))
-        np.testing.assert_array_equal(np.asarray(optimize.local(m.best_so_far)),
+        np.testing.assert_array_equal(np.asarray(es.local(s.mean)), np.asarray(r.mean))
+        np.testing.assert_array_equal(np.asarray(es.local(m.best_so_far)),
                                       np.asarray(ref_m.best_so_far))
     with pytest.raises(ValueError, match="argument structure"):
         again(state, key_data)
     # loading needs neither the function nor arguments (jaxdmp-train starts it first)
     assert programs.load("gen", "another key", mesh) is None
     alone = programs.load("gen", "test", mesh)
-    np.testing.assert_array_equal(np.asarray(optimize.local(alone(*args)[0].mean)),
+    np.testing.assert_array_equal(np.asarray(es.local(alone(*args)[0].mean)),
                                   np.asarray(jax.jit(generation)(*args)[0].mean))
     lazy = programs.load("gen", "test", mesh, eager=False)  # compiles at its first call
     assert lazy._compiled is None
-    np.testing.assert_array_equal(np.asarray(optimize.local(lazy(*args)[0].mean)),
+    np.testing.assert_array_equal(np.asarray(es.local(lazy(*args)[0].mean)),
                                   np.asarray(jax.jit(generation)(*args)[0].mean))
 
 

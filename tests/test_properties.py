@@ -1,7 +1,7 @@
 """Property-based tests of the library's inputs (Hypothesis): random shapes, dtypes
 (integers and float16 included), NaN and inf, empty arrays, tau and dt at their bounds,
 and batch dimensions that do not broadcast, through fit, rollout, step and
-optimize.minimize. Each input gets a finite result or a ValueError / TypeError that
+jaxdmp.minimize. Each input gets a finite result or a ValueError / TypeError that
 names the argument: never a crash, a hang or a silent NaN."""
 
 import re
@@ -14,7 +14,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import jaxdmp
-from jaxdmp import optimize
 
 SETTINGS = settings(max_examples=30, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow])
@@ -122,7 +121,7 @@ def test_minimize_gives_a_finite_result_or_names_the_argument(shape, dtype, fill
         return {"sphere": c, "nan": c * jnp.nan, "inf": c + jnp.inf}[cost_kind]
 
     def run():
-        r = optimize.minimize(cost, x0, sigma=sigma, generations=generations, popsize=popsize,
+        r = jaxdmp.minimize(cost, x0, sigma=sigma, generations=generations, popsize=popsize,
                               key=jax.random.key(0))
         # all candidates failing is a result, not a crash: the mean stays where it was
         return r.mean if cost_kind != "sphere" else (r.mean, r.best_cost)

@@ -13,7 +13,7 @@ import jaxdmp_envs  # noqa: E402,F401  (registers the Brax environments)
 from jaxdmp_envs import common  # noqa: E402
 from jaxdmp_envs import quadruped as quad  # noqa: E402
 
-from jaxdmp import optimize, tasks  # noqa: E402
+from jaxdmp import tasks  # noqa: E402
 
 SHORT = quad.GaitConfig(t_max=1.0)  # 100 control steps: quick compiles
 TROT = quad.gait("trot")
@@ -191,7 +191,7 @@ def test_registered_training_tasks():
     trot = tasks.make("quadruped", t_max=1.0)
     full = tasks.make("quadruped_full", t_max=1.0)
     assert trot.x0.shape == (4, 8) and full.x0.shape == (12, 8)
-    assert trot.sigma == 0.05 and isinstance(trot.cost, optimize.StochasticCost)
+    assert trot.sigma == 0.05 and trot.cost.keyed and trot.cost.host is None
 
 
 def test_initial_oscillators_alone_do_not_meet_the_criterion():

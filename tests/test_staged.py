@@ -6,7 +6,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxdmp import optimize, staged
+from jaxdmp import es
+from jaxdmp.es import host
 
 CALLS = []  # the batch shapes the host simulation was called with
 
@@ -44,7 +45,7 @@ def finish(w, key, p, r):
     return (r["x"][-1] - 1.0) ** 2 + 0.01 * jnp.sum(w**2)
 
 
-STAGE = staged.Staged(plan, simulate, lambda s: {"x": jax.ShapeDtypeStruct(
+STAGE = host.Staged(plan, simulate, lambda s: {"x": jax.ShapeDtypeStruct(
     s["force"].shape, jnp.float32)}, finish)
 
 
@@ -63,21 +64,21 @@ def test_callback_form_jits_and_vmaps_with_one_host_call_per_batch():
 
 def test_split_form_equals_the_callback_form():
     w, key = jnp.array([0.3, -0.2]), jax.random.key(2)
-    assert float(staged.split(STAGE)(w, key)) == pytest.approx(float(jax.jit(STAGE)(w, key)),
+    assert float(host.split(STAGE)(w, key)) == pytest.approx(float(jax.jit(STAGE)(w, key)),
                                                                 rel=1e-6)
 
 
 def test_split_generation_equals_the_jitted_generation():
-    """generation_ask -> host -> generation_tell is optimize.generation, bit for bit in
+    """generation_ask -> host -> generation_tell is es.generation, bit for bit in
     the CMA-ES state (the costs are the same float32 computations)."""
-    cost = optimize.stochastic(STAGE)
+    cost = es.stochastic(STAGE)
     x0 = jnp.zeros(2)
-    opt = optimize.cma_es(x0, sigma=0.5, popsize=6)
+    opt = es.cma_es(x0, sigma=0.5, popsize=6)
     key = jax.random.key(3)
-    s_jit = s_split = optimize.init(opt, x0, key)
-    gen = jax.jit(lambda s, k: optimize.generation(opt, cost, s, k))
-    ask = jax.jit(lambda s, k: optimize.generation_ask(opt, cost, s, k))
-    tell = jax.jit(lambda s, k, pop, p, r: optimize.generation_tell(opt, cost, s, k, pop, p, r))
+    s_jit = s_split = es.init(opt, x0, key)
+    gen = jax.jit(lambda s, k: es.generation(opt, cost, s, k))
+    ask = jax.jit(lambda s, k: es.generation_ask(opt, cost, s, k))
+    tell = jax.jit(lambda s, k, pop, p, r: es.generation_tell(opt, cost, s, k, pop, p, r))
     for g in range(5):
         k = jax.random.fold_in(key, g)
         s_jit, m_jit = gen(s_jit, k)
@@ -89,7 +90,7 @@ def test_split_generation_equals_the_jitted_generation():
 
 
 def test_ask_and_tell_refuse_a_cost_without_a_host_stage():
-    opt = optimize.cma_es(jnp.zeros(2), sigma=0.5, popsize=4)
-    state = optimize.init(opt, jnp.zeros(2), jax.random.key(0))
+    opt = es.cma_es(jnp.zeros(2), sigma=0.5, popsize=4)
+    state = es.init(opt, jnp.zeros(2), jax.random.key(0))
     with pytest.raises(TypeError, match="Staged"):
-        optimize.generation_ask(opt, lambda x: jnp.sum(x**2), state, jax.random.key(1))
+        es.generation_ask(opt, lambda x: jnp.sum(x**2), state, jax.random.key(1))

@@ -1,4 +1,4 @@
-"""pycma's stop conditions (jaxdmp.stopping) in the training loop, and float64 runs."""
+"""pycma's stop conditions (jaxdmp.es.stopping) in the training loop, and float64 runs."""
 
 import cma
 import jax
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import jaxdmp
-from jaxdmp import optimize, stopping, tasks, training
-from jaxdmp.optimize import Generation
+from jaxdmp import es, tasks, training
+from jaxdmp.es import Generation, stopping
 
 
 def _task(cost, x0, criterion=None, sigma=0.5):
@@ -122,7 +122,7 @@ def test_stagnation_on_a_cost_of_pure_noise():
         return jax.random.uniform(jax.random.fold_in(key, jnp.sum(
             jax.lax.bitcast_convert_type(x, jnp.int32))))
 
-    task = _task(optimize.stochastic(noise), jnp.zeros(n))
+    task = _task(es.stochastic(noise), jnp.zeros(n))
     r = jaxdmp.train(task, generations=2000, popsize=lam, key=jax.random.key(2),
                      stop_on="tolstagnation")
     assert r.stop.reason == "tolstagnation" and 505 <= r.stop.generation < 2000

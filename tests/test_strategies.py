@@ -9,8 +9,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxdmp import checkpoint, cli, strategies, training
+from jaxdmp import cli, training
+from jaxdmp.es import reward_weighted, strategies
 from jaxdmp.tasks import Task
+from jaxdmp.training import checkpoint
 
 N, LAM, SIGMA = 3, 6, 0.3
 X0 = jnp.asarray([0.5, -0.2, 0.1], jnp.float32)
@@ -87,10 +89,10 @@ def test_pibb_with_h_to_zero_gives_the_plain_mean():
 
 
 def test_reward_weights_ignore_failed_candidates():
-    w = strategies.reward_weights(jnp.asarray([1.0, jnp.nan, 0.0, jnp.inf]), "pibb", 10.0)
+    w = reward_weighted.reward_weights(jnp.asarray([1.0, jnp.nan, 0.0, jnp.inf]), "pibb", 10.0)
     np.testing.assert_allclose(w, [np.exp(-10) / (1 + np.exp(-10)), 0, 1 / (1 + np.exp(-10)), 0],
                                rtol=1e-6)
-    w = strategies.reward_weights(jnp.asarray([2.0, jnp.nan, 1.0, 3.0]), "cem", 2.0)
+    w = reward_weighted.reward_weights(jnp.asarray([2.0, jnp.nan, 1.0, 3.0]), "cem", 2.0)
     np.testing.assert_allclose(w, [0.5, 0, 0.5, 0])
 
 
@@ -163,7 +165,7 @@ def test_an_odd_population_for_antithetic_sampling_and_unknown_names():
     with pytest.raises(ValueError, match="one of"):
         strategies.build("adam", X0, sigma=SIGMA, popsize=6)
     with pytest.raises(ValueError, match="weighting"):
-        strategies.RewardWeighted(6, X0, weighting="pi2")
+        reward_weighted.RewardWeighted(6, X0, weighting="pi2")
     with pytest.raises(ValueError, match="sum to"):
         strategies.build("rank", X0, sigma=SIGMA, popsize=6, structure="block", blocks=(2, 2))
 
@@ -183,9 +185,9 @@ def test_every_optimizer_improves_and_resumes_bit_for_bit(name, tmp_path):
     path = str(tmp_path / "ck.npz")
     checkpoint.save(path, saved[-1], {"optimizer": name})
     template = training.optimizer(SPHERE, popsize=8, name=name)
-    from jaxdmp import optimize
+    from jaxdmp import es
 
-    progress, _ = checkpoint.load(path, optimize.init(template, SPHERE.x0, key))
+    progress, _ = checkpoint.load(path, es.init(template, SPHERE.x0, key))
     resumed = training.train(SPHERE, generations=6, key=key, popsize=8, optimizer_name=name,
                              resume=progress)
     for a, b in zip(jax.tree.leaves(full.state), jax.tree.leaves(resumed.state), strict=True):

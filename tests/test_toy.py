@@ -3,7 +3,7 @@
 import jax.numpy as jnp
 import numpy as np
 
-from jaxdmp import toy
+from jaxdmp.tasks import toy
 
 
 def test_derivatives_are_the_signals():

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 import jaxdmp
-from jaxdmp import checkpoint, optimize, tasks, training
+from jaxdmp import es, tasks, training
+from jaxdmp.training import checkpoint, loop
 
 
 def sphere_task(criterion=True):
@@ -34,7 +35,7 @@ def episodes_task(fused=True):
         j = jnp.sum((x - 1.0 - c) ** 2)
         return j, {"cost": j, "offset": c}
 
-    eps = optimize.Episodes(run, lambda key: 0.05 * jax.random.normal(key),
+    eps = es.Episodes(run, lambda key: 0.05 * jax.random.normal(key),
                             jnp.array([0.0, 0.05, -0.05]),
                             lambda j, m: {"cost": jnp.max(j), "offsets": jnp.sum(m["offset"])})
     return tasks.Task(name="sphere_episodes", x0=jnp.zeros(4), cost=eps.cost(),
@@ -44,7 +45,7 @@ def episodes_task(fused=True):
 
 @pytest.fixture(scope="module")
 def mesh():
-    return optimize.population_mesh()
+    return es.population_mesh()
 
 
 @pytest.fixture(scope="module")
@@ -88,12 +89,12 @@ def test_no_criterion_is_never_met():
 def test_generation_checked_is_a_generation_and_a_check_in_one_batch(mesh):
     task = episodes_task()
     opt = training.optimizer(task, popsize=7)  # 7 + 3 episodes: padded over 2 devices
-    state = optimize.init(opt, task.x0, jax.random.key(0))
-    state, _ = optimize.generation(opt, task.cost, state, jax.random.key(1))
+    state = es.init(opt, task.x0, jax.random.key(0))
+    state, _ = es.generation(opt, task.cost, state, jax.random.key(1))
     key = jax.random.key(2)
-    fused, m, metrics = jax.jit(lambda s: optimize.generation_checked(
+    fused, m, metrics = jax.jit(lambda s: es.generation_checked(
         opt, task.episodes, s, key, lambda s: s.mean, mesh))(state)
-    plain, m2 = optimize.generation(opt, task.cost, state, key, mesh)
+    plain, m2 = es.generation(opt, task.cost, state, key, mesh)
     for a, b in zip(jax.tree.leaves((fused, m)), jax.tree.leaves((plain, m2)), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-6)
     want = task.metrics(state.mean)  # the state passed in: the previous generation's mean
@@ -150,7 +151,7 @@ def test_resume_from_a_saved_checkpoint_is_bit_for_bit(full, tmp_path):
     jaxdmp.train(task, generations=5, checkpoint=kept.append, **KW)
     assert [p.generation for p in kept] == [1, 2, 3, 4, 5]
     checkpoint.save(path, kept[-1], {"run": "sphere"})
-    template = optimize.init(training.optimizer(task, popsize=8), task.x0, KW["key"])
+    template = es.init(training.optimizer(task, popsize=8), task.x0, KW["key"])
     progress, config = checkpoint.load(path, template)
     assert config == {"run": "sphere"} and progress.generation == 5
     rest = jaxdmp.train(task, generations=30, resume=progress, **KW)
@@ -163,13 +164,13 @@ def test_resume_from_a_saved_checkpoint_is_bit_for_bit(full, tmp_path):
 
 def test_minimize_runs_the_same_loop(full):
     task = sphere_task()
-    res = optimize.minimize(task.cost, task.x0, sigma=task.sigma, generations=30, **KW)
+    res = jaxdmp.minimize(task.cost, task.x0, sigma=task.sigma, generations=30, **KW)
     np.testing.assert_array_equal(res.history.best_cost, full.history.generation.best_cost)
     np.testing.assert_array_equal(res.best_params, full.best_params)
 
 
 def test_the_core_runs_without_mujoco_brax_or_plotting(tmp_path):
-    """fit, rollout, step, optimize.minimize and train with mujoco, mujoco-mjx, brax,
+    """fit, rollout, step, training.minimize and train with mujoco, mujoco-mjx, brax,
     matplotlib and tqdm unimportable (the core install: jax, numpy, optax, evosax)."""
     script = tmp_path / "core.py"
     script.write_text(textwrap.dedent("""
@@ -182,13 +183,13 @@ def test_the_core_runs_without_mujoco_brax_or_plotting(tmp_path):
         sys.meta_path.insert(0, Block())
         import jax, jax.numpy as jnp
         import jaxdmp
-        from jaxdmp import optimize, tasks
+        from jaxdmp import es, tasks
         dmp = jaxdmp.DiscreteDMP(n_basis=10)
         t = jnp.linspace(0.0, 1.0, 50)
         p = jaxdmp.fit(dmp, t, jnp.sin(t)[:, None])
         traj = jaxdmp.rollout(dmp, p, n_steps=100, dt=0.01)
         s = jaxdmp.step(dmp, p, jaxdmp.initial_state(dmp, p), 0.01)
-        res = optimize.minimize(lambda x: jnp.sum(x**2), jnp.ones(3), sigma=0.5,
+        res = jaxdmp.minimize(lambda x: jnp.sum(x**2), jnp.ones(3), sigma=0.5,
                                 generations=5, key=jax.random.key(0))
         r = jaxdmp.train(tasks.make("toy"), generations=2, popsize=6, key=jax.random.key(0))
         assert jnp.isfinite(traj.y).all() and jnp.isfinite(res.best_cost)
@@ -206,7 +207,7 @@ def test_a_resumed_run_runs_each_generation_with_the_same_program(checked_run, m
     """Which program runs generation g (alone, or with the check of g - 1) follows from
     the records before g, so the resumed run's calls are the uninterrupted run's."""
     r, kept = checked_run
-    made = training.programs_for
+    made = loop.programs_for
 
     def counted(calls):
         def programs_for(*args, **kw):
@@ -229,7 +230,7 @@ def test_a_resumed_run_runs_each_generation_with_the_same_program(checked_run, m
         return programs_for
 
     full_calls, rest_calls = [], []
-    monkeypatch.setattr(training, "programs_for", counted(full_calls))
+    monkeypatch.setattr(loop, "programs_for", counted(full_calls))
     full = jaxdmp.train(episodes_task(), generations=30, mesh=mesh, **KW)
     # generation 0 alone, every later one with the check of the one before (the mean
     # moves every generation, so every generation's is checked, the criterion met or
@@ -239,7 +240,7 @@ def test_a_resumed_run_runs_each_generation_with_the_same_program(checked_run, m
                                + [("check", None)])
     confirmations = 0 if full.history.passed[-1] == 1 else 1 + len(full.champion.refuted)
     assert full_calls[31:] == [("check", None)] * confirmations
-    monkeypatch.setattr(training, "programs_for", counted(rest_calls))
+    monkeypatch.setattr(loop, "programs_for", counted(rest_calls))
     g = r.criterion_generation
     jaxdmp.train(episodes_task(), generations=30, mesh=mesh, resume=kept[g // 2], **KW)
     assert rest_calls == full_calls[g // 2 + 1:]
@@ -299,7 +300,7 @@ def test_a_resumed_run_keeps_the_champion_bit_for_bit(drifting_task, mesh, tmp_p
     kept = []
     full = jaxdmp.train(task, generations=12, mesh=mesh, checkpoint=kept.append, **KW)
     g = full.champion.generation
-    template = optimize.init(training.optimizer(task, popsize=8), task.x0, KW["key"])
+    template = es.init(training.optimizer(task, popsize=8), task.x0, KW["key"])
     for at in (1, g - 1, g, g + 1):  # before the champion, at it and after
         path = str(tmp_path / f"ck{at}.npz")
         checkpoint.save(path, kept[at - 1], {})

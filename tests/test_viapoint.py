@@ -1,4 +1,4 @@
-"""The via-point task (jaxdmp.viapoint): its cost, and CMA-ES meeting its criterion
+"""The via-point task (jaxdmp.tasks.viapoint): its cost, and CMA-ES meeting its criterion
 within dmpbbo's budget of 375 rollouts."""
 
 import json
@@ -8,7 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxdmp import cli, tasks, viapoint
+from jaxdmp import cli, tasks
+from jaxdmp.tasks import viapoint
 
 
 def test_the_cost_is_the_via_point_distance_plus_the_acceleration_term():

@@ -12,7 +12,7 @@ brax_envs = pytest.importorskip("brax.envs")
 import jaxdmp_envs  # noqa: E402,F401  (registers the Brax environments)
 from jaxdmp_envs import common, walker  # noqa: E402
 
-from jaxdmp import optimize, tasks  # noqa: E402
+from jaxdmp import es, tasks  # noqa: E402
 
 SHORT = walker.GaitConfig(t_max=1.0)  # 100 control steps: quick compiles
 
@@ -372,10 +372,10 @@ def test_diverged_episode_gets_the_penalty_and_training_goes_on():
     assert bool(m["diverged"]) and bool(m["fell"])
     assert float(walker.cost_from_metrics(m, cfg)) == walker.DIVERGED_COST
     # a NaN cost never reaches the CMA-ES state
-    opt = optimize.cma_es(jnp.zeros(3), sigma=0.5, popsize=6)
-    state = optimize.init(opt, jnp.zeros(3), jax.random.key(0))
-    cost = optimize.stochastic(lambda x, key: jnp.where(x[0] > 0, jnp.nan, jnp.sum(x**2)))
-    state, g = optimize.generation(opt, cost, state, jax.random.key(1))
+    opt = es.cma_es(jnp.zeros(3), sigma=0.5, popsize=6)
+    state = es.init(opt, jnp.zeros(3), jax.random.key(0))
+    cost = es.stochastic(lambda x, key: jnp.where(x[0] > 0, jnp.nan, jnp.sum(x**2)))
+    state, g = es.generation(opt, cost, state, jax.random.key(1))
     assert np.all(np.isfinite(np.asarray(state.mean))) and int(g.n_failed) > 0
 
 
@@ -392,7 +392,7 @@ def test_registered_training_task():
     assert {"walker", "walker_report"} <= set(tasks.names())
     task = tasks.make("walker", t_max=1.0)
     assert task.x0.shape == (2, 8) and task.final == "mean" and "symmetric" in task.describe
-    assert isinstance(task.cost, optimize.StochasticCost)
+    assert task.cost.keyed and task.cost.host is None
     report = tasks.make("walker_report", t_max=1.0)
     assert report.x0.shape == (4, 4) and "report" in report.describe
     # each gait's documented step size: the symmetric gait's weights move the joints
@@ -413,12 +413,12 @@ def test_the_check_in_a_generations_batch_is_the_check_alone():
     """The criterion's five episodes of the mean, run beside a population's on two
     devices, give the metrics that the check alone gives."""
     task = tasks.make("walker", t_max=1.0)
-    opt = optimize.cma_es(task.x0, sigma=task.sigma, popsize=2)
-    state = optimize.init(opt, task.x0, jax.random.key(0))
+    opt = es.cma_es(task.x0, sigma=task.sigma, popsize=2)
+    state = es.init(opt, task.x0, jax.random.key(0))
     key = jax.random.key(1)
-    _, m, metrics = jax.jit(lambda s: optimize.generation_checked(
+    _, m, metrics = jax.jit(lambda s: es.generation_checked(
         opt, task.episodes, s, key, lambda s: s.mean.reshape(task.x0.shape),
-        optimize.population_mesh()))(state)
+        es.population_mesh()))(state)
     want = jax.jit(task.metrics)(task.x0)
     assert set(metrics) == set(want)
     for k in want:

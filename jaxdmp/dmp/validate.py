@@ -1,4 +1,4 @@
-"""Checks of user input, run before anything is compiled.
+"""Validation of user input, run before anything is compiled.
 
 Shapes are always checked. Values (NaN/inf, monotonic times, positive tau) are
 checked when the arrays are concrete; inside a user's own ``jit`` or ``vmap`` the
@@ -10,6 +10,8 @@ from __future__ import annotations
 import jax
 import numpy as np
 
+from jaxdmp.dmp.systems import DiscreteParams, RhythmicParams, batch_shape
+
 
 def is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
@@ -19,18 +21,18 @@ def _values(x):
     return np.asarray(x) if is_concrete(x) else None
 
 
-def check_method(method, allowed):
+def method(method, allowed):
     if method not in allowed:
         raise ValueError(f"method must be one of {allowed}; got {method!r}")
 
 
-def check_positive(name: str, value):
+def positive(name: str, value):
     v = _values(value)
     if v is not None and not np.all(v > 0):
         raise ValueError(f"{name} must be > 0; got {v if v.size < 8 else v.min()}")
 
 
-def check_finite(name: str, value):
+def finite(name: str, value):
     v = _values(value)
     if v is not None and not np.all(np.isfinite(v)):
         bad = np.argwhere(~np.isfinite(v))[0]
@@ -39,10 +41,8 @@ def check_finite(name: str, value):
         )
 
 
-def check_params(dmp, params):
+def dmp_params(dmp, params):
     """Shapes and values of a DMP's parameter pytree against its settings."""
-    from jaxdmp.dmp import DiscreteParams, RhythmicParams, batch_shape
-
     expected = DiscreteParams if dmp.kind == "discrete" else RhythmicParams
     if not isinstance(params, expected):
         raise TypeError(
@@ -71,12 +71,12 @@ def check_params(dmp, params):
         batch_shape(params)
     except ValueError as e:
         raise ValueError(f"parameter batch shapes do not broadcast: {e}") from None
-    check_positive("tau", params.tau)
+    positive("tau", params.tau)
     for name, a in params._asdict().items():
-        check_finite(name, a)
+        finite(name, a)
 
 
-def check_demo(t, y, n_basis: int, given=()):
+def demonstration(t, y, n_basis: int, given=()):
     """A demonstration: times ``(..., n)`` and positions ``(..., n, n_dofs)``."""
     if y.ndim < 2:
         raise ValueError(
@@ -99,11 +99,11 @@ def check_demo(t, y, n_basis: int, given=()):
     for name, a in given:
         if a is not None and a.shape != y.shape:
             raise ValueError(f"{name} must have the shape of y {y.shape}; got {a.shape}")
-    check_finite("t", t)
-    check_finite("y", y)
+    finite("t", t)
+    finite("y", y)
     for name, a in given:
         if a is not None:
-            check_finite(name, a)
+            finite(name, a)
     tv = _values(t)
     if tv is not None:
         steps = np.diff(tv.reshape(-1, n), axis=-1)
@@ -120,7 +120,7 @@ def check_demo(t, y, n_basis: int, given=()):
 STABLE_STEP = {"euler": 2.0, "rk4": 2.785}
 
 
-def check_step_size(dmp, tau, dt, method: str):
+def step_size(dmp, tau, dt, method: str):
     """``dt`` small enough for ``method`` to be stable on the DMP's linear systems:
     the transformation system's (critically damped) pole ``alpha_z / (2 tau)`` and,
     for a discrete DMP, the canonical system's ``alpha_x / tau``. A larger step

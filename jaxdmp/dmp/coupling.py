@@ -38,7 +38,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from jaxdmp.dmp import DMPState
+from jaxdmp.dmp.systems import DMPState
 
 Array = jnp.ndarray
 _EPS = 1e-10  # as movement_primitives' EPSILON

@@ -21,8 +21,8 @@ import zipfile
 import jax
 import numpy as np
 
-from jaxdmp.optimize import Generation
-from jaxdmp.training import History, Passes, Progress
+from jaxdmp.es.generations import Generation
+from jaxdmp.training.loop import History, Passes, Progress
 
 
 class CheckpointError(ValueError):

@@ -16,13 +16,13 @@ and default tolerances (``cma.CMAOptions``; ``n`` parameters, population ``lam``
   costs (sampled every fifth generation) no lower than those of the period before;
 * ``conditioncov``: the covariance matrix's condition number above 1e14;
 
-  for the other optimizers (:mod:`jaxdmp.strategies`), ``tolx`` reads each
+  for the other optimizers (:mod:`jaxdmp.es.strategies`), ``tolx`` reads each
   coordinate's standard deviation from their state (and skips ``p_c`` where there is
   none), and ``conditioncov`` their covariance (diagonal for SNES, PGPE, OpenAI-ES);
 * ``flatfitness``: more than ``tolflatfitness`` (1) generations in a row whose best
   cost equals the cost ranked ``int(0.75 lam)`` (three quarters of the population tie
   with the best: the cost cannot rank them);
-* ``criterion``: the task's criterion is met (:class:`jaxdmp.tasks.Task`).
+* ``criterion``: the task's criterion is met (:class:`jaxdmp.training.Task`).
 
 :func:`holding` says which hold; :func:`jaxdmp.train` stops at the end of the first
 generation at which one of those it was asked to stop on holds.
@@ -33,6 +33,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+
+from jaxdmp.es import strategies
 
 NUMERICAL = ("tolx", "tolfun", "tolstagnation", "conditioncov", "flatfitness")
 CONDITIONS = ("criterion",) + NUMERICAL
@@ -106,7 +108,7 @@ def holding(history, state, *, conditions: tuple[str, ...], lam: int,
     history : :class:`jaxdmp.training.History` of the run so far (at least one row)
     state : the optimizer's state after that generation (NumPy or JAX arrays; CMA-ES's
         ``std``, ``C`` (n, n) and ``p_c`` (n,), or another strategy's
-        (:func:`jaxdmp.strategies.coordinate_std`))
+        (:func:`jaxdmp.es.strategies.coordinate_std`))
     conditions : names from :data:`CONDITIONS`
     lam : the population size
     """
@@ -124,14 +126,10 @@ def holding(history, state, *, conditions: tuple[str, ...], lam: int,
 
 
 def _n_params(state) -> int:
-    from jaxdmp import strategies
-
     return len(strategies.coordinate_std(state))
 
 
 def _tolx(history, state, lam, tol) -> bool:
-    from jaxdmp import strategies
-
     if not np.all(strategies.coordinate_std(state) < tol.tolx):
         return False
     if not hasattr(state, "p_c"):  # the CMA-ES family also checks its evolution path
@@ -169,8 +167,6 @@ def _tolstagnation(history, state, lam, tol) -> bool:
 
 
 def _conditioncov(history, state, lam, tol) -> bool:
-    from jaxdmp import strategies
-
     eig = np.linalg.eigvalsh(strategies.covariance(state))
     if not np.all(np.isfinite(eig)):
         return True

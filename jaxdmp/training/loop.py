@@ -1,4 +1,4 @@
-"""The training loop: CMA-ES generations over a :class:`jaxdmp.tasks.Task`.
+"""The training loop: CMA-ES generations over a :class:`jaxdmp.training.Task`.
 
 :func:`train` runs a task's generations (each one jitted: ask, the population's
 rollouts in one vmapped call, tell), checks the task's criterion on the parameters the
@@ -6,7 +6,7 @@ task's rule names (the CMA-ES mean, or the best candidate) and returns a
 :class:`TrainResult`. The latest parameters that passed the check are the run's
 *champion* (:class:`Champion`), which the run hands back: CMA-ES moves on after a
 gait first walks, and its final mean can fail the criterion that an earlier one met. For a task with
-:class:`jaxdmp.optimize.Episodes`, a check's episodes run in the next generation's
+:class:`jaxdmp.es.Episodes`, a check's episodes run in the next generation's
 batch of episodes (on a CPU, MJX takes little longer for 17 episodes than for 12), and
 that generation is recorded once its check's result is known. It writes no files: the training
 command (:mod:`jaxdmp.cli`) turns its result into files, and checkpoints through the
@@ -25,9 +25,12 @@ import jax
 import numpy as np
 from jax.sharding import Mesh
 
-from jaxdmp import optimize, programs, staged, stopping, strategies
-from jaxdmp.optimize import Generation, Optimizer
-from jaxdmp.tasks import REPORTS, Task
+from jaxdmp.es import evaluation, generations, host, stopping, strategies
+from jaxdmp.es import optimizer as es_optimizer
+from jaxdmp.es.generations import Generation
+from jaxdmp.es.optimizer import Optimizer
+from jaxdmp.training.compile import Jit, tagged
+from jaxdmp.training.task import REPORTS, Task
 
 
 class History(NamedTuple):
@@ -35,7 +38,7 @@ class History(NamedTuple):
 
     Attributes
     ----------
-    generation : :class:`jaxdmp.optimize.Generation` of NumPy arrays (float64, the
+    generation : :class:`jaxdmp.es.Generation` of NumPy arrays (float64, the
         costs and step sizes widened exactly from the optimizer's dtype; int64)
     criterion_met : bool, whether the checked parameters had met the task's criterion
         by the end of this generation (always False for a task without one)
@@ -89,7 +92,7 @@ class Passes(NamedTuple):
     generation : (k,) int64, the generations (1-based) at whose end they passed
     params : (k, n) the flat parameters (the optimizer's dtype)
     alone : (k,) bool, whether the check ran alone; False for a check whose episodes
-        ran in a generation's batch (:func:`jaxdmp.optimize.generation_checked`), which
+        ran in a generation's batch (:func:`jaxdmp.es.generation_checked`), which
         :func:`champion` confirms alone before it counts
     metrics : ``{name: (k,) float64}``, the task's metrics from that check
     """
@@ -244,23 +247,6 @@ class TrainResult(NamedTuple):
                         int(found[0]) + 1 if len(found) else len(self.history))
 
 
-class ProgramCache(NamedTuple):
-    """Where :func:`train` keeps its compiled programs (:mod:`jaxdmp.programs`).
-
-    Attributes
-    ----------
-    name : the programs' file names' suffix (the task's name)
-    keys : ``{"generation": key, "check": key}``, descriptions of everything the
-        generation and the criterion check close over (their reprs are hashed)
-    loaded : programs already loaded for those keys (:func:`jaxdmp.programs.load`),
-        by the same names; None or missing for none
-    """
-
-    name: str
-    keys: dict
-    loaded: dict = {}
-
-
 def reported_flat(task: Task, state) -> jax.Array:
     """The flat parameter vector the task's rule names, which the criterion checks: the
     best candidate or the CMA-ES mean."""
@@ -268,30 +254,28 @@ def reported_flat(task: Task, state) -> jax.Array:
 
 
 def optimizer(task: Task, *, sigma: float | None = None, popsize: int | None = None,
-              constants: optimize.Constants = optimize.DEFAULT_CONSTANTS,
-              cache: ProgramCache | None = None, name: str = strategies.DEFAULT,
-              **options) -> Optimizer:
-    """The optimizer ``name`` for ``task`` (:mod:`jaxdmp.strategies`; default CMA-ES with
-    ``constants``), with ``sigma`` (default: the task's) and ``options`` (the
-    reward-weighted updaters' settings). Through ``cache``, CMA-ES's constants are read
-    back from the program cache (evosax computes them in a few hundred eager ops: 0.4 s
-    of a warm start)."""
+              constants: es_optimizer.Constants = es_optimizer.DEFAULT_CONSTANTS,
+              compiler=None, name: str = strategies.DEFAULT, **options) -> Optimizer:
+    """The optimizer ``name`` for ``task`` (:mod:`jaxdmp.es.strategies`; default CMA-ES
+    with ``constants``), with ``sigma`` (default: the task's) and ``options`` (the
+    reward-weighted updaters' settings). CMA-ES's constants come from ``compiler``'s
+    ``value`` (the training command's program cache keeps them: evosax computes them in
+    a few hundred eager operations)."""
     sigma = task.sigma if sigma is None else sigma
     if name != "cma_es":
         return strategies.build(name, task.x0, sigma=sigma, popsize=popsize, **options)
 
     def make():
-        return optimize.cma_es(task.x0, sigma=sigma, popsize=popsize, constants=constants)
+        return es_optimizer.cma_es(task.x0, sigma=sigma, popsize=popsize, constants=constants)
 
-    if cache is None:
+    if compiler is None:
         return make()
-    from evosax.algorithms import CMA_ES
-
-    size = optimize.default_popsize(optimize.n_params(task.x0)) if popsize is None else popsize
-    params = programs.cached_value(lambda: make().params, name=f"cma-es-{cache.name}",
-                                   key=dict(cache.keys.get("check"), popsize=size, sigma=sigma,
-                                            constants=constants))
-    return Optimizer(CMA_ES(population_size=size, solution=task.x0), params)
+    size = (es_optimizer.default_popsize(es_optimizer.n_params(task.x0)) if popsize is None
+            else popsize)
+    params = compiler.value(lambda: make().params, "cma-es",
+                            key=dict(popsize=size, sigma=sigma, constants=constants))
+    es = es_optimizer.evosax_algorithms().CMA_ES(population_size=size, solution=task.x0)
+    return Optimizer(es, params)
 
 
 class Programs(NamedTuple):
@@ -307,7 +291,7 @@ class Programs(NamedTuple):
     checked : ``checked(state, g) -> (state, Generation, met, metrics)``, generation
         ``g`` with the criterion check of the parameters ``state`` reports in the same
         batch of episodes, for a task with
-        :class:`jaxdmp.optimize.Episodes` whose physics runs in JAX; else None, as in a
+        :class:`jaxdmp.es.Episodes` whose physics runs in JAX; else None, as in a
         multi-process run
     """
 
@@ -317,55 +301,50 @@ class Programs(NamedTuple):
 
 
 def programs_for(task: Task, opt: Optimizer, key: jax.Array, state, *,
-                 mesh: Mesh | None = None, cache: ProgramCache | None = None) -> Programs:
-    """The run's jitted :class:`Programs`, through ``cache`` when given (a warm start
-    skips tracing)."""
+                 mesh: Mesh | None = None, compiler=None) -> Programs:
+    """The run's compiled :class:`Programs`, through ``compiler``
+    (:class:`jaxdmp.training.Jit` by default; the command's program cache, where a
+    warm start skips tracing)."""
+    compiler = compiler or Jit()
     key_data = jax.random.key_data(key)
     if jax.process_count() > 1:  # an argument beside global arrays must be global too
-        key_data = optimize.replicate(key_data, mesh)
-    loaded = {} if cache is None else (cache.loaded or {})
+        key_data = evaluation.replicate(key_data, mesh)
 
-    def compiled(fn, args, part, mesh=None):
-        if cache is None:
-            return programs.tagged(jax.jit(fn), "jit")
-        return loaded.get(part) or programs.load_or_export(
-            fn, args, name=f"{part}-{cache.name}", key=cache.keys[key_of(part)], mesh=mesh)
-
-    if optimize.host_stage(task.cost) is not None and jax.process_count() == 1:
-        step = _staged_step(task, opt, state, key_data, compiled)
+    if task.cost.host is not None and jax.process_count() == 1:
+        step = _staged_step(task, opt, state, key_data, compiler)
     else:
         def generation(state, key_data, g):
             k = jax.random.fold_in(jax.random.wrap_key_data(key_data), g)
-            return optimize.generation(opt, task.cost, state, k, mesh)
+            return generations.generation(opt, task.cost, state, k, mesh)
 
         if jax.process_count() > 1:  # compiled here, then the processes meet
-            gen = programs.tagged(jax.jit(generation).lower(state, key_data, 0).compile(),
-                                  "traced")
+            gen = tagged(jax.jit(generation).lower(state, key_data, 0).compile(), "traced")
             meet("generation-compiled")
         else:
-            gen = compiled(generation, (state, key_data, 0), "generation", mesh)
+            gen = compiler.program(generation, (state, key_data, 0), "generation", mesh)
 
         def step(state, g):
             return gen(state, key_data, g)
 
         step.source = gen.source
-    check = _check(task, opt, state, compiled, cache)
+    check = _check(task, opt, state, compiler)
     checked = None
     if check is not None and task.episodes is not None and jax.process_count() == 1:
-        to_tree = optimize.unravel(opt)
+        to_tree = es_optimizer.unravel(opt)
 
         def generation_checked(state, key_data, g):
             k = jax.random.fold_in(jax.random.wrap_key_data(key_data), g)
-            state, m, metrics = optimize.generation_checked(
+            state, m, metrics = generations.generation_checked(
                 opt, task.episodes, state, k, lambda s: to_tree(reported_flat(task, s)), mesh)
             return state, m, task.criterion(metrics), metrics
 
-        fused = compiled(generation_checked, (state, key_data, 0), "generation-checked", mesh)
+        with_check = compiler.program(generation_checked, (state, key_data, 0),
+                                      "generation-checked", mesh)
 
         def checked(state, g):
-            return fused(state, key_data, g)
+            return with_check(state, key_data, g)
 
-        checked.source = fused.source
+        checked.source = with_check.source
     return Programs(step, check, checked)
 
 
@@ -387,51 +366,23 @@ def meet(name: str, timeout_s: float = MEET_TIMEOUT_S) -> None:
         client.wait_at_barrier(f"jaxdmp-{name}", timeout_in_ms=int(timeout_s * 1000))
 
 
-PROGRAMS = ("generation", "generation-checked", "check")  # what a warm start loads, in order
-
-
-def key_of(part: str) -> str:
-    """Which of :class:`ProgramCache`'s keys describes the program ``part``."""
-    return "generation" if part.startswith("generation") else "check"
-
-
-def load_programs(name: str, keys: dict, mesh: Mesh | None = None) -> dict:
-    """Start loading a run's cached :data:`PROGRAMS` (:func:`jaxdmp.programs.load`;
-    they compile in the background) for :class:`ProgramCache` ``(name, keys)``: before
-    the task exists, so that they load while it is built. Where the generation with
-    the check is cached, the check alone compiles only if the run calls it (for its
-    last generation): its compile would otherwise take cores from the first
-    generations."""
-    out = {}
-    for part in PROGRAMS:
-        eager = part != "check" or out.get("generation-checked") is None
-        out[part] = programs.load(f"{part}-{name}", keys[key_of(part)],
-                                  mesh if part.startswith("generation") else None, eager)
-    return out
-
-
-def _check(task: Task, opt: Optimizer, state, compiled, cache) -> Callable | None:
+def _check(task: Task, opt: Optimizer, state, compiler) -> Callable | None:
+    """``check(flat) -> (met, metrics)``, compiled, or None without a criterion."""
     if task.criterion is None:
         return None
-    to_tree = optimize.unravel(opt)
-    if isinstance(task.metrics, staged.Staged) and jax.process_count() == 1:
+    to_tree = es_optimizer.unravel(opt)
+    stage = task.metrics.host
+    if stage is not None and jax.process_count() == 1:
         # the criterion without a host callback: plan, host physics, finish
-        crit = staged.Staged(lambda flat: task.metrics.plan(to_tree(flat)),
-                             task.metrics.simulate, task.metrics.result_shape,
-                             lambda flat, p, r: _judged(task, task.metrics.finish(
-                                 to_tree(flat), p, r)))
-        if cache is None:
-            check = staged.split(crit)
-        else:
-            check = programs.cached_staged(crit, name=f"check-{cache.name}",
-                                           key=cache.keys["check"])
-        check.source = "staged"
-        return check
+        crit = host.Staged(lambda flat: stage.plan(to_tree(flat)), stage.simulate,
+                           stage.result_shape,
+                           lambda flat, p, r: _judged(task, stage.finish(to_tree(flat), p, r)))
+        return compiler.staged(crit, "check")
 
     def criterion(flat):
         return _judged(task, task.metrics(to_tree(flat)))
 
-    return compiled(criterion, (reported_flat(task, state),), "check")
+    return compiler.program(criterion, (reported_flat(task, state),), "check")
 
 
 def _judged(task: Task, metrics: dict) -> tuple[jax.Array, dict]:
@@ -439,26 +390,26 @@ def _judged(task: Task, metrics: dict) -> tuple[jax.Array, dict]:
     return task.criterion(metrics), metrics
 
 
-def _staged_step(task: Task, opt: Optimizer, state, key_data, compiled) -> Callable:
+def _staged_step(task: Task, opt: Optimizer, state, key_data, compiler) -> Callable:
     """``step(state, g)`` for a cost whose physics runs on the host
-    (:class:`jaxdmp.staged.Staged`): the program for the population's plans, the host
+    (:attr:`jaxdmp.es.Evaluator.host`): the program for the population's plans, the host
     simulation, the program for the costs and the update."""
-    stage = optimize.host_stage(task.cost)
+    stage = task.cost.host
 
     def gkey(key_data, g):
         return jax.random.fold_in(jax.random.wrap_key_data(key_data), g)
 
     def ask(state, key_data, g):
-        return optimize.generation_ask(opt, task.cost, state, gkey(key_data, g))
+        return generations.generation_ask(opt, task.cost, state, gkey(key_data, g))
 
     def tell(state, key_data, g, population, plans, results):
-        return optimize.generation_tell(opt, task.cost, state, gkey(key_data, g), population,
-                                        plans, results)
+        return generations.generation_tell(opt, task.cost, state, gkey(key_data, g), population,
+                                           plans, results)
 
     def zeros(tree):
         return jax.tree.map(lambda s: jax.numpy.zeros(s.shape, s.dtype), tree)
 
-    ask_p = compiled(ask, (state, key_data, 0), "generation")
+    ask_p = compiler.program(ask, (state, key_data, 0), "generation")
     # the shapes from the program when it has them (a loaded one: no tracing here)
     shapes = getattr(ask_p, "output_shapes", None)
     population, _, plans = shapes() if shapes else jax.eval_shape(ask, state, key_data, 0)
@@ -466,9 +417,9 @@ def _staged_step(task: Task, opt: Optimizer, state, key_data, compiled) -> Calla
     one = jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape[1:], s.dtype), plans)
     # the results of one episode, with the population's axis in front
     results = jax.tree.map(lambda s: jax.ShapeDtypeStruct((n,) + s.shape, s.dtype),
-                           stage.result_shape(staged.shapes(one)))
-    tell_p = compiled(tell, (state, key_data, 0, zeros(population), zeros(plans),
-                             zeros(results)), "generation-tell")
+                           stage.result_shape(host.shapes(one)))
+    tell_p = compiler.program(tell, (state, key_data, 0, zeros(population), zeros(plans),
+                                     zeros(results)), "generation-tell")
 
     def step(state, g):
         population, state, plans = ask_p(state, key_data, g)
@@ -480,10 +431,11 @@ def _staged_step(task: Task, opt: Optimizer, state, key_data, compiled) -> Calla
 
 
 def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None = None,
-          sigma: float | None = None, constants: optimize.Constants = optimize.DEFAULT_CONSTANTS,
+          sigma: float | None = None,
+          constants: es_optimizer.Constants = es_optimizer.DEFAULT_CONSTANTS,
           mesh: Mesh | None = None, progress_fn: Callable[[int, Generation], None] | None = None,
           checkpoint: Callable[[Progress], None] | None = None, resume: Progress | None = None,
-          opt: Optimizer | None = None, cache: ProgramCache | None = None,
+          opt: Optimizer | None = None, compiler=None,
           stop_on=(), tolerances: stopping.Tolerances = stopping.PYCMA,
           optimizer_name: str = strategies.DEFAULT) -> TrainResult:
     """Train ``task`` with CMA-ES (or ``optimizer_name``) for ``generations``
@@ -491,7 +443,7 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
 
     Parameters
     ----------
-    task : the :class:`jaxdmp.tasks.Task` (its cost is vmapped over each population)
+    task : the :class:`jaxdmp.training.Task` (its cost is vmapped over each population)
     generations : total generations, counted from the start of the run (a resumed
         run goes on from ``resume.generation``)
     key : ``jax.random`` key; same key, same result
@@ -500,7 +452,7 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
     constants : CMA-ES constants ("pycma", "purecma" or "evosax";
         :mod:`jaxdmp.optimize`)
     mesh : split each population over the mesh's devices
-        (:func:`jaxdmp.optimize.population_mesh`)
+        (:func:`jaxdmp.es.population_mesh`)
     progress_fn : ``progress_fn(g, metrics)`` once each generation ``g`` (0-based) is
         recorded (with its criterion check)
     checkpoint : ``checkpoint(progress)`` once each generation is recorded, with the
@@ -508,15 +460,16 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
         write it. An exception (KeyboardInterrupt included) propagates, after the
         generations recorded were handed to ``checkpoint``.
     resume : continue from this :class:`Progress` (a checkpoint's)
-    opt : the optimizer to use instead of ``optimize.cma_es(task.x0, ...)``
-    cache : keep the programs in :mod:`jaxdmp.programs`' cache (the training command)
+    opt : the optimizer to use instead of ``jaxdmp.es.cma_es(task.x0, ...)``
+    compiler : how the programs are compiled (:class:`jaxdmp.training.Jit`, the
+        default; the training command passes its program cache)
     stop_on : stop at the end of the first generation at which one of these conditions
         holds (:mod:`jaxdmp.stopping`: "criterion", "tolx", "tolfun", "tolstagnation",
         "conditioncov", "flatfitness"; "pycma" for the numerical five; a
         comma-separated string or names). Default: none, run every generation. A
         resumed run checks them first, so it stops where the uninterrupted run stopped.
     tolerances : the numerical conditions' tolerances (pycma's defaults)
-    optimizer_name : the optimizer (:data:`jaxdmp.strategies.NAMES`: "cma_es",
+    optimizer_name : the optimizer (:data:`jaxdmp.es.NAMES`: "cma_es",
         "sep_cma_es", "snes", "pgpe", "openai_es", "pibb", "cem", "rank"), with its
         defaults; ``opt`` sets one with other settings
 
@@ -530,14 +483,14 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
     opt = opt or optimizer(task, sigma=sigma, popsize=popsize, constants=constants,
                            name=optimizer_name)
     popsize = opt.es.population_size
-    state = optimize.init(opt, task.x0, key)
+    state = es_optimizer.init(opt, task.x0, key)
     progress = Progress(0, state, History.empty())
     if resume is not None:
         progress = resume
         state = resume.state
     if jax.process_count() > 1:  # the state lives on every device of every process
-        state = optimize.replicate(state, mesh)
-    step, check, checked = programs_for(task, opt, key, state, mesh=mesh, cache=cache)
+        state = evaluation.replicate(state, mesh)
+    step, check, checked = programs_for(task, opt, key, state, mesh=mesh, compiler=compiler)
     history, passes = progress.history, progress.passes
     wall_before = float(history.wall_s[-1]) if len(history) else 0.0
     t0 = time.perf_counter()
@@ -545,7 +498,7 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
     def stops(state):
         if not stop_on:
             return ()
-        return stopping.holding(history, optimize.local(state), conditions=stop_on,
+        return stopping.holding(history, evaluation.local(state), conditions=stop_on,
                                 lam=popsize, tol=tolerances)
 
     def wanted(before: History, m) -> bool:  # whether the state after m needs a check
@@ -556,10 +509,10 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
         nonlocal history, passes, held
         passed = -1
         if verdict is not None:  # (met, metrics, alone)
-            met, metrics, alone = optimize.local(verdict)
+            met, metrics, alone = evaluation.local(verdict)
             passed = int(bool(met))
             if passed:
-                flat = np.asarray(optimize.local(reported_flat(task, state)))
+                flat = np.asarray(evaluation.local(reported_flat(task, state)))
                 passes = (passes or Passes.empty(flat.size, flat.dtype)).append(
                     g + 1, flat, alone, metrics)
         history = history.append(m, passed, wall_before + time.perf_counter() - t0)
@@ -570,7 +523,7 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
             checkpoint(Progress(g + 1, state, history, passes))
 
     def alone(state):  # the check of the parameters ``state`` reports, run alone
-        return (*check(optimize.local(reported_flat(task, state))), True)
+        return (*check(evaluation.local(reported_flat(task, state))), True)
 
     # With ``checked``, a generation whose state needs a check is recorded after the
     # next one: the next generation's program runs the check's episodes beside the
@@ -594,7 +547,7 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
             state = state_g
         else:
             state, m = step(state, g)
-        m = optimize.local(m)
+        m = evaluation.local(m)
         fuse = wanted(history, m)
         if checked is not None and fuse:
             pending = (g, state, m)
@@ -603,9 +556,9 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
     if pending is not None:  # the last generation's check
         g, state, m = pending
         record(g, state, m, alone(state))
-    state = optimize.local(state)
+    state = evaluation.local(state)
     stop = stopping.Stop(held[0] if held else "generations", len(history), held)
-    to_tree = optimize.unravel(opt)
+    to_tree = es_optimizer.unravel(opt)
     hits = np.flatnonzero(history.criterion_met)
     champ = champion(passes, check, to_tree) if passes is not None else None
     result = TrainResult(
@@ -635,7 +588,7 @@ def champion(passes: Passes, check: Callable, to_tree: Callable) -> Champion | N
     for i in reversed(range(passes.size)):
         generation, flat, metrics = passes.at(i)
         if not passes.alone[i]:
-            met, alone_metrics = optimize.local(check(flat))
+            met, alone_metrics = evaluation.local(check(flat))
             if not bool(met):
                 refuted.append(generation)
                 continue

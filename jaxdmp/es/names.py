@@ -1,5 +1,4 @@
-"""The optimizers' names, without importing them (the training command reads its flags
-before JAX may start; :mod:`jaxdmp.strategies` builds them)."""
+"""The strategies' names and labels (:mod:`jaxdmp.es.strategies` builds them)."""
 
 NAMES = ("cma_es", "sep_cma_es", "snes", "pgpe", "openai_es", "pibb", "cem", "rank")
 DEFAULT = "cma_es"

@@ -24,48 +24,45 @@ Every one of them ends with one line on stderr that says what happened.
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import fcntl
 import os
 import sys
 import time
 
+import jax
+import jax.numpy as jnp
+
+from jaxdmp import es, tasks
+from jaxdmp.cli import distributed, outputs
+from jaxdmp.cli.cache import enable_compilation_cache
+from jaxdmp.cli.failures import (
+    EPILOG,
+    EXIT_DISTRIBUTED,
+    EXIT_INTERRUPTED,
+    EXIT_IO,
+    EXIT_TERMINATED,
+    EXIT_USAGE,
+    Failure,
+    Terminated,
+    on_sigterm,
+)
+from jaxdmp.cli.programs import ProgramCache
 from jaxdmp.cpu import accelerate_cpu, request_cpu_devices
+from jaxdmp.es import stopping
+from jaxdmp.es.names import EVEN_POPSIZE
+from jaxdmp.training import Jit, checkpoint, optimizer, train
 
 CHECKPOINT = "checkpoint.npz"
 LOCK = ".jaxdmp-train.lock"  # held by the run that writes to an output folder
-EXIT_USAGE, EXIT_IO, EXIT_DISTRIBUTED, EXIT_INTERRUPTED, EXIT_TERMINATED = 2, 3, 4, 130, 143
-EPILOG = ("exit codes: 0 done, 2 usage error, 3 input/output error (output folder, disk, "
-          "checkpoint, model file), 4 distributed failure (a peer process missing or dead), "
-          "130 interrupted by Ctrl-C, 143 terminated by SIGTERM (checkpoint written)")
-
-
-class Terminated(BaseException):
-    """Raised in the main thread by SIGTERM (:func:`on_sigterm`): a ``BaseException``,
-    like ``KeyboardInterrupt``, so that no ``except Exception`` on the way swallows it."""
-
-
-def on_sigterm() -> None:
-    """Make SIGTERM raise :class:`Terminated` in the main thread, so that a run stopped
-    by a scheduler ends as one stopped by Ctrl-C: checkpoint written, exit 143."""
-    import signal
-
-    def handler(signum, frame):
-        raise Terminated()
-
-    signal.signal(signal.SIGTERM, handler)
-
-
-class Failure(Exception):
-    """A failure at the command's boundary: ``code`` is the exit code, the message the
-    one line the user sees."""
-
-    def __init__(self, code: int, message: str):
-        super().__init__(message)
-        self.code = code
+# the flags that are a task's options, their defaults (left out of the call), and what
+# a task without the option lacks
+OPTIONS = dict(init=(None, "initial parameters"), physics=("mjx", "physics backends"),
+               feedback=("none", "closed-loop gaits"), randomize=(False, "random conditions"))
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    from jaxdmp import optimizers, tasks
-
+    """The command's flags, checked (exit 2 with one line for a bad one)."""
     ap = argparse.ArgumentParser(prog="jaxdmp-train", description=__doc__.splitlines()[0],
                                  epilog=EPILOG)
     ap.add_argument("--env", default="toy", help=f"task name ({', '.join(tasks.names())})")
@@ -74,7 +71,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--generations", type=int, default=50, help="total generations")
     ap.add_argument("--sigma", type=float, default=None,
                     help="initial step size / exploration rate (default: the task's)")
-    ap.add_argument("--optimizer", default="cma_es", choices=optimizers.NAMES,
+    ap.add_argument("--optimizer", default="cma_es", choices=es.NAMES,
                     help="the evolution strategy (default cma_es; the others with their own "
                          "papers' or libraries' settings, docs/guide.md)")
     ap.add_argument("--seed", type=int, default=0)
@@ -132,7 +129,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         ap.error(f"--popsize must be >= 2; got {args.popsize}")
     if args.sigma is not None and not args.sigma > 0:
         ap.error(f"--sigma must be > 0; got {args.sigma}")
-    if args.optimizer in optimizers.EVEN_POPSIZE and args.popsize and args.popsize % 2:
+    if args.optimizer in EVEN_POPSIZE and args.popsize and args.popsize % 2:
         ap.error(f"--optimizer {args.optimizer} samples in antithetic pairs: --popsize must "
                  f"be even; got {args.popsize}")
     if args.generations < 1:
@@ -141,8 +138,6 @@ def parse_args(argv=None) -> argparse.Namespace:
         ap.error("--checkpoint-every must be >= 1")
     if args.peer_timeout < 1:
         ap.error("--peer-timeout must be >= 1")
-    from jaxdmp import stopping
-
     try:
         args.stop_on = ",".join(stopping.parse(args.stop_on)) or "none"
     except ValueError as exc:
@@ -161,19 +156,17 @@ def cpu_devices_flag(argv) -> None:
         request_cpu_devices()
 
 
-WORKER = "JAXDMP_TRAIN_WORKER"  # set in the process that a multi-process run supervises
-
-
 def main(argv=None) -> int:
     """The command: flags from ``argv`` (default ``sys.argv``); returns the exit code.
 
     A process of a multi-process run (``--num-processes`` > 1) runs the training in a
-    child process and watches it (:func:`supervise`): JAX ends a process whose peer
-    is lost by aborting it, and the parent turns that into exit 4 and one line that
-    names the missing process."""
+    child process and watches it (:func:`jaxdmp.cli.distributed.supervise`): JAX ends a
+    process whose peer is lost by aborting it, and the parent turns that into exit 4
+    and one line that names the missing process."""
+    argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        if _num_processes(argv) > 1 and not os.environ.get(WORKER):
-            return supervise(sys.argv[1:] if argv is None else list(argv))
+        if distributed.num_processes(argv) > 1 and not distributed.supervised():
+            return distributed.supervise(argv, parse_args(argv))  # bad flags: exit 2 here
         return _main(argv)
     except Failure as exc:
         print(f"jaxdmp-train: {exc}", file=sys.stderr)
@@ -184,82 +177,7 @@ def main(argv=None) -> int:
         return EXIT_TERMINATED
 
 
-def _num_processes(argv) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
-    for i, a in enumerate(argv):
-        value = a.split("=", 1)[1] if a.startswith("--num-processes=") else (
-            argv[i + 1] if a == "--num-processes" and i + 1 < len(argv) else None)
-        if value is not None:
-            try:
-                return int(value)
-            except ValueError:
-                return 1  # parse_args reports it
-    return 1
-
-
-def _die_with_parent() -> None:
-    """In the supervised child (Linux): be killed when the supervising process dies, so
-    that a killed process of the run is gone, not left running on its own."""
-    import ctypes
-    import signal
-
-    try:
-        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
-
-
-# what JAX's coordination service and collectives say when a peer is lost
-_PEER_MARKERS = ("DEADLINE_EXCEEDED", "UNAVAILABLE", "heartbeat", "coordination service",
-                 "Gloo", "gloo")
-
-
-def supervise(argv: list[str]) -> int:
-    """Run ``jaxdmp-train argv`` in a child process, passing its output through, and
-    return its exit code; a child that JAX aborted (a peer process lost, or one that
-    never arrived) ends with exit 4 and one line naming the missing process."""
-    import re
-    import signal
-    import subprocess
-    from collections import deque
-
-    args = parse_args(argv)  # bad flags: exit 2 here, before a child starts
-    env = dict(os.environ, **{WORKER: "1"})
-    child = subprocess.Popen([sys.executable, "-m", "jaxdmp.cli", *argv], env=env,
-                             stderr=subprocess.PIPE, text=True, errors="replace",
-                             preexec_fn=_die_with_parent)
-    tail: deque[str] = deque(maxlen=200)
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # the child handles Ctrl-C
-    # and SIGTERM, which this process passes on to it
-    before = signal.signal(signal.SIGTERM, lambda signum, frame: child.send_signal(signum))
-    try:
-        for line in child.stderr:
-            sys.stderr.write(line)
-            tail.append(line)
-        code = child.wait()
-    finally:
-        signal.signal(signal.SIGINT, previous)
-        signal.signal(signal.SIGTERM, before)
-    text = "".join(tail)
-    lost = code < 0 or any(m in text for m in _PEER_MARKERS)
-    done = (0, EXIT_USAGE, EXIT_IO, EXIT_DISTRIBUTED, EXIT_INTERRUPTED, EXIT_TERMINATED)
-    if code in done or not lost:
-        return code
-    others = [i for i in range(args.num_processes) if i != args.process_id]
-    named = sorted({int(t) for t in re.findall(r"task:(\d+)", text)} & set(others))
-    missing = named or others
-    which = (f"process {missing[0]}" if len(missing) == 1 else
-             f"one of processes {missing}")
-    how = ("did not arrive" if "DEADLINE_EXCEEDED" in text and "heartbeat" not in text.lower()
-           else "stopped responding")
-    why = f"signal {-code}" if code < 0 else f"exit {code}"
-    raise Failure(EXIT_DISTRIBUTED, f"process {args.process_id}: {which} of the run over "
-                  f"{args.num_processes} processes {how} (JAX ended this process: {why}, "
-                  f"within --peer-timeout {args.peer_timeout} s); continue the whole run "
-                  "with --resume from process 0's checkpoint")
-
-
-def _main(argv=None) -> int:
+def _main(argv) -> int:
     t_start = time.perf_counter()
     on_sigterm()
     cpu_devices_flag(argv)
@@ -274,76 +192,63 @@ def _main(argv=None) -> int:
             lock.close()  # releases the lock
 
 
+def task_options(args) -> dict:
+    """The task options the flags ask for (those not at their defaults)."""
+    return {k: getattr(args, k) for k, (default, _) in OPTIONS.items()
+            if getattr(args, k) != default}
+
+
 def _run(args, t_start: float) -> int:
-    from jaxdmp.cache import enable_compilation_cache
-
     enable_compilation_cache()
-    import jax
-
     if args.x64:  # before any array exists
         jax.config.update("jax_enable_x64", True)
-
-    if args.num_processes > 1:  # before anything starts the backends (evosax's import does)
+    if args.num_processes > 1:  # before anything starts the backends
         jax.config.update("jax_cpu_collectives_implementation", "gloo")
-        _join(jax, args)
+        distributed.join(jax, args)
 
-    from jaxdmp import checkpoint, optimize, outputs, strategies, tasks, training
     lead = jax.process_index() == 0  # the process that writes files
     mesh = _mesh(args)
-    # Start loading the cached programs now: they load while the task is being built.
-    keys = program_keys(args, mesh)
-    loaded = training.load_programs(args.env, keys, mesh)
-
-    kwargs = {} if args.init is None else {"init": args.init}
-    if args.physics != "mjx":
-        kwargs["physics"] = args.physics
-    if args.feedback != "none":
-        kwargs["feedback"] = args.feedback
-    if args.randomize:
-        kwargs["randomize"] = True
+    options = task_options(args)
+    takes = tasks.options(args.env)
+    for flag in options:
+        if flag not in takes:
+            print(f"jaxdmp-train: --env {args.env} has no {OPTIONS[flag][1]} (it simulates "
+                  f"no robot); leave --{flag} out", file=sys.stderr)
+            return EXIT_USAGE
     try:
-        task = tasks.make(args.env, **kwargs)
-    except TypeError as exc:
-        flag = next((f for f in ("physics", "feedback", "randomize") if f in str(exc)), None)
-        if flag is None:
-            raise
-        what = dict(physics="physics backends", feedback="closed-loop gaits",
-                    randomize="random conditions")[flag]
-        print(f"jaxdmp-train: --env {args.env} has no {what} (it simulates no robot); "
-              f"leave --{flag} out", file=sys.stderr)
-        return 2
+        task = tasks.make(args.env, **options)
     except tasks.TaskFilesError as exc:
         raise Failure(EXIT_IO, f"--env {args.env}: {exc}") from None
     except ValueError as exc:
         print(f"jaxdmp-train: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     if args.report == "champion" and task.criterion is None:
         print(f"jaxdmp-train: --report champion needs a task with a criterion, and --env "
               f"{args.env} has none; use --report mean or best", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     if args.x64:
         task = _float64(task)
+    compiler = Jit() if task.cache_key is None else ProgramCache(
+        args.env, program_keys(args, mesh, task), mesh).load()
     sigma = task.sigma if args.sigma is None else args.sigma
-    n_params = optimize.n_params(task.x0)
-    popsize = args.popsize or optimize.default_popsize(n_params)
+    n_params = es.n_params(task.x0)
+    popsize = args.popsize or es.default_popsize(n_params)
     config = dict(env=args.env, popsize=popsize, sigma=sigma, seed=args.seed, n_params=n_params,
-                  init=args.init, physics=args.physics, constants=optimize.DEFAULT_CONSTANTS,
+                  init=args.init, physics=args.physics, constants=es.DEFAULT_CONSTANTS,
                   stop_on=args.stop_on, x64=args.x64, optimizer=args.optimizer,
                   feedback=args.feedback, randomize=args.randomize)
     ck_path = os.path.join(args.out, CHECKPOINT)
 
-    cache = training.ProgramCache(args.env, keys, loaded)
-    if args.optimizer in strategies.EVEN_POPSIZE and popsize % 2:
+    if args.optimizer in EVEN_POPSIZE and popsize % 2:
         print(f"jaxdmp-train: --optimizer {args.optimizer} samples in antithetic pairs: the "
               f"default population ({popsize}) is odd; give an even --popsize", file=sys.stderr)
-        return 2
-    opt = training.optimizer(task, sigma=sigma, popsize=popsize, cache=cache,
-                             name=args.optimizer)
+        return EXIT_USAGE
+    opt = optimizer(task, sigma=sigma, popsize=popsize, compiler=compiler, name=args.optimizer)
     key = jax.random.key(args.seed)
     resume = None
     if args.resume:
         try:
-            resume, saved = checkpoint.load(ck_path, optimize.init(opt, task.x0, key))
+            resume, saved = checkpoint.load(ck_path, es.init(opt, task.x0, key))
         except checkpoint.CheckpointError as exc:
             raise Failure(EXIT_IO, f"--resume: {exc}") from None
         saved.setdefault("optimizer", "cma_es")  # checkpoints from before the choices
@@ -351,10 +256,10 @@ def _run(args, t_start: float) -> int:
         saved.setdefault("randomize", False)
         if saved != config:
             print(f"jaxdmp-train: checkpoint was made with {saved}, not {config}", file=sys.stderr)
-            return 2
+            return EXIT_USAGE
 
     bar = _progress_bar(total=args.generations, initial=0 if resume is None else resume.generation,
-               disable=args.no_progress or not lead, unit="gen", dynamic_ncols=True)
+                        disable=args.no_progress or not lead, unit="gen", dynamic_ncols=True)
     last = [resume]  # the latest Progress: what an interrupted run writes
     startup = {}
     t_gen = [time.perf_counter()]
@@ -376,10 +281,9 @@ def _run(args, t_start: float) -> int:
     last_saved = [None if resume is None else resume.generation]
     stopped_by = None  # "interrupted" (Ctrl-C) or "terminated" (SIGTERM)
     try:
-        result = training.train(task, generations=args.generations, key=key, opt=opt,
-                                mesh=mesh, progress_fn=progress, checkpoint=keep,
-                                resume=resume, cache=cache,
-                                stop_on=() if args.stop_on == "none" else args.stop_on)
+        result = train(task, generations=args.generations, key=key, opt=opt, mesh=mesh,
+                       progress_fn=progress, checkpoint=keep, resume=resume, compiler=compiler,
+                       stop_on=() if args.stop_on == "none" else args.stop_on)
     except KeyboardInterrupt:
         stopped_by = "interrupted"
     except Terminated:
@@ -387,7 +291,7 @@ def _run(args, t_start: float) -> int:
     except jax.errors.JaxRuntimeError as exc:
         if jax.process_count() == 1:
             raise
-        raise Failure(EXIT_DISTRIBUTED, _peer_lost(args, exc)) from None
+        raise Failure(EXIT_DISTRIBUTED, distributed.peer_lost(args, exc)) from None
     finally:
         bar.close()
     code = {"interrupted": EXIT_INTERRUPTED, "terminated": EXIT_TERMINATED}.get(stopped_by, 0)
@@ -410,7 +314,7 @@ def _run(args, t_start: float) -> int:
         r = outputs.write_outputs(args.out, task, result, config,
                                   devices=1 if mesh is None else mesh.size,
                                   processes=jax.process_count(), startup=startup,
-                                  report=args.report)
+                                  report=args.report, compiler=compiler)
     except OSError as exc:
         raise Failure(EXIT_IO, f"could not write the outputs to {args.out} ({exc}); free the "
                       f"space: {resume_hint}") from None
@@ -439,7 +343,7 @@ class _NoBar:
 
 
 def _progress_bar(**kwargs):
-    """tqdm's progress bar, or :class:`_NoBar` without tqdm."""
+    """tqdm's progress bar, or :class:`_NoBar` without tqdm (an optional dependency)."""
     try:
         from tqdm import tqdm
     except ImportError:
@@ -452,8 +356,6 @@ def output_folder(out: str):
     returns the open lock file (closing it releases the lock). Raises :class:`Failure`
     (exit 3) for a path that is a file, a folder that cannot be made or written, or one
     that another run holds."""
-    import fcntl
-
     if os.path.exists(out) and not os.path.isdir(out):
         raise Failure(EXIT_IO, f"--out {out} is a file, not a folder")
     try:
@@ -484,10 +386,8 @@ def output_folder(out: str):
 def _write_checkpoint(path: str, progress, config: dict, last_saved: list) -> None:
     """Write a checkpoint; a failed write (a full disk) keeps the last good one, leaves
     no temporary file and ends the run with exit 3 and how to resume."""
-    from jaxdmp import checkpoint
-
     try:
-        checkpoint.save(path, _local(progress), config)
+        checkpoint.save(path, progress._replace(state=es.local(progress.state)), config)
     except OSError as exc:
         kept = ("no checkpoint was written before" if last_saved[0] is None else
                 f"the checkpoint of generation {last_saved[0]} is kept")
@@ -497,75 +397,28 @@ def _write_checkpoint(path: str, progress, config: dict, last_saved: list) -> No
     last_saved[0] = progress.generation
 
 
-def _join(jax, args) -> None:
-    """``jax.distributed.initialize`` within ``--peer-timeout``; raises :class:`Failure`
-    (exit 4) when the coordinator or a peer does not arrive in time."""
-    try:
-        jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id,
-                                   initialization_timeout=args.peer_timeout,
-                                   heartbeat_timeout_seconds=args.peer_timeout)
-    except Exception as exc:  # jax raises its runtime errors for a missing peer
-        others = [i for i in range(args.num_processes) if i != args.process_id]
-        raise Failure(EXIT_DISTRIBUTED, f"process {args.process_id}: the run over "
-                      f"{args.num_processes} processes did not start within "
-                      f"{args.peer_timeout} s: processes {others} or the coordinator "
-                      f"{args.coordinator} did not arrive ({_first_line(exc)})") from None
-
-
-def _peer_lost(args, exc) -> str:
-    others = [i for i in range(args.num_processes) if i != args.process_id]
-    return (f"process {args.process_id}: another process of the run (one of {others}) "
-            f"stopped responding ({_first_line(exc)}); continue the whole run with "
-            "--resume from process 0's checkpoint")
-
-
-def _first_line(exc) -> str:
-    text = str(exc).strip().splitlines()
-    return text[0][:300] if text else type(exc).__name__
-
-
 def _float64(task):
     """``task`` with its initial parameters in float64 (the optimizer then runs in
     float64, and so does every DMP rollout of its candidates)."""
-    import dataclasses
-
-    import jax
-    import jax.numpy as jnp
-
     return dataclasses.replace(task, x0=jax.tree.map(lambda a: jnp.asarray(a, jnp.float64),
                                                       task.x0))
-
-
-def _local(p):
-    """A :class:`jaxdmp.training.Progress` with its state as this process's NumPy arrays."""
-    from jaxdmp import optimize
-
-    return p._replace(state=optimize.local(p.state))
 
 
 def _mesh(args):
     """The devices a population is split over: every device (one per core on a CPU),
     but none for native physics in one process (its thread pool uses the cores). Over
     several processes, each process's devices simulate their shares on its pool."""
-    import jax
-
-    from jaxdmp import optimize
-
     if args.physics == "native" and jax.process_count() == 1:
         return None
-    return None if args.no_shard or jax.device_count() == 1 else optimize.population_mesh()
+    return None if args.no_shard or jax.device_count() == 1 else es.population_mesh()
 
 
-def program_keys(args, mesh) -> dict:
-    """What the generation's and the check's programs close over, from the flags alone
-    (None: the task's default), so that they can load before the task exists."""
+def program_keys(args, mesh, task) -> dict:
+    """What the generation's and the check's programs close over: the task (its name,
+    options and declared :attr:`jaxdmp.training.Task.cache_key`) and, for the
+    generation, the population size, step size, devices and optimizer."""
     devices = 1 if mesh is None else mesh.size
-    check = dict(env=args.env, init=args.init, physics=args.physics, feedback=args.feedback,
-                 randomize=args.randomize)
+    check = dict(env=args.env, options=task_options(args), task=task.cache_key)
     return dict(generation=dict(check, popsize=args.popsize, sigma=args.sigma, devices=devices,
                                 optimizer=args.optimizer),
                 check=check)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -19,9 +19,8 @@ import sys
 import jax
 import numpy as np
 
-from jaxdmp import programs, staged, strategies
-from jaxdmp.tasks import Task
-from jaxdmp.training import History, TrainResult
+from jaxdmp.es.names import LABELS
+from jaxdmp.training import History, Jit, Task, TrainResult
 
 HISTORY_HEADER = ("generation", "rollouts", "best_cost", "mean_cost", "sigma", "best_so_far",
                   "n_failed", "median_cost", "worst_cost", "n_tied_best", "criterion_met",
@@ -30,15 +29,10 @@ HISTORY_HEADER = ("generation", "rollouts", "best_cost", "mean_cost", "sigma", "
 REPORTED_LABELS = dict(champion="the champion", mean="the final mean", best="the best candidate")
 
 
-def task_metrics(task: Task, params, config: dict) -> dict[str, float]:
-    """``task.metrics(params)`` as floats, its programs through the program cache."""
-    key = dict(env=config["env"], init=config["init"], physics=config.get("physics"),
-               feedback=config.get("feedback", "none"))
-    name = f"metrics-{config['env']}"
-    if isinstance(task.metrics, staged.Staged):
-        fn = programs.cached_staged(task.metrics, name=name, key=key)
-    else:
-        fn = programs.cached_jit(task.metrics, name=name, key=key)
+def task_metrics(task: Task, params, compiler=None) -> dict[str, float]:
+    """``task.metrics(params)`` as floats, compiled by ``compiler`` (default
+    :class:`jaxdmp.training.Jit`; the command's program cache)."""
+    fn = (compiler or Jit()).function(task.metrics, "metrics")
     return {k: float(v) for k, v in jax.device_get(fn(params)).items()}
 
 
@@ -51,7 +45,7 @@ def meets(task: Task, metrics: dict) -> bool | None:
 
 def result_record(task: Task, result: TrainResult, config: dict, *, devices: int = 1,
                   processes: int = 1, startup: dict | None = None,
-                  report: str | None = None) -> dict:
+                  report: str | None = None, compiler=None) -> dict:
     """What ``result.json`` holds, for the parameters ``result.reported(report)``.
 
     ``metrics`` are the reported parameters' (the champion's: those of the check alone
@@ -68,13 +62,13 @@ def result_record(task: Task, result: TrainResult, config: dict, *, devices: int
     if rep.name == "champion":
         metrics = dict(champ.metrics)
     else:
-        metrics = task_metrics(task, rep.params, config)
+        metrics = task_metrics(task, rep.params, compiler)
     if rep.name == "mean":
         mean_metrics = metrics
     elif champ is not None and _same(champ.params, result.mean):
         mean_metrics = dict(champ.metrics)
     else:
-        mean_metrics = task_metrics(task, result.mean, config)
+        mean_metrics = task_metrics(task, result.mean, compiler)
     record = dict(config, generations=len(h), rollouts=len(h) * popsize,
                   best_cost=result.best_cost, wall_s=float(h.wall_s[-1]),
                   metrics=metrics, describe=task.describe,
@@ -159,7 +153,8 @@ def read_params(path: str, template):
 def write_outputs(out: str, task: Task, result: TrainResult, config: dict, **record) -> dict:
     """Write every output file to ``out``, of the parameters ``result.reported(report)``;
     returns the ``result.json`` record. ``record``: :func:`result_record`'s keywords
-    (devices, processes, startup, report)."""
+    (devices, processes, startup, report, compiler: the program cache, which also
+    compiles the task's own outputs' programs)."""
     r = result_record(task, result, config, **record)
     params = result.reported(record.get("report")).params
     with open(os.path.join(out, "result.json"), "w") as f:
@@ -169,10 +164,10 @@ def write_outputs(out: str, task: Task, result: TrainResult, config: dict, **rec
     plot_learning_curve(result.history, config["popsize"],
                         os.path.join(out, "learning_curve.png"),
                         title=f"{config['env']}: "
-                              f"{strategies.LABELS[config.get('optimizer', 'cma_es')]}, "
+                              f"{LABELS[config.get('optimizer', 'cma_es')]}, "
                               f"lambda = {config['popsize']}")
     if task.save_outputs is not None:
-        task.save_outputs(params, out)
+        task.save_outputs(params, out, record.get("compiler") or Jit())
     return r
 
 

@@ -27,8 +27,9 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxdmp import basis, checks
-from jaxdmp.dmp import (
+from jaxdmp.dmp import basis, validate
+from jaxdmp.dmp.integrate import rollout_unchecked
+from jaxdmp.dmp.systems import (
     DMP,
     DiscreteParams,
     DMPState,
@@ -38,7 +39,6 @@ from jaxdmp.dmp import (
     forcing_scale,
     forcing_target,
 )
-from jaxdmp.integrate import rollout_unchecked
 
 Array = jnp.ndarray
 FitMethod = Literal["lwr", "ridge", "gradient"]
@@ -221,7 +221,7 @@ def fit(
     -------
     DiscreteParams or RhythmicParams with leading dimensions ``...`` of the batch.
     """
-    checks.check_method(method, FIT_METHODS)
+    validate.method(method, FIT_METHODS)
     t, y, yd, ydd = _demo_arrays(dmp, t, y, yd, ydd)
     n = y.shape[-2]
     n_samples = n if n_samples is None else n_samples
@@ -233,7 +233,7 @@ def fit(
     t = jnp.broadcast_to(t, batch + (n,))
     params = _initial_params(dmp, t, y, tau=tau, goal=goal, start=start, amplitude=amplitude,
                              phase_offset=phase_offset)
-    checks.check_params(dmp, params)
+    validate.dmp_params(dmp, params)
 
     def flat(a, k):
         return None if a is None else a.reshape((-1,) + a.shape[a.ndim - k:])
@@ -249,14 +249,14 @@ def fit(
 
 def _demo_arrays(dmp: DMP, t, y, yd, ydd):
     """The demonstration as arrays of one floating dtype (y's, or the default float for
-    integer input), checked (:func:`jaxdmp.checks.check_demo`)."""
+    integer input), checked (:func:`jaxdmp.validate.demonstration`)."""
     y = jnp.asarray(y)
     if not jnp.issubdtype(y.dtype, jnp.floating):
         y = y.astype(jnp.zeros(()).dtype)
     t = jnp.asarray(t, y.dtype)
     yd = None if yd is None else jnp.asarray(yd, y.dtype)
     ydd = None if ydd is None else jnp.asarray(ydd, y.dtype)
-    checks.check_demo(t, y, dmp.n_basis, given=(("yd", yd), ("ydd", ydd)))
+    validate.demonstration(t, y, dmp.n_basis, given=(("yd", yd), ("ydd", ydd)))
     return t, y, yd, ydd
 
 
@@ -290,7 +290,7 @@ def _initial_params(dmp: DMP, t, y, *, tau, goal, start, amplitude, phase_offset
         goal=per_dof(goal, y[..., -1, :]),
         tau=per_demo(tau, t[..., -1] - t[..., 0]),
     )
-    if dmp.formulation == "ijspeert2013" and checks.is_concrete(params.goal):
+    if dmp.formulation == "ijspeert2013" and validate.is_concrete(params.goal):
         span = np.asarray(params.goal - params.start)
         tol = 1e-6 * max(1.0, float(np.max(np.abs(np.asarray(y)))))
         if np.any(np.abs(span) <= tol):

@@ -30,9 +30,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxdmp import basis, checks
-from jaxdmp.dmp import DiscreteDMP
-from jaxdmp.fit import _lwr, _ridge, finite_difference, resample
+from jaxdmp.dmp import basis, validate
+from jaxdmp.dmp.fit import _lwr, _ridge, finite_difference, resample
+from jaxdmp.dmp.systems import DiscreteDMP
 
 Array = jnp.ndarray
 
@@ -154,10 +154,10 @@ def rollout(dmp: FinalVelocityDMP, params: FinalVelocityParams, *, n_steps: int,
     over the parameters' leading dimensions."""
     if not (isinstance(n_steps, int) and n_steps >= 1):
         raise ValueError(f"n_steps must be a positive int; got {n_steps!r}")
-    checks.check_positive("dt", dt)
-    checks.check_step_size(dmp, params.tau, dt, "euler")
+    validate.positive("dt", dt)
+    validate.step_size(dmp, params.tau, dt, "euler")
     for name in FinalVelocityParams._fields:
-        checks.check_finite(name, getattr(params, name))
+        validate.finite(name, getattr(params, name))
     if params.weights.shape[-1] != dmp.n_basis:
         raise ValueError(f"weights must have shape (..., n_dofs, {dmp.n_basis}); got "
                          f"{params.weights.shape}")
@@ -206,7 +206,7 @@ def fit(dmp: FinalVelocityDMP, t, y, *, method: str = "ridge", tau=None, goal=No
     if t.ndim != 1 or y.ndim < 2 or y.shape[-2] != t.shape[0] or t.shape[0] < 3:
         raise ValueError(f"t must be (n,) with n >= 3 and y (..., n, n_dofs); got {t.shape} "
                          f"and {y.shape}")
-    checks.check_finite("y", y)
+    validate.finite("y", y)
     if method not in ("ridge", "lwr"):
         raise ValueError(f"method must be 'ridge' or 'lwr'; got {method!r}")
     batch, n_dofs = y.shape[:-2], y.shape[-1]

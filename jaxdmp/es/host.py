@@ -5,12 +5,12 @@ plan(*args)``: ``plan`` and ``finish`` are pure JAX (traced, vmapped, jitted) an
 ``simulate`` is a NumPy function run on the host, for example a physics engine that is
 not written in JAX (C MuJoCo's ``mujoco.rollout``). Called as a function, it is an
 ordinary JAX function (``jax.pure_callback`` in the middle), so it jits, vmaps and
-nests in :func:`jaxdmp.optimize.generation` like any cost: a vmapped call hands the
+nests in :func:`jaxdmp.es.generations.generation` like any cost: a vmapped call hands the
 whole batch to ``simulate`` at once.
 
 Programs with a host callback cannot be exported or kept in JAX's compilation cache.
 :func:`split` gives the same function as two jitted JAX programs around a host call,
-which the training command keeps in its program cache (:mod:`jaxdmp.programs`).
+which the training command keeps in its program cache (:mod:`jaxdmp.cli.programs`).
 """
 
 from __future__ import annotations

@@ -18,9 +18,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from jaxdmp.dmp import DiscreteDMP, DiscreteParams
-from jaxdmp.fit import fit
-from jaxdmp.integrate import rollout
+from jaxdmp.dmp import DiscreteDMP, DiscreteParams, fit, rollout
+from jaxdmp.training.task import Task
 
 VIAPOINT = (0.4, 0.7)
 TIME_RATIO = 0.3  # the via-point's time, in durations
@@ -46,8 +45,6 @@ def initial_params(tau: float = 1.0) -> DiscreteParams:
 def make_task(tau: float = 1.0, dt: float = 0.01, init: str = "minjerk"):
     """The task for :func:`jaxdmp.train` and ``jaxdmp-train --env viapoint``
     (``init``: "minjerk", the fit, or "zeros", zero weights)."""
-    from jaxdmp.tasks import Task
-
     if init not in ("minjerk", "zeros"):
         raise ValueError(f"init must be 'minjerk' or 'zeros'; got {init!r}")
     base = initial_params(tau)
@@ -73,14 +70,15 @@ def make_task(tau: float = 1.0, dt: float = 0.01, init: str = "minjerk"):
                 "acceleration_cost": ACCELERATION_WEIGHT * acceleration,
                 "end_error_m": jnp.linalg.norm(tr.y[-1] - base.goal)}
 
-    def save_outputs(w, out_dir):
+    def save_outputs(w, out_dir, compiler):
         return [plot(base, w, n_steps, dt, k, f"{out_dir}/viapoint.png")]
 
     return Task(name="viapoint", x0=base.weights, cost=cost, metrics=metrics, sigma=30.0,
                 describe=f"dmpbbo's via-point task: 2-D DMP through {VIAPOINT} at "
                          f"{TIME_RATIO} tau, Euler dt {dt}, init={init}",
                 save_outputs=save_outputs,
-                criterion=lambda m: m["viapoint_error_m"] < CRITERION_M, final="mean")
+                criterion=lambda m: m["viapoint_error_m"] < CRITERION_M, final="mean",
+                cache_key=("viapoint", tau, dt, init))
 
 
 def plot(base: DiscreteParams, weights, n_steps: int, dt: float, k: int, path: str) -> str:

@@ -1,6 +1,7 @@
-"""Traced programs kept on disk (``jax.export``), so a warm start skips tracing.
+"""The training command's program cache: traced programs kept on disk (``jax.export``),
+so a warm start skips tracing.
 
-JAX's persistent compilation cache (:mod:`jaxdmp.cache`) keeps compiled executables,
+JAX's persistent compilation cache (:mod:`jaxdmp.cli.cache`) keeps compiled executables,
 but every process still traces its functions in Python to find the cache entry, and
 tracing an MJX episode takes seconds: most of a warm start. :func:`export`
 serializes the traced program (StableHLO) the first time, :func:`load` deserializes
@@ -8,12 +9,17 @@ it after (without the function, so loading can start before its closure is built
 and :func:`load_or_export` does whichever applies; later starts go straight to the
 (cached) compile, which runs in a background thread.
 
-An entry is keyed on the caller's ``key`` (everything its closure bakes in: task,
-population size, step size...), the devices, the installed versions of the packages
-that shape the program, and a digest of this project's own source files: editing the
-code, upgrading JAX or MuJoCo, or changing the device count misses the cache, never
-reuses a stale program. Entries live in ``<cache_dir>/programs``; set
-``JAXDMP_PROGRAM_CACHE=off`` to trace every time. Multi-process runs always trace.
+An entry is keyed on the caller's ``key`` (everything its closure bakes in: the task's
+declared :attr:`jaxdmp.training.Task.cache_key`, population size, step size...), the
+devices, the installed versions of the packages that shape the program, the CPU
+speed-ups enabled (:func:`jaxdmp.accelerate_cpu`), and a digest of this project's own
+source files: editing the code, upgrading JAX or MuJoCo, or changing the device count
+misses the cache, never reuses a stale program. Entries live in
+``<cache_dir>/programs``; set ``JAXDMP_PROGRAM_CACHE=off`` to trace every time.
+Multi-process runs always trace.
+
+:class:`ProgramCache` is a run's view of it, with the methods of the training loop's
+compiler (:class:`jaxdmp.training.Jit`).
 """
 
 from __future__ import annotations
@@ -34,7 +40,12 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import NamedSharding, PartitionSpec
 
-from jaxdmp.cache import cache_dir
+from jaxdmp.cli.cache import cache_dir
+from jaxdmp.cpu import speedups
+from jaxdmp.es import host
+from jaxdmp.es.evaluation import Evaluator
+from jaxdmp.tasks import source_packages
+from jaxdmp.training.compile import tagged
 
 PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "evosax", "numpy")
 _POOL = ThreadPoolExecutor(max_workers=2, thread_name_prefix="jaxdmp-compile")
@@ -51,8 +62,6 @@ def program_dir() -> Path | None:
 def source_digest() -> str:
     """SHA-256 over the source and model files (.py, .xml) of jaxdmp and of every
     package that defines a known task (:func:`jaxdmp.tasks.source_packages`)."""
-    from jaxdmp.tasks import source_packages
-
     return hashlib.sha256("".join(map(package_digest, source_packages())).encode()).hexdigest()
 
 
@@ -82,8 +91,6 @@ def _versions() -> tuple:
 
 
 def entry_digest(name: str, key) -> str:
-    from jaxdmp.cpu import speedups
-
     devices = tuple((d.platform, d.device_kind) for d in jax.devices())
     parts = (name, repr(key), devices, jax.process_count(), bool(jax.config.jax_enable_x64),
              _versions(), source_digest(), speedups.enabled())
@@ -240,20 +247,70 @@ def cached_jit(fn: Callable, *, name: str, key, mesh=None) -> Callable:
 
 
 def cached_staged(stage, *, name: str, key) -> Callable:
-    """:func:`jaxdmp.staged.split` of ``stage`` with its plan and finish programs
+    """:func:`jaxdmp.es.host.split` of ``stage`` with its plan and finish programs
     through :func:`cached_jit` (as ``{name}-plan`` and ``{name}-finish``)."""
-    from jaxdmp import staged
-
-    return staged.split(stage, lambda fn, part: cached_jit(fn, name=f"{name}-{part}", key=key))
+    return host.split(stage, lambda fn, part: cached_jit(fn, name=f"{name}-{part}", key=key))
 
 
-def tagged(fn: Callable, source: str) -> Callable:
-    """``fn`` with a ``source`` attribute saying where its program came from."""
-    def call(*args):
-        return fn(*args)
+PROGRAMS = ("generation", "generation-checked", "check")  # what a warm start loads, in order
 
-    call.source = source
-    return call
+
+class ProgramCache:
+    """A run's programs through the cache, with the training loop's compiler methods
+    (:class:`jaxdmp.training.Jit`): ``program``, ``staged``, ``function`` and ``value``.
+
+    Parameters
+    ----------
+    name : the programs' file names' suffix (the task's name)
+    keys : ``{"generation": key, "check": key}``, descriptions of everything the
+        generation and the criterion check close over (their reprs are hashed); the
+        other parts (the metrics, the episode of the outputs) take the check's
+    mesh : the population's mesh, for the generation's programs
+    """
+
+    def __init__(self, name: str, keys: dict, mesh=None):
+        self.name, self.keys, self.mesh = name, keys, mesh
+        self.loaded = {}
+
+    def key(self, part: str):
+        """The key of program ``part``: the generation's for "generation...", else the
+        check's."""
+        return self.keys["generation" if part.startswith("generation") else "check"]
+
+    def load(self) -> ProgramCache:
+        """Start loading the cached :data:`PROGRAMS` (they compile in the background).
+        Where the generation with the check is cached, the check alone compiles only
+        if the run calls it (for its last generation): its compile would otherwise take
+        cores from the first generations. Returns this cache."""
+        for part in PROGRAMS:
+            eager = part != "check" or self.loaded.get("generation-checked") is None
+            self.loaded[part] = load(f"{part}-{self.name}", self.key(part),
+                                     self.mesh if part.startswith("generation") else None,
+                                     eager)
+        return self
+
+    def program(self, fn: Callable, args: tuple, part: str, mesh=None) -> Callable:
+        """``jax.jit(fn)`` through the cache (:func:`load_or_export`), or the program
+        :meth:`load` started loading."""
+        return self.loaded.get(part) or load_or_export(fn, args, name=f"{part}-{self.name}",
+                                                       key=self.key(part), mesh=mesh)
+
+    def staged(self, stage, part: str) -> Callable:
+        """A function with a host stage, its two programs through the cache."""
+        return tagged(cached_staged(stage, name=f"{part}-{self.name}", key=self.key(part)),
+                      "staged")
+
+    def function(self, evaluator: Evaluator, part: str) -> Callable:
+        """An Evaluator's function through the cache (split around a host stage)."""
+        if evaluator.host is not None:
+            return self.staged(evaluator.host, part)
+        return tagged(cached_jit(evaluator.fn, name=f"{part}-{self.name}", key=self.key(part)),
+                      "cached")
+
+    def value(self, fn: Callable, part: str, key=None):
+        """``fn()`` through :func:`cached_value`, under the check's key and ``key``."""
+        return cached_value(fn, name=f"{part}-{self.name}",
+                            key=dict(self.key("check"), **(key or {})))
 
 
 def _write(path: Path, data: bytes) -> None:

@@ -38,9 +38,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxdmp import checks
-from jaxdmp.dmp import DiscreteDMP, DiscreteParams, DMPState, Formulation, scaled_acceleration
-from jaxdmp.fit import FitMethod
+from jaxdmp.dmp import validate
+from jaxdmp.dmp.fit import FitMethod
+from jaxdmp.dmp.systems import (
+    DiscreteDMP,
+    DiscreteParams,
+    DMPState,
+    Formulation,
+    scaled_acceleration,
+)
 
 Array = jnp.ndarray
 
@@ -276,10 +282,10 @@ def rollout(dmp: CartesianDMP, params: CartesianParams, *, n_steps: int, dt: flo
     """
     if not (isinstance(n_steps, int) and n_steps >= 1):
         raise ValueError(f"n_steps must be a positive int; got {n_steps!r}")
-    checks.check_positive("dt", dt)
-    checks.check_step_size(dmp.part, params.tau, dt, "euler")
+    validate.positive("dt", dt)
+    validate.step_size(dmp.part, params.tau, dt, "euler")
     for name in ("start", "goal", "q_start", "q_goal", "weights"):
-        checks.check_finite(name, getattr(params, name))
+        validate.finite(name, getattr(params, name))
     if params.weights.shape[-2:] != (6, dmp.n_basis):
         raise ValueError(f"weights must have shape (..., 6, {dmp.n_basis}); got "
                          f"{params.weights.shape}")
@@ -321,7 +327,7 @@ def fit(dmp: CartesianDMP, t, y, q, *, method: FitMethod = "ridge", tau=None,
     if y.shape[-1] != 3 or q.shape[-1] != 4 or y.shape[:-1] != q.shape[:-1]:
         raise ValueError(f"y must be (..., n, 3) and q (..., n, 4) with the same (..., n); "
                          f"got {y.shape} and {q.shape}")
-    checks.check_finite("q", q)
+    validate.finite("q", q)
     q = quat_continuous(q / jnp.linalg.norm(q, axis=-1, keepdims=True))
     q_goal = q[..., -1, :] if q_goal is None else jnp.asarray(q_goal, t.dtype)
     q_start = q[..., 0, :] if q_start is None else jnp.asarray(q_start, t.dtype)

@@ -13,8 +13,8 @@ from typing import Literal, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxdmp import basis, checks
-from jaxdmp.dmp import (
+from jaxdmp.dmp import basis, validate
+from jaxdmp.dmp.systems import (
     DMP,
     DMPState,
     Params,
@@ -22,7 +22,7 @@ from jaxdmp.dmp import (
     forcing,
     initial_state,
 )
-from jaxdmp.dmp import derivatives as dmp_derivatives
+from jaxdmp.dmp.systems import derivatives as dmp_derivatives
 
 Array = jnp.ndarray
 Method = Literal["euler", "rk4"]
@@ -105,10 +105,10 @@ def step(dmp: DMP, params: Params, state: DMPState, dt: float, method: Method = 
     -------
     DMPState, the state at ``t + dt``.
     """
-    checks.check_params(dmp, params)
-    checks.check_method(method, METHODS)
-    checks.check_positive("dt", dt)
-    checks.check_step_size(dmp, params.tau, dt, method)
+    validate.dmp_params(dmp, params)
+    validate.method(method, METHODS)
+    validate.positive("dt", dt)
+    validate.step_size(dmp, params.tau, dt, method)
     return _step_jit(dmp, params, state, dt, method, coupling)
 
 
@@ -149,7 +149,7 @@ def _forcing_path(dmp: DMP, params: Params, phases) -> tuple[Array, Array | None
 
     For discrete DMPs the basis expansion is one contraction over all steps at once:
     a single (T, K) x (K, batch * n_dofs) matmul when the batch shares its phase path,
-    with the phase factor x of :func:`jaxdmp.dmp.forcing_scale` folded into the (T, K) side so
+    with the phase factor x of :func:`jaxdmp.dmp.systems.forcing_scale` folded into the (T, K) side so
     that the matmul writes the path in one pass.
 
     Returns
@@ -375,10 +375,10 @@ def rollout(
     -------
     Trajectory, with ``y``, ``yd``, ``ydd`` of shape (..., n_steps + 1, n_dofs).
     """
-    checks.check_params(dmp, params)
-    checks.check_method(method, METHODS)
-    checks.check_positive("dt", dt)
-    checks.check_step_size(dmp, params.tau, dt, method)
+    validate.dmp_params(dmp, params)
+    validate.method(method, METHODS)
+    validate.positive("dt", dt)
+    validate.step_size(dmp, params.tau, dt, method)
     if not (isinstance(n_steps, int) and n_steps >= 1):
         raise ValueError(f"n_steps must be a positive int; got {n_steps!r}")
     phase0 = None

@@ -43,7 +43,7 @@ from typing import Literal, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from jaxdmp import basis
+from jaxdmp.dmp import basis
 
 Array = jnp.ndarray
 Formulation = Literal["ijspeert2013", "pastor2009"]
