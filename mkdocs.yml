@@ -20,6 +20,7 @@ nav:
       - Robustness: experiments/robustness.md
   - Benchmarks: benchmarks.md
   - Faults: faults.md
+  - Contributing: contributing.md
   - API reference: api.md
 markdown_extensions:
   - tables

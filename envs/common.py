@@ -313,22 +313,6 @@ def run_episode(env, state, actions: jax.Array) -> Episode:
     return stack_instants(snapshot(state.pipeline_state), rec)
 
 
-def replay_c_mujoco(mj_model: mujoco.MjModel, qpos0, targets, n_frames: int) -> np.ndarray:
-    """Replay an episode's servo targets (n + 1, nu) in C MuJoCo (float64) from ``qpos0``
-    at rest, each target held for ``n_frames`` physics steps as the environment does;
-    returns the final qpos. The reference that MJX episodes are tested against."""
-    d = mujoco.MjData(mj_model)
-    d.qpos[:] = np.asarray(qpos0, np.float64)
-    targets = np.asarray(targets, np.float64)
-    d.ctrl[:] = targets[0]
-    mujoco.mj_forward(mj_model, d)
-    for q in targets[1:]:
-        d.ctrl[:] = q
-        for _ in range(n_frames):
-            mujoco.mj_step(mj_model, d)
-    return d.qpos.copy()
-
-
 def contact_states(foot_h: jax.Array, down: float = 0.002, up: float = 0.006) -> jax.Array:
     """Foot contact with hysteresis: a foot lands when its lowest point is below
     ``down`` m and lifts off when it rises above ``up`` m. ``foot_h`` (n + 1, n_feet)

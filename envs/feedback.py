@@ -8,9 +8,9 @@ and then feeds the measured foot contacts back into the DMP's phase:
 
 * ``none``: nothing is fed back; the episode is the open-loop one;
 * ``phase_reset``: at a foot's touchdown the phase jumps to the foot's set phase
-  (:func:`jaxdmp.coupling.reset_phase`), as the report recommends for the walker;
+  (:func:`jaxdmp.dmp.coupling.reset_phase`), as the report recommends for the walker;
 * ``phase_coupling``: a Kuramoto term ``k sin(phi_measured - phi)`` on the phase
-  (:class:`jaxdmp.coupling.PhaseCoupling`). The measured phase is the stepping's: the
+  (:class:`jaxdmp.dmp.coupling.PhaseCoupling`). The measured phase is the stepping's: the
   set phase of the last foot that touched down, advanced at the gait's nominal rate
   ``1 / tau`` since.
 

@@ -46,7 +46,7 @@ MAX_TILT = 0.8  # rad; fallen when the trunk's up axis tilts further from vertic
 
 
 class Quadruped(common.GaitEnv):
-    """Brax ``PipelineEnv`` (mjx backend) of the 12-joint quadruped
+    """Brax ``Env`` of the 12-joint quadruped on MJX
     (:class:`jaxdmp_envs.common.GaitEnv`).
 
     Actions are in [-1, 1]^12 and map linearly onto the joint ranges (the servos'

@@ -48,7 +48,7 @@ def from_report(q_report) -> np.ndarray:
 
 
 class Walker(common.GaitEnv):
-    """Brax ``PipelineEnv`` (mjx backend) of the five-link biped
+    """Brax ``Env`` of the five-link biped on MJX
     (:class:`jaxdmp_envs.common.GaitEnv`).
 
     Actions are in [-1, 1]^4 and map linearly onto the joint ranges (the position
@@ -157,8 +157,6 @@ SYMMETRIC = Gait("symmetric", symmetric=True, squash=True, n_basis=8,
 REPORT = Gait("report", symmetric=False, squash=False, n_basis=4)
 GAITS = {g.name: g for g in (SYMMETRIC, REPORT)}
 DEFAULT_GAIT = SYMMETRIC
-GAIT_DMP = REPORT.dmp  # the report's DMP (K = 4)
-N_PARAMS = DEFAULT_GAIT.n_params
 
 
 def squash(y: jax.Array, low, high, softness: float = TARGET_SOFTNESS) -> jax.Array:
@@ -587,9 +585,9 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
                 cache_key=cache_key)
 
 
-def make_report_task(**kwargs) -> Task:
-    """The ``walker_report`` task: :func:`make_task` with the report's gait."""
-    return make_task(gait=REPORT.name, **kwargs)
+# The ``walker_report`` task: :func:`make_task` with the report's gait (its options are
+# make_task's).
+make_report_task = functools.partial(make_task, gait=REPORT.name)
 
 
 def save_gait_outputs(env: Walker, weights, cfg: GaitConfig, out_dir,

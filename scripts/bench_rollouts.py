@@ -18,10 +18,10 @@ metrics and cost, from the same initial states) runs through
   stopping those that fell (what stopping saves on this population);
 - mjx_lapack (with ``--lapack``): mjx compiled with jaxlib's LAPACK calls for its
   Cholesky factorizations and triangular solves instead of the unrolled small-matrix
-  kernels that :mod:`jaxdmp_envs.lapack` installs (what those kernels gain);
+  kernels that :mod:`jaxdmp.cpu.lapack` installs (what those kernels gain);
 - mjx_library (with ``--library-ops``): mjx compiled with XLA's own lowering of the
   physics step's small dots and sums (YNNPACK library calls) instead of the fused loop
-  code that :mod:`jaxdmp_envs.fused` installs (what that lowering gains);
+  code that :mod:`jaxdmp.cpu.fused` installs (what that lowering gains);
 - mjx_chunk_C (with ``--mjx-chunks C ...``): mjx vmapped in chunks of C episodes
   instead of the task's own (32);
 

@@ -13,7 +13,7 @@ import pytest
 pytest.importorskip("brax.envs")
 from jaxdmp_envs import feedback, quadruped, walker  # noqa: E402
 
-from jaxdmp import cli, tasks  # noqa: E402
+from jaxdmp import cli, tasks, training  # noqa: E402
 
 N = 150  # control steps (1.5 s): a few steps of the walker, quick compiles
 SHORT = walker.GaitConfig(t_max=N * 0.01)
@@ -127,7 +127,7 @@ def test_closed_loop_outputs_show_the_gait_on_rough_ground(tmp_path):
     heightfield's contacts differ from the floor's even where it is flat, so the two
     episodes part from the first steps on)."""
     task = tasks.make("walker", t_max=3.0, feedback="phase_reset")
-    paths = task.save_outputs(task.x0, str(tmp_path))
+    paths = task.save_outputs(task.x0, str(tmp_path), training.Jit())
     names = {p.rsplit("/", 1)[-1] for p in paths}
     assert {"trajectories.npz", "rough_trajectories.npz", "rough_joint_trajectories.png"} <= names
     flat, rough = (np.load(tmp_path / f) for f in ("trajectories.npz", "rough_trajectories.npz"))

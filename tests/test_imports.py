@@ -25,9 +25,12 @@ SNAPSHOT = textwrap.dedent("""
                                        "rule", None)),
                           repr(getattr(mlir._lowerings.get(p), "rule", None))]
                  for p in prims}
+        from jax._src import xla_bridge
         backend = (sys.modules["matplotlib"].get_backend()
                    if "matplotlib" in sys.modules else None)
-        return dict(environ=dict(os.environ), rules=rules, backend=backend)
+        # started backends would freeze XLA_FLAGS: no device count or speed-up after
+        return dict(environ=dict(os.environ), rules=rules, backend=backend,
+                    started=bool(xla_bridge.backends_are_initialized()))
 """)
 
 
@@ -45,6 +48,7 @@ def test_importing_jaxdmp_and_jaxdmp_envs_changes_nothing():
         import mujoco  # what MuJoCo's own import does (under MUJOCO_GL=egl: PyOpenGL's platform)
         before = snapshot()
         import jaxdmp, jaxdmp_envs, jaxdmp.cli, jaxdmp.cli.outputs, jaxdmp_envs.walker
+        import jaxdmp.tasks.toy, jaxdmp.tasks.viapoint, jaxdmp.es.strategies, jaxdmp.training
         import jaxdmp_envs.quadruped, jaxdmp_envs.robustness, jaxdmp_envs.native
         after = snapshot()
         print(json.dumps(dict(same=before == after, before=before, after=after)))
@@ -61,7 +65,8 @@ def test_importing_jaxdmp_and_jaxdmp_envs_changes_nothing():
         b, a = out["before"]["environ"], out["after"]["environ"]
         assert out["same"], ({k: (b.get(k), a.get(k)) for k in set(a) | set(b)
                               if a.get(k) != b.get(k)},
-                             {k: (out["before"][k], out["after"][k]) for k in ("rules", "backend")
+                             {k: (out["before"][k], out["after"][k])
+                              for k in ("rules", "backend", "started")
                               if out["before"][k] != out["after"][k]})
 
 

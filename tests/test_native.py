@@ -122,7 +122,7 @@ def test_float32_mjx_agrees_with_native_to_its_rounding(name):
     """MJX in float32, as training runs it, against C MuJoCo's float64 on the same 64
     gaits: at least 90% agree. Gaits that walk the whole 10 s cover 8-10 m, and float32
     rounding alone moves some of them by 0.2-0.7 m (the walker's MJX with and without
-    the fused lowering of jaxdmp_envs.fused differ that much on 4 of the 64), so this
+    the fused lowering of jaxdmp.cpu.fused differ that much on 4 of the 64), so this
     bar is lower than the float64 one above."""
     agree, same_fall, close, standing = _agreement(name)
     assert agree >= 0.90, (same_fall, close)

@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from oracles import replay_c_mujoco
 
 brax_envs = pytest.importorskip("brax.envs")
 import jaxdmp_envs  # noqa: E402,F401  (registers the Brax environments)
@@ -107,7 +108,7 @@ def test_tuned_mjx_tracks_c_mujoco_reference(env, short_trot):
     5 mm in the trunk position and 0.03 rad in the joints, small against the gait
     (about 0.1 m per second, hip swings of 0.3 rad)."""
     rec, q = short_trot(jnp.asarray(quad.oscillator_weights(TROT)))
-    ref = common.replay_c_mujoco(common.load_mj_model(quad.XML, tuned=False), rec.qpos[0], q,
+    ref = replay_c_mujoco(common.load_mj_model(quad.XML, tuned=False), rec.qpos[0], q,
                                  env.n_frames)
     mjx_q = np.asarray(rec.qpos[-1])
     np.testing.assert_allclose(mjx_q[:3], ref[:3], atol=0.005)

@@ -71,7 +71,7 @@ def test_split_form_equals_the_callback_form():
 def test_split_generation_equals_the_jitted_generation():
     """generation_ask -> host -> generation_tell is es.generation, bit for bit in
     the CMA-ES state (the costs are the same float32 computations)."""
-    cost = es.stochastic(STAGE)
+    cost = es.staged(STAGE, keyed=True)
     x0 = jnp.zeros(2)
     opt = es.cma_es(x0, sigma=0.5, popsize=6)
     key = jax.random.key(3)
@@ -92,5 +92,5 @@ def test_split_generation_equals_the_jitted_generation():
 def test_ask_and_tell_refuse_a_cost_without_a_host_stage():
     opt = es.cma_es(jnp.zeros(2), sigma=0.5, popsize=4)
     state = es.init(opt, jnp.zeros(2), jax.random.key(0))
-    with pytest.raises(TypeError, match="Staged"):
-        es.generation_ask(opt, lambda x: jnp.sum(x**2), state, jax.random.key(1))
+    with pytest.raises(TypeError, match="need a cost with a host stage"):
+        es.generation_ask(opt, es.Evaluator(lambda x: jnp.sum(x**2)), state, jax.random.key(1))

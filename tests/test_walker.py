@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from oracles import replay_c_mujoco
 
 brax_envs = pytest.importorskip("brax.envs")
 import jaxdmp_envs  # noqa: E402,F401  (registers the Brax environments)
@@ -105,7 +106,7 @@ def test_tuned_mjx_tracks_c_mujoco_reference(env):
     cfg = SHORT
     w = jnp.asarray(walker.hand_tuned_weights(walker.REPORT))  # stands for 2.5 s
     rec, q = jax.jit(lambda w: walker.episode(env, w, cfg, gait=walker.REPORT))(w)
-    ref = common.replay_c_mujoco(common.load_mj_model(walker.XML, tuned=False), rec.qpos[0], q,
+    ref = replay_c_mujoco(common.load_mj_model(walker.XML, tuned=False), rec.qpos[0], q,
                                  env.n_frames)
     mjx_q = np.asarray(rec.qpos[-1])
     np.testing.assert_allclose(mjx_q[:2], ref[:2], atol=0.005)

@@ -4,14 +4,16 @@ Folder: ``$JAXDMP_CACHE_DIR``, else ``$XDG_CACHE_HOME/jaxdmp/jax``, else
 ``~/.cache/jaxdmp/jax``. Set ``JAXDMP_CACHE_DIR=off`` to disable.
 
 Every compile is kept, the small ones too: building a Brax system from MJCF and
-evosax's CMA-ES constants run a few hundred tiny eager ops, each one compile, and
-loading them back saves about 1.5 s of a warm start. The traced programs themselves
-are kept beside it (:mod:`jaxdmp.programs`).
+evosax's CMA-ES constants run a few hundred tiny eager ops, each one compile, and a
+warm start loads them back. The traced programs themselves are kept beside it
+(:mod:`jaxdmp.cli.programs`).
 """
 
 from __future__ import annotations
 
 import os
+
+import jax
 
 
 def cache_dir() -> str | None:
@@ -26,8 +28,6 @@ def cache_dir() -> str | None:
 
 def enable_compilation_cache() -> str | None:
     """Point JAX's persistent compilation cache at :func:`cache_dir`; returns it."""
-    import jax
-
     path = cache_dir()
     if path is None:
         return None

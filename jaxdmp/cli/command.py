@@ -209,9 +209,8 @@ def _run(args, t_start: float) -> int:
     lead = jax.process_index() == 0  # the process that writes files
     mesh = _mesh(args)
     options = task_options(args)
-    takes = tasks.options(args.env)
     for flag in options:
-        if flag not in takes:
+        if not tasks.takes(args.env, flag):
             print(f"jaxdmp-train: --env {args.env} has no {OPTIONS[flag][1]} (it simulates "
                   f"no robot); leave --{flag} out", file=sys.stderr)
             return EXIT_USAGE

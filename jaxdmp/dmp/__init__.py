@@ -12,7 +12,7 @@ nothing here imports an optimizer or a simulator.
 - :mod:`~jaxdmp.dmp.coupling`: coupling terms (obstacle avoidance, phase feedback);
 - :mod:`~jaxdmp.dmp.cartesian`, :mod:`~jaxdmp.dmp.final_velocity`: pose DMPs and DMPs
   that end in motion;
-- :mod:`~jaxdmp.dmp.validate`: the input checks that run before anything compiles.
+- :mod:`~jaxdmp.dmp.validate`: the input validation that runs before anything compiles.
 """
 
 from jaxdmp.dmp import cartesian, coupling, final_velocity

@@ -40,6 +40,7 @@ import numpy as np
 
 from jaxdmp.dmp import validate
 from jaxdmp.dmp.fit import FitMethod
+from jaxdmp.dmp.fit import fit as fit_discrete
 from jaxdmp.dmp.systems import (
     DiscreteDMP,
     DiscreteParams,
@@ -319,8 +320,6 @@ def fit(dmp: CartesianDMP, t, y, q, *, method: FitMethod = "ridge", tau=None,
     tau : duration, default ``t[-1] - t[0]``
     goal, start, q_goal, q_start : default the demonstration's last and first poses
     """
-    import jaxdmp
-
     t = jnp.asarray(t, jnp.zeros(()).dtype)
     y = jnp.asarray(y, t.dtype)
     q = jnp.asarray(q, t.dtype)
@@ -333,12 +332,12 @@ def fit(dmp: CartesianDMP, t, y, q, *, method: FitMethod = "ridge", tau=None,
     q_start = q[..., 0, :] if q_start is None else jnp.asarray(q_start, t.dtype)
     part = dmp.part
     kw = dict(method=method, tau=tau, n_samples=n_samples, ridge=ridge)
-    pos = jaxdmp.fit(part, t, y, goal=goal, start=start, **kw)
+    pos = fit_discrete(part, t, y, goal=goal, start=start, **kw)
     # the orientation's pseudo-position -e(q), its velocity -de/dt = omega
     e = orientation_error(q_goal[..., None, :], q)
     omega = angular_velocity(t, q)
     e0 = orientation_error(q_goal, q_start)
-    rot = jaxdmp.fit(part, t, -e, yd=omega, goal=jnp.zeros_like(e0), start=-e0,
+    rot = fit_discrete(part, t, -e, yd=omega, goal=jnp.zeros_like(e0), start=-e0,
                      **dict(kw, method="ridge" if method == "gradient" else method))
     return CartesianParams(jnp.concatenate([pos.weights, rot.weights], axis=-2), pos.start,
                            pos.goal, q_start, q_goal, pos.tau)

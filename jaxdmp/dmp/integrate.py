@@ -74,7 +74,7 @@ def _step(dmp: DMP, params: Params, state: DMPState, dt, method: str,
 
 def step_unchecked(dmp: DMP, params: Params, state: DMPState, dt, method: Method = "rk4",
                    coupling=None) -> DMPState:
-    """:func:`step` without its argument checks or its own jit: for a closed loop traced
+    """:func:`step` without its argument validation or its own jit: for a closed loop traced
     inside another scan (a physics episode), where ``tau`` and ``dt`` may be traced."""
     return _step(dmp, params, state, dt, method, coupling)
 
@@ -99,7 +99,7 @@ def step(dmp: DMP, params: Params, state: DMPState, dt: float, method: Method = 
     dt : float, seconds
     method : {"euler", "rk4"}
     coupling : optional :mod:`jaxdmp.coupling` term (e.g.
-        :class:`jaxdmp.coupling.ObstacleAvoidance`), added to the dynamics
+        :class:`jaxdmp.dmp.coupling.ObstacleAvoidance`), added to the dynamics
 
     Returns
     -------
@@ -216,10 +216,9 @@ def _integrate(in_place: bool, dmp: DMP, method: str, n_out: int, system: System
     ``in_place=True`` carries batch-major output buffers through the scan and writes
     each step's samples into them (``dynamic_update_slice``); ``False`` stacks the
     scan's time-major outputs and transposes them afterwards. Same values; the first
-    makes one pass over the outputs' memory instead of three (a small gain at batch
-    1024 on the CPU, about this machine's run-to-run noise), the second is what
-    reverse-mode AD handles well (the first's transpose would copy the whole buffer
-    every step).
+    makes one pass over the outputs' memory instead of three (the benchmarks page
+    measures it), the second is what reverse-mode AD handles well (the first's
+    transpose would copy the whole buffer every step).
     """
     shape = y0.shape  # (*batch, n_dofs)
     dt, params, inv_tau, batch_scale = system
@@ -289,7 +288,7 @@ def _integrate_fast_jvp(dmp, method, n_out, primals, tangents):
 @functools.partial(jax.jit, static_argnames=("dmp", "n_steps", "method", "derivatives"))
 def rollout_unchecked(dmp, params, state0, dt, n_steps, method, perturbation, phase0=None,
                       derivatives=True):
-    """:func:`rollout` without its argument checks, for callers that checked them (or
+    """:func:`rollout` without its argument validation, for callers that validated them (or
     that trace it with abstract arguments): the forcing precomputed along the phase
     path, then a scan of the (linear) transformation system (:func:`_integrate`). Same
     result as ``n_steps`` calls of :func:`step`. ``phase0``: the initial phase, shared
@@ -368,7 +367,7 @@ def rollout(
         figures). Inside a jitted function unused outputs cost nothing either way
         (XLA drops them).
     coupling : optional :mod:`jaxdmp.coupling` term (e.g.
-        :class:`jaxdmp.coupling.ObstacleAvoidance`): the rollout then steps the closed
+        :class:`jaxdmp.dmp.coupling.ObstacleAvoidance`): the rollout then steps the closed
         loop, the state feeding the coupling at every step (:func:`step`'s dynamics)
 
     Returns

@@ -2,7 +2,7 @@
 
 Shapes are always checked. Values (NaN/inf, monotonic times, positive tau) are
 checked when the arrays are concrete; inside a user's own ``jit`` or ``vmap`` the
-arrays are tracers and only the shape checks apply.
+arrays are tracers and only the shapes are validated.
 """
 
 from __future__ import annotations

@@ -43,7 +43,7 @@ class Generation(NamedTuple):
     median_cost : median of this generation's costs (a NaN or inf cost counts as inf)
     worst_cost : highest of this generation's costs (inf when one failed)
     n_tied_best : how many candidates' costs equal the best (the flat-fitness test,
-        :mod:`jaxdmp.stopping`)
+        :mod:`jaxdmp.es.stopping`)
     """
 
     best_cost: jax.Array

@@ -51,7 +51,7 @@ def default_popsize(n_params: int) -> int:
 
 class Optimizer(NamedTuple):
     """A configured evolution strategy: the evosax strategy (static; CMA-ES here, the
-    others in :mod:`jaxdmp.strategies`) and its traced Params."""
+    others in :mod:`jaxdmp.es.strategies`) and its traced Params."""
 
     es: Any
     params: Any

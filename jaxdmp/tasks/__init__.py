@@ -12,8 +12,9 @@ from jaxdmp.tasks.registry import (
     options,
     register,
     source_packages,
+    takes,
 )
 from jaxdmp.training.task import REPORTS, Task
 
 __all__ = ["ENTRY_POINTS", "REPORTS", "Task", "TaskFilesError", "factory", "make", "names",
-           "options", "register", "source_packages"]
+           "options", "register", "source_packages", "takes"]

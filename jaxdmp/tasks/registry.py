@@ -87,10 +87,17 @@ def factory(name: str) -> Callable[..., Task]:
 
 
 def options(name: str) -> tuple[str, ...]:
-    """The options (keyword parameters) that task ``name``'s factory takes."""
+    """The options (keyword parameters) that task ``name``'s factory names."""
     params = inspect.signature(factory(name)).parameters.values()
     return tuple(p.name for p in params
                  if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD))
+
+
+def takes(name: str, option: str) -> bool:
+    """Whether task ``name``'s factory takes ``option``: it names it, or takes any
+    keyword (``**kwargs``, passed on to a factory that checks them itself)."""
+    params = inspect.signature(factory(name)).parameters.values()
+    return option in options(name) or any(p.kind == p.VAR_KEYWORD for p in params)
 
 
 def make(name: str, **kwargs) -> Task:
@@ -98,7 +105,7 @@ def make(name: str, **kwargs) -> Task:
     option it does not take a TypeError naming it, a task whose files do not load a
     :class:`TaskFilesError`."""
     f = factory(name)
-    unknown = sorted(set(kwargs) - set(options(name)))
+    unknown = sorted(k for k in kwargs if not takes(name, k))
     if unknown:
         raise TypeError(f"task {name!r} takes no option {', '.join(map(repr, unknown))}; "
                         f"its options: {', '.join(options(name)) or 'none'}")

@@ -203,7 +203,7 @@ class TrainResult(NamedTuple):
         the check (:class:`Programs`) came from ("jit", or the program cache's
         "loaded", "exported", "traced"; "staged" for a check with a host stage; None
         for none)
-    stop : :class:`jaxdmp.stopping.Stop`, why and at which generation the run ended
+    stop : :class:`jaxdmp.es.stopping.Stop`, why and at which generation the run ended
     champion : :class:`Champion`, or None when no check passed (or none that a check
         alone confirmed)
     passes : :class:`Passes`, every generation whose checked parameters passed
@@ -450,7 +450,7 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
     popsize : population size lambda (default pycma's ``4 + floor(3 ln n)``)
     sigma : initial step size (default the task's)
     constants : CMA-ES constants ("pycma", "purecma" or "evosax";
-        :mod:`jaxdmp.optimize`)
+        :mod:`jaxdmp.es`)
     mesh : split each population over the mesh's devices
         (:func:`jaxdmp.es.population_mesh`)
     progress_fn : ``progress_fn(g, metrics)`` once each generation ``g`` (0-based) is
@@ -464,7 +464,7 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
     compiler : how the programs are compiled (:class:`jaxdmp.training.Jit`, the
         default; the training command passes its program cache)
     stop_on : stop at the end of the first generation at which one of these conditions
-        holds (:mod:`jaxdmp.stopping`: "criterion", "tolx", "tolfun", "tolstagnation",
+        holds (:mod:`jaxdmp.es.stopping`: "criterion", "tolx", "tolfun", "tolstagnation",
         "conditioncov", "flatfitness"; "pycma" for the numerical five; a
         comma-separated string or names). Default: none, run every generation. A
         resumed run checks them first, so it stops where the uninterrupted run stopped.
@@ -532,12 +532,12 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
     held = stops(state)
     pending = None  # (g, state, m): generation g, done, its check to run with g + 1
     # whether the last recorded generation's state wanted a check (a resumed run)
-    fuse = bool(len(history)) and wanted(history.first(len(history) - 1),
+    wants_check = bool(len(history)) and wanted(history.first(len(history) - 1),
                                          Generation(*[a[-1] for a in history.generation]))
     for g in range(progress.generation, generations):
         if held:
             break
-        if checked is not None and (pending is not None or fuse):
+        if checked is not None and (pending is not None or wants_check):
             state_g, m, met, metrics = checked(state, g)
             if pending is not None:
                 record(*pending, (met, metrics, False))
@@ -548,11 +548,11 @@ def train(task: Task, *, generations: int, key: jax.Array, popsize: int | None =
         else:
             state, m = step(state, g)
         m = evaluation.local(m)
-        fuse = wanted(history, m)
-        if checked is not None and fuse:
+        wants_check = wanted(history, m)
+        if checked is not None and wants_check:
             pending = (g, state, m)
         else:
-            record(g, state, m, alone(state) if fuse else None)
+            record(g, state, m, alone(state) if wants_check else None)
     if pending is not None:  # the last generation's check
         g, state, m = pending
         record(g, state, m, alone(state))
