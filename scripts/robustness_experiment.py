@@ -11,9 +11,11 @@ gaits over the suite); the results of both robots may be mixed, and each robot g
 panel of the plot. ``--runs LABEL=DIR[,DIR...]`` (optional) points at the
 ``train_seeds.py`` folders that trained that label's gaits (their ``seed*/result.json``,
 whose env picks the robot), for the rollouts at which each seed met the nominal
-criterion. Prints a markdown table (survival by group, overall, nominal criterion) and
-writes JSON with, per robot and label, ``overall_survival``, ``survival_by_group``,
-``survival_by_condition`` and ``criterion_rollouts``.
+criterion, which gait each run handed back (its champion, or without one its final mean)
+and whether that gait meets the nominal criterion. Prints a markdown table (survival by
+group, overall, nominal criterion) and writes JSON with, per robot and label,
+``overall_survival``, ``survival_by_group``, ``survival_by_condition``,
+``criterion_rollouts``, ``reported`` and ``reported_meets_criterion``.
 """
 
 from __future__ import annotations
@@ -60,7 +62,7 @@ def collect(results: list[tuple[str, str]], runs: list[tuple[str, str]]) -> dict
     trained: dict = {}
     for label, dirs in runs:
         for r in seed_results(dirs):
-            trained.setdefault((robot(r["env"]), label), []).append(r["criterion_rollouts"])
+            trained.setdefault((robot(r["env"]), label), []).append(r)
     out: dict = {}
     for label, path in results:
         with open(path) as f:
@@ -73,7 +75,10 @@ def collect(results: list[tuple[str, str]], runs: list[tuple[str, str]]) -> dict
                      conditions=[f"{row['group']}: {row['condition']}" for row in rows],
                      survival_by_condition=[row["survival"] for row in rows])
         if (robot(r["env"]), label) in trained:
-            entry["criterion_rollouts"] = trained[robot(r["env"]), label]
+            runs_ = trained[robot(r["env"]), label]
+            entry["criterion_rollouts"] = [t["criterion_rollouts"] for t in runs_]
+            entry["reported"] = [t["reported_params"] for t in runs_]
+            entry["reported_meets_criterion"] = [t["reported_meets_criterion"] for t in runs_]
         out.setdefault(robot(r["env"]), {})[label] = entry
     return out
 
@@ -84,16 +89,18 @@ def table(out: dict) -> str:
         groups = list(next(iter(by_label.values()))["survival_by_group"])
         lines += [f"{name}:", "",
                   "| gaits | " + " | ".join(groups) + " | overall | per seed | "
-                  "nominal criterion (rollouts) |",
-                  "|---" * (len(groups) + 4) + "|"]
+                  "nominal criterion first met (rollouts) | handed-back gaits that meet it |",
+                  "|---" * (len(groups) + 5) + "|"]
         for label, e in by_label.items():
             seeds = ", ".join(f"{v:.2f}" for v in e["per_gait_survival"])
             crit = e.get("criterion_rollouts")
             crit = "-" if crit is None else ", ".join("never" if c is None else str(c)
                                                       for c in crit)
+            meets = e.get("reported_meets_criterion")
+            meets = "-" if meets is None else f"{sum(map(bool, meets))} of {len(meets)}"
             lines.append(f"| {label} | " + " | ".join(f"{e['survival_by_group'][g]:.2f}"
                                                      for g in groups)
-                         + f" | {e['overall_survival']:.3f} | {seeds} | {crit} |")
+                         + f" | {e['overall_survival']:.3f} | {seeds} | {crit} | {meets} |")
         lines.append("")
     return "\n".join(lines)
 

@@ -9,6 +9,10 @@ import pytest
 import jaxdmp
 from jaxdmp.dmp import cartesian as C
 
+# compared with references (closed forms, movement_primitives): CI runs them
+# again with the CPU speed-ups off
+pytestmark = pytest.mark.reference
+
 T = np.linspace(0.0, 1.0, 101)
 S = 10 * T**3 - 15 * T**4 + 6 * T**5  # a minimum-jerk profile: at rest at both ends
 AXIS = np.array([1.0, 0.5, 0.2]) / np.linalg.norm([1.0, 0.5, 0.2])

@@ -76,22 +76,27 @@ def test_unknown_task_in_the_library():
         tasks.make("moon")
 
 
-@pytest.mark.slow
-def test_ctrl_c_writes_a_checkpoint_and_exits_cleanly(tmp_path):
+def _stopped_by(signum, out) -> tuple[subprocess.Popen, str]:
+    """A long run started as a terminal would (the default SIGINT handler: pytest
+    started as a background job of a non-interactive shell ignores SIGINT, and a child
+    inherits that), sent ``signum`` once its first checkpoint exists; (process, stderr)."""
     cmd = [sys.executable, "-m", "jaxdmp.cli", *ARGS, "--generations", "100000",
-           "--out", str(tmp_path)]
-    # pytest started as a background job of a non-interactive shell ignores SIGINT, and a
-    # child inherits that (Python then installs no KeyboardInterrupt handler): start the
-    # run as a terminal would, with the default
+           "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    ck = tmp_path / "checkpoint.npz"
+    ck = out / "checkpoint.npz"
     deadline = time.time() + 120
     while not ck.exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.2)
     assert ck.exists(), proc.stderr.read() if proc.poll() is not None else "no checkpoint"
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
+    proc.send_signal(signum)
+    return proc, proc.communicate(timeout=120)[1]
+
+
+@pytest.mark.slow
+def test_ctrl_c_writes_a_checkpoint_and_exits_cleanly(tmp_path):
+    proc, err = _stopped_by(signal.SIGINT, tmp_path)
+    ck = tmp_path / "checkpoint.npz"
     assert proc.returncode == 130, err
     assert "checkpoint written" in err
     with np.load(ck) as saved:
@@ -211,16 +216,8 @@ def test_sigterm_writes_a_checkpoint_exits_143_and_resumes_to_the_same_end(tmp_p
     generation recorded, one line, exit 143; the resumed run ends where the
     uninterrupted one ends."""
     out = tmp_path / "stopped"
-    cmd = [sys.executable, "-m", "jaxdmp.cli", *ARGS, "--generations", "100000",
-           "--out", str(out)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc, err = _stopped_by(signal.SIGTERM, out)
     ck = out / "checkpoint.npz"
-    deadline = time.time() + 120
-    while not ck.exists() and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.2)
-    assert ck.exists(), proc.stderr.read() if proc.poll() is not None else "no checkpoint"
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=120)
     assert proc.returncode == 143, err
     assert "terminated (SIGTERM) at generation" in err and "continue with --resume" in err
     assert "Traceback" not in err

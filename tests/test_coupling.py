@@ -11,6 +11,10 @@ import pytest
 import jaxdmp
 from jaxdmp.dmp import coupling
 
+# compared with references (closed forms, movement_primitives): CI runs them
+# again with the CPU speed-ups off
+pytestmark = pytest.mark.reference
+
 DMP = jaxdmp.DiscreteDMP(n_basis=10)
 
 

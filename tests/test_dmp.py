@@ -7,6 +7,10 @@ import pytest
 
 import jaxdmp
 
+# compared with references (closed forms, movement_primitives): CI runs them
+# again with the CPU speed-ups off
+pytestmark = pytest.mark.reference
+
 DT = 2e-3
 FORMS = ["ijspeert2013", "pastor2009"]
 

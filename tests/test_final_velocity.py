@@ -8,6 +8,10 @@ import pytest
 
 from jaxdmp.dmp import final_velocity as F
 
+# compared with references (closed forms, movement_primitives): CI runs them
+# again with the CPU speed-ups off
+pytestmark = pytest.mark.reference
+
 T = np.linspace(0.0, 1.0, 101)
 DEMO = np.stack([T**3, 2 * T**3 - T**4, np.sin(T**3)], -1)  # at rest at 0, moving at 1 s
 DMP = F.FinalVelocityDMP(n_basis=20, overlap=0.8)

@@ -7,6 +7,10 @@ import pytest
 
 import jaxdmp
 
+# compared with references (closed forms, movement_primitives): CI runs them
+# again with the CPU speed-ups off
+pytestmark = pytest.mark.reference
+
 
 def rest_to_rest_demo(n=200):
     t = jnp.linspace(0.0, 1.0, n)

@@ -146,6 +146,7 @@ def test_an_untested_jax_gets_one_warning_and_unpatched_results():
             warnings.simplefilter("always")
             report = jaxdmp.accelerate_cpu()
             jaxdmp.accelerate_cpu()
+        same = before == snapshot()
         def chol(a):
             with scope():
                 return jnp.linalg.cholesky(a)
@@ -154,7 +155,7 @@ def test_an_untested_jax_gets_one_warning_and_unpatched_results():
         scoped = np.asarray(jax.jit(chol)(a))
         plain = np.asarray(jax.jit(jnp.linalg.cholesky)(a))
         print(json.dumps(dict(
-            enabled=report.enabled, skipped=report.skipped, same=before == snapshot(),
+            enabled=report.enabled, skipped=report.skipped, same=same,
             warnings=[f"{w.category.__name__}: {w.message}" for w in caught],
             equal=bool(np.array_equal(scoped, plain)))))
     """)

@@ -7,6 +7,10 @@ import pytest
 import jaxdmp
 from jaxdmp.dmp import integrate
 
+# compared with references (closed forms, movement_primitives): CI runs them
+# again with the CPU speed-ups off
+pytestmark = pytest.mark.reference
+
 
 def unforced(tau=0.5, alpha_z=25.0):
     dmp = jaxdmp.DiscreteDMP(n_basis=5, alpha_z=alpha_z)

@@ -96,13 +96,16 @@ def _agreement(name):
 # process of its own): the physics both backends run, without float32's rounding.
 _X64_SCRIPT = """
 import json, sys
+import jaxdmp
+jaxdmp.accelerate_cpu()  # as this test process: off with JAXDMP_CPU_SPEEDUPS=off
 sys.path.insert(0, {tests!r})
 import test_native
 print(json.dumps(test_native._agreement({name!r})))
 """
 
 
-@pytest.mark.parametrize("name", ["walker", "quadruped"])
+@pytest.mark.parametrize("name", [pytest.param("walker", marks=pytest.mark.reference),
+                                  "quadruped"])
 def test_native_and_mjx_agree_on_training_populations(name):
     """The same physics: with MJX in float64, the same fall outcome and distances within
     0.2 m (or 3% of the distance walked) for at least 95% of 64 gaits drawn from

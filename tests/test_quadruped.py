@@ -86,6 +86,7 @@ def test_trot_mode_maps_diagonal_legs_and_holds_ab_adduction(env):
     np.testing.assert_allclose(q[: n // 2, j["LF_hip"]], q[n // 2: n, j["RF_hip"]], atol=2e-3)
 
 
+@pytest.mark.reference
 def test_initial_weights_reproduce_the_sinusoidal_oscillators():
     dt = 0.01
     n = round(quad.PERIOD / dt)
@@ -102,6 +103,7 @@ def test_initial_weights_reproduce_the_sinusoidal_oscillators():
     np.testing.assert_allclose(q_full, q_trot, atol=1e-3)
 
 
+@pytest.mark.reference
 def test_tuned_mjx_tracks_c_mujoco_reference(env, short_trot):
     """1 s of the initial trot: MJX with the tuned solver against C MuJoCo with its
     default solver (100 Newton iterations, 50 line-search steps, float64). Tolerance:

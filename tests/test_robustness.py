@@ -172,14 +172,18 @@ def test_script_reports_survival_per_condition(tmp_path, script):
     run = tmp_path / "seeds"
     for seed, hit in ((0, 120), (1, None)):
         (run / f"seed{seed}").mkdir(parents=True)
-        (run / f"seed{seed}" / "result.json").write_text(
-            json.dumps({"env": "walker", "criterion_rollouts": hit}))
+        (run / f"seed{seed}" / "result.json").write_text(json.dumps(
+            {"env": "walker", "criterion_rollouts": hit,
+             "reported_params": "mean" if hit is None else "champion",
+             "reported_meets_criterion": hit is not None}))
     both = tmp_path / "both.json"
     assert script("robustness_experiment").main([
         "--result", f"a={out}", f"b={out}", "--runs", f"a={run},{run}", "--out", str(both),
         "--plot", str(tmp_path / "plot.png")]) == 0
     e = json.loads(both.read_text())["walker"]
     assert list(e) == ["a", "b"] and e["a"]["criterion_rollouts"] == [120, None, 120, None]
+    assert e["a"]["reported"] == ["champion", "mean"] * 2
+    assert e["a"]["reported_meets_criterion"] == [True, False] * 2
     assert e["b"]["survival_by_condition"] == [c["survival"] for c in r["conditions"]]
     assert e["a"]["overall_survival"] == r["overall_survival"]
     assert (tmp_path / "plot.png").stat().st_size > 0

@@ -92,6 +92,7 @@ def test_reset_puts_the_lower_foot_on_the_floor(env):
     assert not bool(fallen)
 
 
+@pytest.mark.reference
 def test_tuned_mjx_tracks_c_mujoco_reference(env):
     """1 s of the hand-tuned gait: MJX with the tuned solver against C MuJoCo with its
     default solver (100 Newton iterations, 50 line-search steps, float64).
@@ -405,7 +406,7 @@ def test_registered_training_task():
         tasks.make("walker", gait="nope")
     # the cost and the criterion's metrics are one episode function (the check can run
     # in a generation's batch), except where the cost's episodes are another's
-    assert task.episodes is not None and task.metrics == task.episodes.metrics
+    assert task.episodes is not None and task.metrics.fn == task.episodes.metrics
     assert tasks.make("walker", t_max=1.0, randomize=True).episodes is None
     assert tasks.make("walker", t_max=1.0, physics="native").episodes is None
 

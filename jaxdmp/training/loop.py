@@ -4,15 +4,15 @@
 rollouts in one vmapped call, tell), checks the task's criterion on the parameters the
 task's rule names (the CMA-ES mean, or the best candidate) and returns a
 :class:`TrainResult`. The latest parameters that passed the check are the run's
-*champion* (:class:`Champion`), which the run hands back: CMA-ES moves on after a
-gait first walks, and its final mean can fail the criterion that an earlier one met. For a task with
-:class:`jaxdmp.es.Episodes`, a check's episodes run in the next generation's
-batch of episodes (on a CPU, MJX takes little longer for 17 episodes than for 12), and
-that generation is recorded once its check's result is known. It writes no files: the training
-command (:mod:`jaxdmp.cli`) turns its result into files, and checkpoints through the
-``checkpoint`` callback. Generation ``g`` draws its randomness from
-``jax.random.fold_in(key, g)``, so a run resumed from a :class:`Progress` ends exactly
-where the uninterrupted run with the same key ends.
+*champion* (:class:`Champion`), which the run hands back: CMA-ES moves on after a gait
+first walks, and its final mean can fail the criterion that an earlier mean met.
+
+For a task with :class:`jaxdmp.es.Episodes`, a check's episodes run in the next
+generation's batch of episodes, and that generation is recorded once its check's
+result is known. It writes no files: the training command (:mod:`jaxdmp.cli`) turns
+its result into files, and checkpoints through the ``checkpoint`` callback. Generation
+``g`` draws its randomness from ``jax.random.fold_in(key, g)``, so a run resumed from a
+:class:`Progress` ends exactly where the uninterrupted run with the same key ends.
 """
 
 from __future__ import annotations
@@ -225,6 +225,7 @@ class TrainResult(NamedTuple):
     final: str = "best"
 
     def criterion_rollouts(self, popsize: int) -> int | None:
+        """Rollouts to the first generation that met the criterion (None: never)."""
         g = self.criterion_generation
         return None if g is None else g * popsize
 
