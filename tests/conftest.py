@@ -6,8 +6,12 @@ if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", "")
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
                                + " --xla_force_host_platform_device_count=2").strip()
 
-# One compile cache for the whole test session (and across runs).
+# One compile cache for the whole test session (and across runs), for the test processes
+# and the interpreters they start. Every compile is kept, the small ones too, as the
+# command keeps them: building the quadruped's task runs about 1,200 tiny eager ops
+# (its stand pose's forward pass), each one compile, in every process that builds it.
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/jaxdmp/jax"))
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
@@ -20,7 +24,8 @@ import jaxdmp  # noqa: E402
 SPEEDUPS = jaxdmp.accelerate_cpu()
 
 jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+jax.config.update("jax_persistent_cache_min_compile_time_secs",
+                  float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
 
 
 @pytest.fixture

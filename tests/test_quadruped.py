@@ -54,9 +54,14 @@ def test_model_is_the_documented_cat_sized_quadruped():
 def test_brax_registry_and_interface():
     e = brax_envs.get_environment("jaxdmp_quadruped")
     assert isinstance(e, quad.Quadruped) and e.backend == "mjx" and e.action_size == 12
-    states = jax.jit(jax.vmap(e.reset))(jax.random.split(jax.random.key(1), 3))
-    assert states.obs.shape == (3, 35) and e.observation_size == 35
-    states = jax.jit(jax.vmap(e.step))(states, e.action_from_targets(jnp.tile(quad.STAND, (3, 1))))
+
+    def reset_and_step(keys):  # one compile: three resets, and one step of each
+        states = jax.vmap(e.reset)(keys)
+        stand = e.action_from_targets(jnp.tile(quad.STAND, (3, 1)))
+        return states, jax.vmap(e.step)(states, stand)
+
+    reset, states = jax.jit(reset_and_step)(jax.random.split(jax.random.key(1), 3))
+    assert reset.obs.shape == (3, 35) and e.observation_size == 35
     assert states.reward.shape == (3,) and np.all(np.asarray(states.done) == 0.0)
     q = jnp.asarray(quad.STAND) + 0.1
     np.testing.assert_allclose(e.targets_from_action(e.action_from_targets(q)), q, atol=1e-6)

@@ -63,11 +63,13 @@ def test_tuned_settings():
 def test_brax_registry_and_interface(env):
     e = brax_envs.get_environment("jaxdmp_walker")
     assert isinstance(e, walker.Walker) and e.backend == "mjx" and e.action_size == 4
-    state = jax.jit(e.reset)(jax.random.key(0))
-    assert state.obs.shape == (13,) and e.observation_size == 13
-    step = jax.jit(jax.vmap(e.step))
-    states = jax.jit(jax.vmap(e.reset))(jax.random.split(jax.random.key(1), 3))
-    states = step(states, jnp.zeros((3, 4)))
+
+    def reset_and_step(keys):  # one compile: three resets, and one step of each
+        states = jax.vmap(e.reset)(keys)
+        return states, jax.vmap(e.step)(states, jnp.zeros((3, 4)))
+
+    reset, states = jax.jit(reset_and_step)(jax.random.split(jax.random.key(1), 3))
+    assert reset.obs.shape == (3, 13) and e.observation_size == 13
     assert states.obs.shape == (3, 13) and states.reward.shape == (3,)
     assert np.all(np.asarray(states.done) == 0.0)  # standing, not fallen after one step
     # actions map linearly onto the joint ranges and back
@@ -77,10 +79,12 @@ def test_brax_registry_and_interface(env):
     from brax.envs.wrappers import training
 
     wrapped = training.wrap(e, episode_length=2, action_repeat=1)
-    s = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(2), 2))  # raw keys, as Brax
-    wstep = jax.jit(wrapped.step)
-    for _ in range(3):  # past the episode length: truncated and reset
-        s = wstep(s, jnp.zeros((2, 4)))
+
+    def three_steps(keys):  # past the episode length: truncated and reset
+        s = wrapped.reset(keys)
+        return jax.lax.fori_loop(0, 3, lambda _, s: wrapped.step(s, jnp.zeros((2, 4))), s)
+
+    s = jax.jit(three_steps)(jax.random.split(jax.random.PRNGKey(2), 2))  # raw keys, as Brax
     assert s.obs.shape == (2, 13) and np.all(np.isfinite(np.asarray(s.obs)))
     assert np.all(np.asarray(s.info["steps"]) == 1)  # reset after 2 steps, then one more
 
