@@ -10,7 +10,10 @@ if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", "")
 # and the interpreters they start. Every compile is kept, the small ones too, as the
 # command keeps them: building the quadruped's task runs about 1,200 tiny eager ops
 # (its stand pose's forward pass), each one compile, in every process that builds it.
-os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/jaxdmp/jax"))
+# The folder is the command's (jaxdmp.cli.cache), so the tests load what it compiled.
+_CACHE = os.path.join(os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")),
+                      "jaxdmp", "jax")
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 
 import jax  # noqa: E402
