@@ -30,18 +30,6 @@ jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE
 jax.config.update("jax_persistent_cache_min_compile_time_secs",
                   float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
 
-# The longest files first (seconds of test time with every cache cold, 2-core CPU), so that
-# pytest-xdist (--dist loadfile hands out whole files in this order) does not end on one
-# long file while the other worker waits. Other files keep their order, after these.
-LONGEST_FIRST = ("test_native.py", "test_distributed.py", "test_walker.py",  # 790, 530, 480
-                 "test_quadruped.py", "test_robustness.py", "test_opengl.py",  # 350, 300, 270
-                 "test_bench.py", "test_feedback.py", "test_fused.py")  # 190, 190, 110
-
-
-def pytest_collection_modifyitems(items):
-    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable
-
 
 @pytest.fixture
 def x64():
