@@ -237,9 +237,20 @@ def episode(env: Quadruped, g: Gait, weights: jax.Array, cfg: GaitConfig = DEFAU
 
 
 def desired_height(env: Quadruped) -> float:
-    """The CoM height (m) of the robot standing at rest in :data:`STAND`."""
-    ps = env.reset_to(jnp.asarray(STAND, jnp.float32)).pipeline_state
-    return float(ps.subtree_com[env._trunk, 2])
+    """The CoM height (m) of the robot standing at rest in :data:`STAND`.
+
+    It runs the stand pose's forward pass op by op (about 1,200 small programs), once per
+    kind of env (its ``cache_key``) and dtype in a process: later tasks of the same robot
+    reuse the value.
+    """
+    key = (env.cache_key, env.dtype.name)
+    if key not in _STAND_HEIGHTS:
+        ps = env.reset_to(jnp.asarray(STAND, jnp.float32)).pipeline_state
+        _STAND_HEIGHTS[key] = float(ps.subtree_com[env._trunk, 2])
+    return _STAND_HEIGHTS[key]
+
+
+_STAND_HEIGHTS: dict[tuple, float] = {}  # desired_height's values, by env kind and dtype
 
 
 def stride_frequency(foot_h: jax.Array, alive: jax.Array, dt: float) -> jax.Array:

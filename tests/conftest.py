@@ -6,29 +6,28 @@ if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", "")
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
                                + " --xla_force_host_platform_device_count=2").strip()
 
-# One compile cache for the whole test session (and across runs), for the test processes
-# and the interpreters they start. Every compile is kept, the small ones too, as the
-# command keeps them: building the quadruped's task runs about 1,200 tiny eager ops
-# (its stand pose's forward pass), each one compile, in every process that builds it.
-# The folder is the command's (jaxdmp.cli.cache), so the tests load what it compiled.
-_CACHE = os.path.join(os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")),
-                      "jaxdmp", "jax")
-os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)
-os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
-
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
 import jaxdmp  # noqa: E402
+from jaxdmp.cli.cache import cache_dir  # noqa: E402
+
+# One compile cache for the whole test session (and across runs), for the test processes
+# and the interpreters they start: the command's folder (jaxdmp.cli.cache), so the tests
+# load what it compiled. Every compile is kept, the small ones too, as the command keeps
+# them: building the quadruped's task runs about 1,200 tiny eager ops (its stand pose's
+# forward pass), each one compile, in every process that builds it.
+if cache_dir() is not None:
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", cache_dir())
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+    jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+    jax.config.update("jax_persistent_cache_min_compile_time_secs",
+                      float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
 
 # The CPU speed-ups, as the training command turns them on (before JAX's first
 # computation); CI runs the tests that compare results a second time with
 # JAXDMP_CPU_SPEEDUPS=off, which makes this call change nothing.
 SPEEDUPS = jaxdmp.accelerate_cpu()
-
-jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
-jax.config.update("jax_persistent_cache_min_compile_time_secs",
-                  float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
 
 
 @pytest.fixture
@@ -79,3 +78,22 @@ def drifting_task():
                           episodes=eps if in_batch else None)
 
     return make
+
+
+if os.environ.get("JAXDMP_TEST_COMPILE_LOG"):
+    # Profiling the suite: one line per trace, lowering and XLA compile in this process
+    # (time, test, event, function, seconds), in a file per process under the folder
+    # that JAXDMP_TEST_COMPILE_LOG names. The interpreters that tests start are not
+    # logged; their time shows in pytest's --durations.
+    import time
+
+    _log = open(os.path.join(os.environ["JAXDMP_TEST_COMPILE_LOG"], f"{os.getpid()}.tsv"), "a")
+
+    def _log_compile(event: str, seconds: float, **kw) -> None:
+        if event.startswith("/jax/core/compile/"):
+            test = os.environ.get("PYTEST_CURRENT_TEST", "-").split(" ")[0]
+            _log.write(f"{time.time():.1f}\t{test}\t{event.rsplit('/', 1)[-1]}\t"
+                       f"{kw.get('fun_name', '')}\t{seconds:.3f}\n")
+            _log.flush()
+
+    jax.monitoring.register_event_duration_secs_listener(_log_compile)

@@ -12,18 +12,19 @@ import numpy as np
 import pytest
 
 pytest.importorskip("brax.envs")
-from jaxdmp_envs import common, robustness, walker  # noqa: E402
+from jaxdmp_envs import robustness, walker  # noqa: E402
 from mujoco import mjx  # noqa: E402
+from shared import SHORT, walker_env, walker_physics  # noqa: E402
 
 from jaxdmp import tasks  # noqa: E402
 
-N = 60  # control steps (0.6 s): quick compiles
+N = SHORT.n_steps  # control steps (1 s), as the other files' short walker episodes
 MU = 0.002  # nearly frictionless feet (float32 pyramidal cones turn NaN below about 1e-3)
 
 
 @pytest.fixture(scope="module")
 def env():
-    return walker.Walker()
+    return walker_env()
 
 
 @pytest.fixture(scope="module")
@@ -75,8 +76,7 @@ def episodes(env, run, conditions):
 
 def test_nominal_condition_is_the_tasks_episode(env, episodes):
     q, gait, _ = episodes
-    ref = jax.jit(lambda q: common.run_episode(env, env.reset_to(q[0]),
-                                               env.action_from_targets(q[1:])))(q)
+    ref = walker_physics()(q)  # walker.episode's physics, as the other files run it
     np.testing.assert_allclose(gait.qpos[0], ref.qpos, atol=1e-4)
     np.testing.assert_allclose(gait.sensordata[0], ref.sensordata, atol=1e-4)
 

@@ -8,6 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 from oracles import replay_c_mujoco
+from shared import SHORT, walker_env, walker_short_episode
 
 brax_envs = pytest.importorskip("brax.envs")
 import jaxdmp_envs  # noqa: E402,F401  (registers the Brax environments)
@@ -15,17 +16,10 @@ from jaxdmp_envs import common, walker  # noqa: E402
 
 from jaxdmp import es, tasks  # noqa: E402
 
-SHORT = walker.GaitConfig(t_max=1.0)  # 100 control steps: quick compiles
-
 
 @pytest.fixture(scope="module")
 def env():
-    return walker.Walker()
-
-
-@pytest.fixture(scope="module")
-def short_episode(env):
-    return jax.jit(lambda w: walker.episode(env, w, SHORT))
+    return walker_env()
 
 
 def test_model_is_the_documented_five_link_biped():
@@ -63,30 +57,31 @@ def test_tuned_settings():
 def test_brax_registry_and_interface(env):
     e = brax_envs.get_environment("jaxdmp_walker")
     assert isinstance(e, walker.Walker) and e.backend == "mjx" and e.action_size == 4
-
-    def reset_and_step(keys):  # one compile: three resets, and one step of each
-        states = jax.vmap(e.reset)(keys)
-        return states, jax.vmap(e.step)(states, jnp.zeros((3, 4)))
-
-    reset, states = jax.jit(reset_and_step)(jax.random.split(jax.random.key(1), 3))
-    assert reset.obs.shape == (3, 13) and e.observation_size == 13
-    assert states.obs.shape == (3, 13) and states.reward.shape == (3,)
-    assert np.all(np.asarray(states.done) == 0.0)  # standing, not fallen after one step
+    assert e.observation_size == 13
     # actions map linearly onto the joint ranges and back
     q = jnp.asarray([0.1, -0.2, -1.0, -0.3])
     np.testing.assert_allclose(e.targets_from_action(e.action_from_targets(q)), q, atol=1e-6)
-    # Brax's trainers wrap it (vmap, episode length, auto-reset) and step it
+    # Brax's trainers wrap it (vmap, episode length, auto-reset) and step it: one
+    # compile, with the reset and one step body
     from brax.envs.wrappers import training
 
     wrapped = training.wrap(e, episode_length=2, action_repeat=1)
 
-    def three_steps(keys):  # past the episode length: truncated and reset
-        s = wrapped.reset(keys)
-        return jax.lax.fori_loop(0, 3, lambda _, s: wrapped.step(s, jnp.zeros((2, 4))), s)
+    def three_steps(keys):  # the third is past the episode length: truncated and reset
+        def body(s, _):
+            s = wrapped.step(s, jnp.zeros((3, 4)))
+            return s, (s.obs, s.reward, s.done, s.info["truncation"], s.info["steps"])
 
-    s = jax.jit(three_steps)(jax.random.split(jax.random.PRNGKey(2), 2))  # raw keys, as Brax
-    assert s.obs.shape == (2, 13) and np.all(np.isfinite(np.asarray(s.obs)))
-    assert np.all(np.asarray(s.info["steps"]) == 1)  # reset after 2 steps, then one more
+        s0 = wrapped.reset(keys)
+        return s0.obs, jax.lax.scan(body, s0, None, length=3)[1]
+
+    obs0, (obs, reward, done, truncation, steps) = jax.jit(three_steps)(
+        jax.random.split(jax.random.PRNGKey(2), 3))  # raw keys, as Brax passes them
+    assert obs0.shape == (3, 13) and obs.shape == (3, 3, 13) and reward.shape == (3, 3)
+    assert np.all(np.isfinite(np.asarray(obs)))
+    assert np.all(np.asarray(done[0]) == 0.0)  # standing, not fallen after one step
+    assert np.all(np.asarray(truncation[1]) == 1.0) and np.all(np.asarray(done[1]) == 1.0)
+    np.testing.assert_array_equal(steps, [[1] * 3, [2] * 3, [1] * 3])  # reset, one more
 
 
 def test_reset_puts_the_lower_foot_on_the_floor(env):
@@ -108,9 +103,8 @@ def test_tuned_mjx_tracks_c_mujoco_reference(env):
     0.4 rad), and it catches the common "1 iteration, 4 line-search steps" setting,
     which misses by 21 mm and changes whether gaits fall.
     """
-    cfg = SHORT
     w = jnp.asarray(walker.hand_tuned_weights(walker.REPORT))  # stands for 2.5 s
-    rec, q = jax.jit(lambda w: walker.episode(env, w, cfg, gait=walker.REPORT))(w)
+    rec, q = walker_short_episode(w, walker.REPORT)
     ref = replay_c_mujoco(common.load_mj_model(walker.XML, tuned=False), rec.qpos[0], q,
                                  env.n_frames)
     mjx_q = np.asarray(rec.qpos[-1])
@@ -197,7 +191,7 @@ def test_population_of_episodes_in_one_jitted_call(env):
                                             batch_size=2))(pop)
     np.testing.assert_allclose(chunked, m["distance_m"], atol=1e-3)
     # the batched call equals single calls (same physics per candidate)
-    single = jax.jit(metrics)(pop[1])
+    single = jax.jit(walker.metrics, static_argnums=2)(*walker_short_episode(pop[1]), SHORT)
     assert float(single["distance_m"]) == pytest.approx(float(m["distance_m"][1]), abs=1e-3)
 
 
@@ -432,8 +426,8 @@ def test_the_check_in_a_generations_batch_is_the_check_alone():
     assert np.isfinite(float(m.best_cost))
 
 
-def test_video_renders_offscreen(env, short_episode, tmp_path):
-    rec, _ = short_episode(jnp.asarray(walker.hand_tuned_weights()))
+def test_video_renders_offscreen(env, tmp_path):
+    rec, _ = walker_short_episode(jnp.asarray(walker.hand_tuned_weights()))
     path = common.render_video(env.mj_model, np.asarray(rec.qpos[:30]), 0.01, tmp_path / "g.gif",
                                fps=30, size=(120, 160))
     import imageio.v2 as imageio
