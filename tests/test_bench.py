@@ -14,12 +14,13 @@ SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "bench_rollouts.py"
 @pytest.mark.slow
 def test_bench_rollouts_writes_rows_and_the_ratio(tmp_path):
     out = tmp_path / "bench.json"
-    cmd = [sys.executable, str(SCRIPT), "--out", str(out), "--pops", "4", "256", "--seconds",
+    # one population size (each size and backend is a compile): the one the ratios read
+    cmd = [sys.executable, str(SCRIPT), "--out", str(out), "--pops", "256", "--seconds",
            "0.05", "--repeats", "1", "--envs", "walker", "--library-ops"]
     subprocess.run(cmd, check=True, capture_output=True, timeout=600)
     r = json.loads(out.read_text())
     assert [(row["popsize"], row["backend"]) for row in r["rows"]] == [
-        (p, b) for p in (4, 256) for b in ("mjx", "mjx_library", "native_full", "native")]
+        (256, b) for b in ("mjx", "mjx_library", "native_full", "native")]
     by = {(row["popsize"], row["backend"]): row for row in r["rows"]}
     assert r["ratio_vs_native"] == by[256, "mjx"]["ratio"]
     assert r["native_backend_ratio"] == by[256, "native_full"]["ratio"]

@@ -86,15 +86,17 @@ def test_closed_loop_randomized_training_over_two_processes(tmp_path):
     (The one-process reference is the toy's test above: the sharded generation is the
     same program whatever the cost.) Each process compiles its generation and then the
     two meet, so a compile that takes minutes longer in one of them does not time out
-    the first collective."""
+    the first collective. The task has no criterion: a check over processes runs in the
+    toy's test above and in the native one, and here it would be one more walker program
+    for each process to compile."""
     # 1 s episodes (a task registered in the process itself, so each process runs the
     # command's worker directly rather than under its supervisor, which starts a fresh
     # interpreter; the robot is imported when the task is made, after
     # jax.distributed.initialize)
-    code = ("import importlib, os, sys; from jaxdmp import cli, tasks; "
+    code = ("import dataclasses, importlib, os, sys; from jaxdmp import cli, tasks; "
             "os.environ[cli.WORKER] = '1'; "
-            "tasks.register('walker_1s', lambda **kw: importlib.import_module("
-            "'jaxdmp_envs.walker').make_task(t_max=1.0, **kw)); "
+            "tasks.register('walker_1s', lambda **kw: dataclasses.replace(importlib."
+            "import_module('jaxdmp_envs.walker').make_task(t_max=1.0, **kw), criterion=None)); "
             "sys.exit(cli.main(sys.argv[1:]))")
     cmd = [sys.executable, "-c", code, "--env", "walker_1s", "--feedback", "phase_reset",
            "--randomize", "--popsize", "4", "--generations", "2", "--seed", "2",

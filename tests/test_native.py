@@ -46,12 +46,11 @@ def _population(x0, sigma, n, seed):
 
 
 @functools.cache
-def _episodes(name):
-    """(MJX records, native records, targets, plans) of N_GAITS gaits of ``name``: half from
-    the training start's population, half from a population at a tenth of its step size
-    around the gait 20 generations of native training reach."""
-    env, x0, sigma, push, targets_fn, _ = _robots()[name]
-    nat = native.Native(env)
+def _gaits(name):
+    """(weights (N_GAITS, ...), start velocities (N_GAITS,) m/s) of ``name``, as NumPy
+    arrays: half from the training start's population, half from a population at a
+    tenth of its step size around the gait 20 generations of native training reach."""
+    _, x0, sigma, push, _, _ = _robots()[name]
     task = tasks.make(name, physics="native")
     opt = es.cma_es(task.x0, sigma=sigma, popsize=16)
     state = es.init(opt, task.x0, jax.random.key(0))
@@ -65,7 +64,17 @@ def _episodes(name):
     trained = opt.es.get_mean(state)
     w = jnp.concatenate([_population(x0, sigma, N_GAITS // 2, 1),
                          _population(trained, sigma / 10, N_GAITS // 2, 2)])
-    vx = jnp.linspace(-push, push, N_GAITS)
+    return np.asarray(w), np.asarray(jnp.linspace(-push, push, N_GAITS))
+
+
+def _run(name, w, vx):
+    """(MJX records, native records, targets, plans) of the gaits ``w`` from the start
+    velocities ``vx``, in JAX's default float type (float64 under jax_enable_x64: the
+    DMP and MJX both)."""
+    env, _, _, _, targets_fn, _ = _robots()[name]
+    nat = native.Native(env)
+    real = jnp.result_type(float)
+    w, vx = jnp.asarray(w, real), jnp.asarray(vx, real)
 
     def mjx_episode(w, v):
         q = targets_fn(w)
@@ -78,12 +87,18 @@ def _episodes(name):
     return rec, env.record(jax.tree.map(jnp.asarray, nat(plans))), q, plans
 
 
-def _agreement(name):
-    """For :func:`_episodes` of ``name``: (fraction of the gaits with the same fall
-    outcome and distances within 0.2 m or 3% of the distance walked, fraction with the
-    same fall, fraction close, fraction standing on MJX)."""
+@functools.cache
+def _episodes(name):
+    """:func:`_run` of :func:`_gaits`."""
+    return _run(name, *_gaits(name))
+
+
+def _agreement(name, gaits=None):
+    """For :func:`_episodes` of ``name`` (or :func:`_run` of ``gaits``): (fraction of the
+    gaits with the same fall outcome and distances within 0.2 m or 3% of the distance
+    walked, fraction with the same fall, fraction close, fraction standing on MJX)."""
     metrics = jax.jit(jax.vmap(_robots()[name][5]))
-    rec_mjx, rec_nat, q, _ = _episodes(name)
+    rec_mjx, rec_nat, q, _ = _episodes(name) if gaits is None else _run(name, *gaits)
     a, b = metrics(rec_mjx, q), metrics(rec_nat, q)
     same_fall = np.asarray(a["fell"]) == np.asarray(b["fell"])
     da, db = np.asarray(a["distance_m"]), np.asarray(b["distance_m"])
@@ -93,24 +108,30 @@ def _agreement(name):
 
 
 # The same comparison with MJX in float64 (jax_enable_x64, set before JAX starts, so in a
-# process of its own): the physics both backends run, without float32's rounding.
+# process of its own), on the same gaits: the physics both backends run, without
+# float32's rounding.
 _X64_SCRIPT = """
 import json, sys
+import numpy as np
 import jaxdmp
 jaxdmp.accelerate_cpu()  # as this test process: off with JAXDMP_CPU_SPEEDUPS=off
 sys.path.insert(0, {tests!r})
 import test_native
-print(json.dumps(test_native._agreement({name!r})))
+gaits = np.load({gaits!r})
+print(json.dumps(test_native._agreement({name!r}, (gaits["w"], gaits["vx"]))))
 """
 
 
 @pytest.mark.parametrize("name", [pytest.param("walker", marks=pytest.mark.reference),
                                   "quadruped"])
-def test_native_and_mjx_agree_on_training_populations(name):
+def test_native_and_mjx_agree_on_training_populations(name, tmp_path):
     """The same physics: with MJX in float64, the same fall outcome and distances within
     0.2 m (or 3% of the distance walked) for at least 95% of 64 gaits drawn from
     training populations (10 s each), against C MuJoCo's float64."""
-    script = _X64_SCRIPT.format(tests=os.path.dirname(__file__), name=name)
+    w, vx = _gaits(name)
+    np.savez(tmp_path / "gaits.npz", w=w, vx=vx)
+    script = _X64_SCRIPT.format(tests=os.path.dirname(__file__), name=name,
+                                gaits=str(tmp_path / "gaits.npz"))
     env = dict(os.environ, JAX_ENABLE_X64="1", JAX_PLATFORMS="cpu")
     out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
                          text=True, timeout=1200)
