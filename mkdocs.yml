@@ -9,6 +9,7 @@ nav:
   - Home: index.md
   - Formulations: formulations.md
   - Guide: guide.md
+  - Train a gait for your robot: robots.md
   - Experiments:
       - experiments.md
       - Toy fit: experiments/toy-fit.md

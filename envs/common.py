@@ -81,7 +81,8 @@ class GaitEnv(Env):
     PD position servos, stepped with MuJoCo MJX directly (``mjx.put_model``,
     ``mjx.step`` ``n_frames`` times per environment step), so Brax's trainers run on
     it. Subclasses set :attr:`stand` (the reset pose), :attr:`foot_radius` and
-    :attr:`height_qpos`, and define :meth:`fallen`.
+    :attr:`height_qpos`, and define :meth:`fallen`; :class:`jaxdmp_envs.legged.LeggedEnv`
+    makes one from a robot's description.
 
     Actions are in [-1, 1]^nu and map linearly onto the servos' target ranges.
     Observation: qpos without its first ``height_qpos`` entries (the root's horizontal
@@ -99,11 +100,13 @@ class GaitEnv(Env):
     xml: Path  # the MJCF file
     foot_geoms: tuple[str, ...]  # names of the foot geoms, in metric order
     stand: np.ndarray
-    foot_radius: float
+    foot_radius: float | np.ndarray  # m, each foot geom's centre above its lowest point
     height_qpos: int  # qpos index of the root's height; the entries before it are x (, y)
 
+    com_sensor = "com"  # the sensor of the root subtree's centre of mass
+
     def __init__(self, tuned: bool = True, n_frames: int = 2, reset_noise_scale: float = 5e-3):
-        self.mj_model = load_mj_model(self.xml, tuned=tuned)
+        self.mj_model = self.load_model(tuned)
         # what makes one environment's programs differ from another's (Task.cache_key)
         self.cache_key = (type(self).__name__, tuned, n_frames, reset_noise_scale)
         # the MJX model, on this process's device (MJX's default, jax.devices()[0], is
@@ -124,6 +127,20 @@ class GaitEnv(Env):
                          for i in range(m.nsensor)}
         self._low = jnp.asarray(m.actuator_ctrlrange[:, 0])
         self._high = jnp.asarray(m.actuator_ctrlrange[:, 1])
+
+    def load_model(self, tuned: bool) -> mujoco.MjModel:
+        """The ``MjModel`` of :attr:`xml` (:func:`load_mj_model`)."""
+        return load_mj_model(self.xml, tuned=tuned)
+
+    def spec(self) -> mujoco.MjSpec:
+        """The model's ``MjSpec``, before tuning (what variants of the model, such as
+        the rough ground's, are built from)."""
+        return mujoco.MjSpec.from_file(str(self.xml))
+
+    @property
+    def foot_sensors(self) -> tuple[str, ...]:
+        """The names of the feet's ``framepos`` sensors, in :attr:`foot_geoms` order."""
+        return self.foot_geoms
 
     @property
     def dt(self) -> float:
@@ -183,7 +200,7 @@ class GaitEnv(Env):
         q_joints = jnp.asarray(q_joints, self.dtype)
         qpos = self._qpos0.at[self.joint_qpos].set(q_joints)
         data = mjx.kinematics(self.sys, mjx.make_data(self.sys).replace(qpos=qpos))
-        lowest = jnp.min(data.geom_xpos[self._feet, 2]) - self.foot_radius
+        lowest = jnp.min(data.geom_xpos[self._feet, 2] - self.foot_radius)
         return qpos.at[self.height_qpos].add(-lowest)
 
     def initial_qvel(self, root_vx: jax.Array | float = 0.0) -> jax.Array:
@@ -230,12 +247,12 @@ class GaitEnv(Env):
 
     def record(self, ep: Episode) -> EpisodeRecord:
         """What the metrics read, from an :class:`Episode` (any leading axes): the feet
-        from their ``framepos`` sensors (named as the foot geoms), the centre of mass
-        from the ``com`` sensor, the fall test from :meth:`fallen`."""
-        feet = jnp.stack([self.sensor(ep.sensordata, g) for g in self.foot_geoms], -2)
+        from their ``framepos`` sensors (:attr:`foot_sensors`), the centre of mass
+        from the :attr:`com_sensor`, the fall test from :meth:`fallen`."""
+        feet = jnp.stack([self.sensor(ep.sensordata, g) for g in self.foot_sensors], -2)
         fallen = (self.fallen(ep.qpos, ep.sensordata) > 0) | ~ep.ok
         return EpisodeRecord(ep.qpos, feet[..., 0], feet[..., 2] - self.foot_radius, fallen,
-                             ep.ok, self.sensor(ep.sensordata, "com")[..., 2])
+                             ep.ok, self.sensor(ep.sensordata, self.com_sensor)[..., 2])
 
     def observe(self, ps):
         """(foot_x, foot_h, fallen) of one pipeline state."""

@@ -114,7 +114,7 @@ def terrain_model(env: common.GaitEnv, s: RobotSuite) -> mujoco.MjModel:
     """The robot's model (tuned as ``env``'s) with the feet's contact pairs moved from
     the floor plane to a heightfield ``terrain`` covering ``s.extent``, flat at 0 until
     :func:`rough_heights` fills it."""
-    spec = mujoco.MjSpec.from_file(str(env.xml))
+    spec = env.spec()
     x0, x1, half = s.extent
     ncol = round((x1 - x0) / s.cell) + 1
     nrow = 3 if s.planar else round(2 * half / s.cell) + 1
@@ -126,6 +126,11 @@ def terrain_model(env: common.GaitEnv, s: RobotSuite) -> mujoco.MjModel:
                             pos=[(x0 + x1) / 2, 0.0, -TERRAIN_RANGE / 2])
     for pair in spec.pairs:
         pair.geomname2 = "terrain"
+    if not spec.pairs:  # contacts by contype/conaffinity: the terrain replaces the floor
+        floor = spec.geom("floor")
+        floor.contype = floor.conaffinity = 0
+        terrain = spec.geom("terrain")
+        terrain.contype = terrain.conaffinity = 1
     m = spec.compile()
     m.hfield_data[:] = 0.5  # flat, at z = 0
     if env.mj_model.opt.iterations != m.opt.iterations:  # the env's tuned solver
@@ -191,7 +196,13 @@ def stack(conditions: list[Condition]) -> Condition:
     return jax.tree.map(lambda *a: np.stack(a), *conditions)
 
 
-def suite(env: common.GaitEnv, name: str) -> tuple[list[tuple[str, str]], Condition,
+def suite_of(name: str | RobotSuite) -> RobotSuite:
+    """A robot's suite: its name's in :data:`SUITES`, or the suite itself (a robot
+    from its file carries its own, :attr:`jaxdmp_envs.robot.Robot.suite`)."""
+    return SUITES[name] if isinstance(name, str) else name
+
+
+def suite(env: common.GaitEnv, name: str | RobotSuite) -> tuple[list[tuple[str, str]], Condition,
                                                     list[tuple[str, str]], Condition,
                                                     mujoco.MjModel]:
     """The robot's fixed evaluation suite.
@@ -200,8 +211,8 @@ def suite(env: common.GaitEnv, name: str) -> tuple[list[tuple[str, str]], Condit
     the robot's own model (nominal, pushes forward and backward at each size and time,
     slopes, whole-robot and trunk mass changes, frictions) and on the rough-ground
     model (each roughness with each of ``terrain_seeds``), as (group, label) names and
-    stacked :class:`Condition` batches."""
-    s = SUITES[name]
+    stacked :class:`Condition` batches. ``name``: see :func:`suite_of`."""
+    s = suite_of(name)
     m = env.mj_model
     g = float(np.linalg.norm(m.opt.gravity))
     names, flat = [("nominal", "nominal")], [nominal(m)]
@@ -232,13 +243,13 @@ def suite(env: common.GaitEnv, name: str) -> tuple[list[tuple[str, str]], Condit
     return names, stack(flat), rough_names, stack(rough), tm
 
 
-def rough_ground(env: common.GaitEnv, name: str, roughness: float | None = None,
+def rough_ground(env: common.GaitEnv, name: str | RobotSuite, roughness: float | None = None,
                  seed: int | None = None) -> tuple[mujoco.MjModel, Condition, int]:
     """One of the evaluation's rough grounds (default: the suite's first, robot ``name``'s
     smaller roughness on its first terrain seed): ``(model, condition, trunk)``, the
     rough-ground model with the heights in its data (so that it renders them), the
     condition that runs it on MJX and the pushed body's id."""
-    s = SUITES[name]
+    s = suite_of(name)
     tm = terrain_model(env, s)
     heights = rough_heights(tm, s, min(s.roughness) if roughness is None else roughness,
                             s.terrain_seeds[0] if seed is None else seed)

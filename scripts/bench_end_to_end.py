@@ -1,9 +1,11 @@
 """End to end: training to the criterion on each physics backend, against C MuJoCo from Python.
 
     python scripts/bench_end_to_end.py --seeds 3 --out bench_end_to_end.json
+    python scripts/bench_end_to_end.py --robot envs/assets/dog.xml --seeds 3 --out dog.json
 
 For each robot (the walker: lambda = 12, sigma = 0.1; the quadruped's trot:
-lambda = 14, sigma = 0.05) and each seed, the same training (evosax CMA-ES with the
+lambda = 14, sigma = 0.05; a robot from its file, ``--robot PATH``: lambda = 16,
+sigma = 0.1) and each seed, the same training (evosax CMA-ES with the
 same constants, the same DMP gait, cost, starts and criterion) runs
 
 - native: ``jaxdmp-train --physics native`` in this process (the DMP targets and
@@ -47,13 +49,15 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-from jaxdmp_envs import common, quadruped, walker  # noqa: E402
+from jaxdmp_envs import common, legged, quadruped, walker  # noqa: E402
+from jaxdmp_envs.robot import Robot  # noqa: E402
 
 from jaxdmp import cli, es  # noqa: E402
 
 SETTINGS = {  # env -> (popsize, sigma, generations): the 5-seed tables' budgets
     "walker": (12, 0.1, 50),
     "quadruped": (14, 0.05, 60),
+    "robot": (16, 0.1, 62),  # --robot PATH
 }
 BACKENDS = ("native", "mjx", "sequential")
 
@@ -88,10 +92,21 @@ def sequential_episode(env, n_frames: int):
     return episode
 
 
-def sequential_task(name: str):
+def sequential_task(name: str, robot_file: str | None = None):
     """(x0, cost(w, vx), criterion(w), pushed): the task's cost and criterion over
-    :func:`sequential_episode`, with the task's own JAX targets and metrics."""
-    if name == "walker":
+    :func:`sequential_episode`, with the task's own JAX targets and metrics; ``name``
+    "robot": the robot in ``robot_file`` (:mod:`jaxdmp_envs.legged`)."""
+    if name == "robot":
+        env = legged.LeggedEnv(Robot.from_mjcf(robot_file))  # the file's solver, as --robot
+        g = legged.leg_gait(env)
+        cfg = common.GaitConfig(t_max=10.0, dt=env.dt)
+        x0 = legged.start_weights(env, g)
+        targets = jax.jit(lambda w: g.targets(w, cfg.n_steps, cfg.dt))
+
+        def score(ep, q):
+            m = legged.metrics(env, env.record(ep), q, ep.sensordata, cfg.t_max)
+            return legged.cost_from_metrics(m, cfg.t_max), legged.meets(m)
+    elif name == "walker":
         env, cfg = walker.Walker(), walker.GaitConfig()
         x0 = walker.hand_tuned_weights()
         targets = jax.jit(lambda w: walker.gait_targets(w, cfg.n_steps, cfg.dt))
@@ -131,11 +146,11 @@ def sequential_task(name: str):
     return x0, evaluate, criterion
 
 
-def sequential_run(name, seed, popsize, generations, sigma):
+def sequential_run(name, seed, popsize, generations, sigma, robot_file=None):
     """CMA-ES (evosax, the training command's constants and keys) with sequential C
     MuJoCo episodes; the walker's starts are pushed as in training."""
     t0 = time.perf_counter()
-    x0, evaluate, criterion = sequential_task(name)
+    x0, evaluate, criterion = sequential_task(name, robot_file)
     x0 = jnp.asarray(x0)
     opt = es.cma_es(x0, sigma=sigma, popsize=popsize)
     key = jax.random.key(seed)
@@ -165,11 +180,17 @@ def sequential_run(name, seed, popsize, generations, sigma):
     return dict(criterion_rollouts=None, criterion_wall_s=None)
 
 
-def command_run(name, physics, seed, popsize, generations, sigma):
+def task_flags(name, robot_file=None) -> list[str]:
+    """The command's flags that name the task."""
+    return ["--robot", robot_file] if name == "robot" else ["--env", name]
+
+
+def command_run(name, physics, seed, popsize, generations, sigma, robot_file=None):
     """``jaxdmp-train`` in this process, stopping at the criterion (as the sequential
     loop does); seconds from its start to the criterion."""
     with tempfile.TemporaryDirectory() as tmp:
-        flags = ["--env", name, "--popsize", str(popsize), "--generations", str(generations),
+        flags = [*task_flags(name, robot_file), "--popsize", str(popsize), "--generations",
+                 str(generations),
                  "--sigma", str(sigma), "--seed", str(seed), "--out", tmp, "--no-progress",
                  "--physics", physics, "--stop-on", "criterion"]
         cli.main(flags)
@@ -185,10 +206,11 @@ def command_run(name, physics, seed, popsize, generations, sigma):
                 criterion_wall_s=before_loop + r["criterion_wall_s"])
 
 
-def warm_up(name, physics, popsize, sigma):
+def warm_up(name, physics, popsize, sigma, robot_file=None):
     """One generation, to fill the caches (programs, compiles) as any earlier run would."""
     with tempfile.TemporaryDirectory() as tmp:
-        cli.main(["--env", name, "--popsize", str(popsize), "--generations", "1", "--sigma",
+        cli.main([*task_flags(name, robot_file), "--popsize", str(popsize), "--generations",
+                  "1", "--sigma",
                     str(sigma), "--out", tmp, "--no-progress", "--physics", physics])
 
 
@@ -216,7 +238,10 @@ def speedup(rows, name, backend):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--envs", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
+    ap.add_argument("--envs", nargs="+", default=["walker", "quadruped"],
+                    choices=["walker", "quadruped"])
+    ap.add_argument("--robot", default=None, metavar="PATH.xml",
+                    help="a legged robot from its MJCF file instead of --envs")
     ap.add_argument("--backends", nargs="+", default=list(BACKENDS), choices=BACKENDS)
     ap.add_argument("--out", default="bench_end_to_end.json")
     ap.add_argument("--repeats", type=int, default=1,
@@ -224,6 +249,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-warm-up", action="store_true",
                     help="time the first seed with whatever the caches hold")
     args = ap.parse_args(argv)
+    if args.robot:
+        args.envs = ["robot"]
     rows = []
     empty = dict(criterion_rollouts=None, criterion_wall_s=None)
     for name in args.envs:
@@ -231,16 +258,18 @@ def main(argv=None) -> int:
         if not args.no_warm_up:
             for physics in ("native", "mjx"):
                 if physics in args.backends:
-                    warm_up(name, physics, popsize, sigma)
+                    warm_up(name, physics, popsize, sigma, args.robot)
         for seed in range(args.seeds):
             row = dict(env=name, seed=seed)
             runs = {b: [] for b in args.backends}
             for _ in range(args.repeats):  # the backends in turn, then again
                 for b in args.backends:
                     if b == "sequential":
-                        runs[b].append(sequential_run(name, seed, popsize, generations, sigma))
+                        runs[b].append(sequential_run(name, seed, popsize, generations, sigma,
+                                                      args.robot))
                     else:
-                        runs[b].append(command_run(name, b, seed, popsize, generations, sigma))
+                        runs[b].append(command_run(name, b, seed, popsize, generations, sigma,
+                                                   args.robot))
             for b in BACKENDS:
                 row[b] = fastest(runs[b]) if b in runs else empty
             rows.append(row)
@@ -251,6 +280,7 @@ def main(argv=None) -> int:
     speedups = {f"{name}_{b}": speedup(rows, name, b) for name in args.envs
                 for b in ("native", "mjx") if b in args.backends}
     out = dict(rows=rows, speedups=speedups, devices=jax.device_count(), repeats=args.repeats,
+               robot=args.robot,
                threads=os.cpu_count(), settings={k: SETTINGS[k] for k in args.envs},
                speedup_vs_sequential_c=speedups.get("walker_native"),
                speedup_vs_sequential_c_mjx=speedups.get("walker_mjx"))

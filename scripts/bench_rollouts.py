@@ -1,8 +1,11 @@
 """Population costs on each physics backend against C MuJoCo's raw rollout.
 
     python scripts/bench_rollouts.py --out bench_rollouts.json [--startup]
+    python scripts/bench_rollouts.py --robot envs/assets/dog.xml --pops 256 --out dog.json
 
-For the walker and the quadruped (trot) and each population size, the training task's
+For the walker and the quadruped (trot), or a legged robot from its file (``--robot
+PATH``, the file's solver options as ``jaxdmp-train --robot`` trains it), and each
+population size, the training task's
 cost of a whole population (the initial gait plus noise: DMP targets, physics,
 metrics and cost, from the same initial states) runs through
 
@@ -33,8 +36,8 @@ each timed (best of ``--repeats``) after a first call (reported separately), bes
   weighs on them all.
 
 It prints a table and writes JSON with the rows, ``ratio_vs_native`` (MJX over raw
-rollout, steps/s, walker, population 256) and ``native_backend_ratio`` (native_full
-over raw rollout, the same). Steps/s count every episode's full length, so a native
+rollout, steps/s, walker (or the ``--robot``), population 256) and
+``native_backend_ratio`` (native_full over raw rollout, the same). Steps/s count every episode's full length, so a native
 row that stops at falls shows what stopping saves on this population. ``--startup``
 also times ``jaxdmp-train`` from its launch to the end of its first generation, with
 a cold and then a warm
@@ -70,7 +73,8 @@ import jax  # noqa: E402
 import mujoco  # noqa: E402
 import mujoco.rollout  # noqa: E402
 import numpy as np  # noqa: E402
-from jaxdmp_envs import common, native, quadruped, walker  # noqa: E402
+from jaxdmp_envs import common, legged, native, quadruped, walker  # noqa: E402
+from jaxdmp_envs.robot import Robot  # noqa: E402
 
 from jaxdmp import es  # noqa: E402
 from jaxdmp.cpu import fused, lapack  # noqa: E402
@@ -114,8 +118,13 @@ def raw_inputs(mj: mujoco.MjModel, p, n_frames: int) -> tuple[np.ndarray, np.nda
     return s0, ctrl
 
 
-def _setups(seconds):
+def _setups(seconds, robot_file=None):
     """(name, make_task(physics) -> Task, env)."""
+    if robot_file is not None:
+        robot = Robot.from_mjcf(robot_file)
+        return [(robot.name, lambda physics: legged.gait_task(robot, t_max=seconds,
+                                                                physics=physics),
+                 legged.LeggedEnv(robot))]
     return [
         ("walker", lambda physics: walker.make_task(t_max=seconds, physics=physics),
          walker.Walker()),
@@ -254,6 +263,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="bench_rollouts.json")
     ap.add_argument("--pops", type=int, nargs="+", default=[16, 64, 256, 1024])
     ap.add_argument("--envs", nargs="+", default=["walker", "quadruped"])
+    ap.add_argument("--robot", default=None, metavar="PATH.xml",
+                    help="a legged robot from its MJCF file instead of --envs")
     ap.add_argument("--seconds", type=float, default=2.0, help="simulated seconds per episode")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--no-shard", action="store_true", help="evaluate on one device")
@@ -278,14 +289,15 @@ def main(argv=None) -> int:
     print(f"{jax.devices()[0].platform}: population over {devices} device(s), {threads} native "
           f"threads, {args.seconds} s episodes (5 ms physics steps)")
     rows = []
-    for name, make_task, env in _setups(args.seconds):
-        if name in args.envs:
+    for name, make_task, env in _setups(args.seconds, args.robot):
+        if name in args.envs or args.robot:
             rows += bench_env(name, make_task, env, args.pops, args.repeats, threads, mesh,
                               args.seconds, args.lapack, args.mjx_chunks, args.library_ops)
 
     def at256(backend):
+        robot = "walker" if args.robot is None else rows[0]["env"]
         r = [r["ratio"] for r in rows
-             if r["popsize"] == 256 and r["env"] == "walker" and r["backend"] == backend]
+             if r["popsize"] == 256 and r["env"] == robot and r["backend"] == backend]
         return r[0] if r else None
 
     out = dict(rows=rows, threads=threads, devices=devices, platform=jax.devices()[0].platform,
@@ -295,7 +307,8 @@ def main(argv=None) -> int:
         out["startup"] = startup_times()
     with open(args.out, "w") as f:
         json.dump(out, f, indent=2)
-    print(f"walker, population 256, over raw rollout: ratio_vs_native (MJX) "
+    print(f"{'walker' if args.robot is None else rows[0]['env']}, population 256, over raw "
+          f"rollout: ratio_vs_native (MJX) "
           f"{out['ratio_vs_native']}, native_backend_ratio {out['native_backend_ratio']}; "
           f"wrote {args.out}")
     return 0

@@ -2,6 +2,7 @@
 seeded suite of pushes, slopes, rough ground, mass and friction changes.
 
     python scripts/robustness.py --env walker --params runs/walker/best_params.npz --out robustness.json
+    python scripts/robustness.py --robot envs/assets/dog.xml --params runs/dog-seed0 --out dog.json
 
 ``--params`` takes one or more files: a run's ``best_params.npz`` (or its directory), or
 a ``.npy`` of the weights. Every gait runs every condition of
@@ -31,14 +32,25 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxdmp_envs import feedback as feedback_module
-from jaxdmp_envs import quadruped, robustness, walker
+from jaxdmp_envs import legged, quadruped, robustness, walker
+from jaxdmp_envs.robot import Robot
 from mujoco import mjx
 
-ENVS = ("walker", "walker_report", "quadruped", "quadruped_full")
+ENVS = ("walker", "walker_report", "quadruped", "quadruped_full", "dog")
 
 
-def robot(env_name: str, feedback: str = "none"):
-    """``(robot, env, targets(weights, n_steps) -> (n + 1, nu), loop or None)``."""
+def robot(env_name: str, feedback: str = "none", robot_file: str | None = None):
+    """``(suite, env, targets(weights, n_steps) -> (n + 1, nu), loop or None)``: the
+    robustness suite (a name of :data:`jaxdmp_envs.robustness.SUITES`, or a robot's own)
+    and the gait; ``robot_file``: a robot from its MJCF (the file's solver options, as
+    ``jaxdmp-train --robot`` trains it), ``env_name`` "dog" the project's dog (tuned)."""
+    if robot_file is not None or env_name == "dog":
+        if feedback != "none":
+            raise SystemExit("robustness.py: a robot from its file runs open loop")
+        r = Robot.from_mjcf(legged.DOG_XML if robot_file is None else robot_file)
+        env = legged.LeggedEnv(r, tuned=robot_file is None)
+        g = legged.leg_gait(env)
+        return r.suite, env, lambda w, n: g.targets(w, n, env.dt), None
     if env_name.startswith("walker"):
         g = walker.REPORT if env_name == "walker_report" else walker.DEFAULT_GAIT
         env = walker.Walker()
@@ -55,7 +67,8 @@ def load_params(path: str, env_name: str) -> np.ndarray:
     ``result.json`` must be of ``env_name``), an ``.npz`` or an ``.npy``."""
     if os.path.isdir(path):
         with open(os.path.join(path, "result.json")) as f:
-            trained = json.load(f)["env"]
+            r = json.load(f)
+        trained = r["env"] if not r.get("robot") else "robot"
         if trained != env_name:
             raise SystemExit(f"robustness.py: {path} is a run of {trained!r}, not {env_name!r}")
         path = os.path.join(path, "best_params.npz")
@@ -74,13 +87,14 @@ def select(names: list, batch, groups: set | None):
 
 
 def run_suite(env_name: str, weights: np.ndarray, t_max: float = 10.0,
-              feedback: str = "none", groups: set | None = None) -> dict:
+              feedback: str = "none", groups: set | None = None,
+              robot_file: str | None = None) -> dict:
     """Every gait of ``weights`` (G, ...) over the suite (or its ``groups``), open loop
     or closed loop (``feedback``): per condition (C,) the group, the label and, per gait
-    (G, C), survived, speed and distance."""
-    name, env, targets_of, loop = robot(env_name, feedback)
-    flat_names, flat, rough_names, rough, terrain = robustness.suite(env, name)
-    trunk = robustness.body_id(env.mj_model, robustness.SUITES[name].trunk)
+    (G, C), survived, speed and distance. ``robot_file``: see :func:`robot`."""
+    suite, env, targets_of, loop = robot(env_name, feedback, robot_file)
+    flat_names, flat, rough_names, rough, terrain = robustness.suite(env, suite)
+    trunk = robustness.body_id(env.mj_model, robustness.suite_of(suite).trunk)
     n = round(t_max / env.dt)
 
     def batch(sys, conditions):
@@ -136,6 +150,8 @@ def table(s: dict, n_gaits: int) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--env", default="walker", choices=ENVS)
+    ap.add_argument("--robot", default=None, metavar="PATH.xml",
+                    help="a legged robot from its MJCF file (as jaxdmp-train --robot)")
     ap.add_argument("--params", nargs="+", required=True,
                     help="best_params.npz files, run directories or .npy weights")
     ap.add_argument("--out", default="robustness.json")
@@ -146,16 +162,18 @@ def main(argv=None) -> int:
     ap.add_argument("--feedback", default="none", choices=feedback_module.FEEDBACKS,
                     help="run the gaits closed loop (as trained with jaxdmp-train --feedback)")
     args = ap.parse_args(argv)
-    weights = np.stack([load_params(p, args.env) for p in args.params])
+    env_name = "robot" if args.robot else args.env
+    weights = np.stack([load_params(p, env_name) for p in args.params])
     t0 = time.perf_counter()
     groups = None if args.groups is None else set(args.groups.split(","))
     known = {"nominal", "push", "slope", "mass", "friction", "rough"}
     if groups is not None and not groups <= known:
         ap.error(f"unknown groups {sorted(groups - known)}; known: {', '.join(sorted(known))}")
-    r = run_suite(args.env, weights, args.t_max, args.feedback, groups)
+    r = run_suite(env_name, weights, args.t_max, args.feedback, groups, args.robot)
     s = summarize(r)
     print(table(s, len(weights)))
-    result = dict(env=args.env, feedback=args.feedback, params=args.params, t_max=args.t_max,
+    result = dict(env=env_name, robot=args.robot, feedback=args.feedback, params=args.params,
+                  t_max=args.t_max,
                   wall_s=time.perf_counter() - t0, **s,
                   per_gait=dict(survived=r["survived"].tolist(),
                                 speed_mps=r["speed_mps"].tolist(),

@@ -88,6 +88,9 @@ def main(argv=None) -> int:
         header[-1:-1] = ["alternation", "step_length_left_m", "step_length_right_m",
                          "limit_fraction_max", "targets_outside_fraction", "pitch_rms_rad",
                          "walks_pushed_fraction"]
+    elif "speed_bl_s" in rows[0]:  # a robot from its file: the generic criterion's measures
+        header[-4:-1] = ["speed_mps", "speed_bl_s", "fell", "phase_error_cycles", "tilt_rms_rad",
+                         "duty_factor", "steps_per_cycle"]
     print(" | ".join(header))
     for row in rows:
         print(" | ".join("-" if row.get(k) is None else

@@ -23,7 +23,7 @@ def test_a_registered_task_is_made_and_its_package_is_in_the_digest(monkeypatch)
     assert t.name == "toy" and "100 RK4 steps" in t.describe
     tasks.register("by_path", "jaxdmp.tasks.toy:make_task")
     assert tasks.make("by_path", init="random").x0.shape == (1, 20)
-    with pytest.raises(ValueError, match="unknown env 'moon'; known: by_path, quadruped"):
+    with pytest.raises(ValueError, match="unknown env 'moon'; known: by_path, dog, quadruped"):
         tasks.make("moon")
 
 

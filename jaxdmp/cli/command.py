@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import fcntl
+import hashlib
 import os
 import sys
 import time
@@ -58,14 +59,30 @@ LOCK = ".jaxdmp-train.lock"  # held by the run that writes to an output folder
 # the flags that are a task's options, their defaults (left out of the call), and what
 # a task without the option lacks
 OPTIONS = dict(init=(None, "initial parameters"), physics=("mjx", "physics backends"),
-               feedback=("none", "closed-loop gaits"), randomize=(False, "random conditions"))
+               feedback=("none", "closed-loop gaits"), randomize=(False, "random conditions"),
+               robot=(None, "robot file"), gait=(None, "gait choice"),
+               feet=(None, "feet to name"), period=(None, "gait period"))
+ROBOT_ENV = "robot"  # the task that --robot PATH runs
 
 
 def parse_args(argv=None) -> argparse.Namespace:
     """The command's flags, checked (exit 2 with one line for a bad one)."""
     ap = argparse.ArgumentParser(prog="jaxdmp-train", description=__doc__.splitlines()[0],
                                  epilog=EPILOG)
-    ap.add_argument("--env", default="toy", help=f"task name ({', '.join(tasks.names())})")
+    ap.add_argument("--env", default=None,
+                    help=f"task name ({', '.join(tasks.names())}; default toy)")
+    ap.add_argument("--robot", default=None, metavar="PATH.xml",
+                    help="train a gait for the legged robot in this MJCF file (a free-joint "
+                         "root, position servos, a home keyframe; docs/robots.md)")
+    ap.add_argument("--gait", default=None,
+                    help="the gait: with --robot, trot, pace, bound or walk for four legs "
+                         "(default trot) and alternate for two; walker: symmetric|report")
+    ap.add_argument("--feet", default=None, metavar="A,B,...",
+                    help="with --robot: the foot geoms (default: the lowest collision geom "
+                         "of each leaf body in the stand pose)")
+    ap.add_argument("--period", type=float, default=None, metavar="S",
+                    help="with --robot: seconds per gait cycle (default: from the leg "
+                         "length, by Froude similarity)")
     ap.add_argument("--popsize", type=int, default=None,
                     help="population size lambda (default: pycma's 4 + floor(3 ln n))")
     ap.add_argument("--generations", type=int, default=50, help="total generations")
@@ -118,6 +135,11 @@ def parse_args(argv=None) -> argparse.Namespace:
                     help="seconds to wait for the other processes to arrive, and for a "
                          "silent one before it counts as dead (default 60)")
     args = ap.parse_args(argv)
+    if args.robot is not None:
+        if args.env not in (None, ROBOT_ENV):
+            ap.error(f"--robot runs the robot in its file; leave out --env {args.env}")
+        args.env = ROBOT_ENV
+    args.env = args.env or "toy"
     if args.num_processes < 1 or not 0 <= args.process_id < args.num_processes:
         ap.error(f"need --num-processes >= 1 and 0 <= --process-id < it; got "
                  f"{args.num_processes}, {args.process_id}")
@@ -142,7 +164,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         args.stop_on = ",".join(stopping.parse(args.stop_on)) or "none"
     except ValueError as exc:
         ap.error(f"--stop-on: {exc}")
-    args.out = args.out or os.path.join("runs", f"{args.env}-seed{args.seed}")
+    name = args.env if args.robot is None else os.path.splitext(os.path.basename(args.robot))[0]
+    args.out = args.out or os.path.join("runs", f"{name}-seed{args.seed}")
     if args.resume and not os.path.exists(os.path.join(args.out, CHECKPOINT)):
         ap.error(f"--resume: no checkpoint at {os.path.join(args.out, CHECKPOINT)}")
     return args
@@ -211,13 +234,16 @@ def _run(args, t_start: float) -> int:
     options = task_options(args)
     for flag in options:
         if not tasks.takes(args.env, flag):
-            print(f"jaxdmp-train: --env {args.env} has no {OPTIONS[flag][1]} (it simulates "
-                  f"no robot); leave --{flag} out", file=sys.stderr)
+            why = ("it simulates no robot" if not tasks.takes(args.env, "physics") else
+                   "only --robot takes it")
+            print(f"jaxdmp-train: --env {args.env} has no {OPTIONS[flag][1]} ({why}); leave "
+                  f"--{flag} out", file=sys.stderr)
             return EXIT_USAGE
     try:
         task = tasks.make(args.env, **options)
     except tasks.TaskFilesError as exc:
-        raise Failure(EXIT_IO, f"--env {args.env}: {exc}") from None
+        flag = f"--env {args.env}" if args.robot is None else "--robot"
+        raise Failure(EXIT_IO, f"{flag}: {exc}") from None
     except ValueError as exc:
         print(f"jaxdmp-train: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -236,6 +262,9 @@ def _run(args, t_start: float) -> int:
                   init=args.init, physics=args.physics, constants=es.DEFAULT_CONSTANTS,
                   stop_on=args.stop_on, x64=args.x64, optimizer=args.optimizer,
                   feedback=args.feedback, randomize=args.randomize)
+    if args.robot is not None:  # the file the run learned on, and its exact bytes
+        config.update(robot=os.path.abspath(args.robot), robot_sha256=_sha256(args.robot),
+                      gait=args.gait, feet=args.feet, period=args.period)
     ck_path = os.path.join(args.out, CHECKPOINT)
 
     if args.optimizer in EVEN_POPSIZE and popsize % 2:
@@ -326,6 +355,11 @@ def _run(args, t_start: float) -> int:
           f"{r['wall_s']:.1f} s; {stopped}{outputs.summary_line(r)}; "
           f"wrote {args.out}/result.json")
     return 0
+
+
+def _sha256(path: str) -> str:
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
 
 
 class _NoBar:
