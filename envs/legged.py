@@ -31,7 +31,8 @@ import mujoco
 import numpy as np
 from jaxdmp_envs import common, native
 from jaxdmp_envs import feedback as closed_loop
-from jaxdmp_envs.robot import SENSOR_PREFIX, Robot
+from jaxdmp_envs.robot import SENSOR_PREFIX, Robot, lowest_offset
+from mujoco import mjx
 
 import jaxdmp
 from jaxdmp import es
@@ -89,6 +90,43 @@ class LeggedEnv(common.GaitEnv):
         return tuple(SENSOR_PREFIX + f for f in self.robot.feet)
 
     com_sensor = SENSOR_PREFIX + "com"
+
+    @property
+    def round_feet(self) -> bool:
+        """Every foot is a sphere: its lowest point is its radius below its centre."""
+        return all(k == int(mujoco.mjtGeom.mjGEOM_SPHERE) for k, _ in self.robot.foot_shapes)
+
+    def initial_qpos(self, q_joints: jax.Array) -> jax.Array:
+        """As :meth:`jaxdmp_envs.common.GaitEnv.initial_qpos`, with the lowest point of
+        each foot in the pose (a flat foot's depends on how it is turned)."""
+        if self.round_feet:
+            return super().initial_qpos(q_joints)
+        q_joints = jnp.asarray(q_joints, self.dtype)
+        qpos = self._qpos0.at[self.joint_qpos].set(q_joints)
+        data = mjx.kinematics(self.sys, mjx.make_data(self.sys).replace(qpos=qpos))
+        z_rows = data.geom_xmat[self._feet, 2, :]  # (n_feet, 3)
+        low = [data.geom_xpos[g, 2] - lowest_offset(k, jnp.asarray(size, self.dtype), z_rows[i], jnp)
+               for i, (g, (k, size)) in enumerate(zip(self._feet, self.robot.foot_shapes,
+                                                      strict=True))]
+        return qpos.at[self.height_qpos].add(-jnp.min(jnp.stack(low)))
+
+    def record(self, ep: common.Episode) -> common.EpisodeRecord:
+        """As :meth:`jaxdmp_envs.common.GaitEnv.record`, each foot's height that of its
+        lowest point as the foot turns (from its axes' sensors, for a foot that is not a
+        sphere)."""
+        rec = super().record(ep)
+        if self.round_feet:
+            return rec
+        heights = []
+        for foot, (k, size) in zip(self.robot.feet, self.robot.foot_shapes, strict=True):
+            z = self.sensor(ep.sensordata, SENSOR_PREFIX + foot)[..., 2]
+            if k == int(mujoco.mjtGeom.mjGEOM_SPHERE):
+                heights.append(z - size[0])
+                continue
+            z_row = jnp.stack([self.sensor(ep.sensordata, f"{SENSOR_PREFIX}{foot}/{a}")[..., 2]
+                               for a in "xyz"], -1)
+            heights.append(z - lowest_offset(k, jnp.asarray(size, z.dtype), z_row, jnp))
+        return rec._replace(foot_h=jnp.stack(heights, -1))
 
     def fallen(self, qpos: jax.Array, sensordata: jax.Array) -> jax.Array:
         """The trunk below ``robot.min_trunk_height`` m or its up axis tilted more than

@@ -71,6 +71,8 @@ class Robot:
     keyframe : the stand pose's keyframe
     stand : (nu,) rad (or m for a slide), each actuated joint in the stand pose
     foot_radius : (n_feet,) m, each foot geom's centre above its lowest point, standing
+    foot_shapes : per foot, (geom type, size (3,)): what the lowest point of a foot that
+        is not a sphere is computed from as it turns
     stand_height : m, the trunk's height standing on the floor
     min_trunk_height : m, the fall test's least trunk height
     max_tilt : rad, the fall test's largest tilt of the trunk's up axis
@@ -93,6 +95,7 @@ class Robot:
     keyframe: str
     stand: tuple[float, ...]
     foot_radius: tuple[float, ...]
+    foot_shapes: tuple[tuple[int, tuple[float, float, float]], ...]
     stand_height: float
     min_trunk_height: float
     max_tilt: float
@@ -116,16 +119,24 @@ class Robot:
 
     def spec(self) -> mujoco.MjSpec:
         """The file's :class:`mujoco.MjSpec` with what the metrics read added: a framepos
-        sensor per foot geom, the trunk's position and axes, the root subtree's centre
+        sensor per foot geom (and its axes, for a foot that is not a sphere), the trunk's
+        position and axes, the root subtree's centre
         of mass; a floor, a light and a ``side`` camera where the file has none; and
         each foot's contact with the floor as an explicit pair (:func:`_foot_pairs`), so
         that a condition can set its friction."""
         spec = _read_spec(self.path)
-        floor = _add_scene(spec, self.trunk)
+        floor = _add_scene(spec, self.trunk, self.leg_length)
         _foot_pairs(spec, self.feet, floor)
-        for foot in self.feet:
+        axes = (("x", mujoco.mjtSensor.mjSENS_FRAMEXAXIS),
+                ("y", mujoco.mjtSensor.mjSENS_FRAMEYAXIS),
+                ("z", mujoco.mjtSensor.mjSENS_FRAMEZAXIS))
+        for foot, (kind, _) in zip(self.feet, self.foot_shapes, strict=True):
             spec.add_sensor(name=SENSOR_PREFIX + foot, type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
                             objtype=mujoco.mjtObj.mjOBJ_GEOM, objname=foot)
+            if kind != int(mujoco.mjtGeom.mjGEOM_SPHERE):  # its axes: the lowest point
+                for a, sensor in axes:
+                    spec.add_sensor(name=f"{SENSOR_PREFIX}{foot}/{a}", type=sensor,
+                                    objtype=mujoco.mjtObj.mjOBJ_GEOM, objname=foot)
         for what, kind in (("trunk_pos", mujoco.mjtSensor.mjSENS_FRAMEPOS),
                            ("trunk_up", mujoco.mjtSensor.mjSENS_FRAMEZAXIS),
                            ("trunk_forward", mujoco.mjtSensor.mjSENS_FRAMEXAXIS)):
@@ -240,6 +251,8 @@ class Robot:
             leg_joints=tuple(tuple(lj) for lj in legs_joints),
             trunk=mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, trunk_id), keyframe=keyframe,
             stand=tuple(float(s) for s in stand), foot_radius=tuple(float(r) for r in radius),
+            foot_shapes=tuple((int(m.geom_type[g]), tuple(float(x) for x in m.geom_size[g]))
+                              for g in foot_ids),
             stand_height=stand_height, min_trunk_height=MIN_HEIGHT_FRACTION * stand_height,
             max_tilt=MAX_TILT, body_length=body_length, leg_length=leg_length, gait=gait,
             period=float(period),
@@ -443,29 +456,41 @@ def _leg_order(legs) -> list[int]:
 
 def _lowest_offset(m: mujoco.MjModel, d: mujoco.MjData, g: int) -> float:
     """m: how far the geom's lowest point lies below its centre, in its current pose."""
-    size = m.geom_size[g]
-    rot = d.geom_xmat[g].reshape(3, 3)
-    t = m.geom_type[g]
-    z = np.abs(rot[2])  # |z component| of each of the geom's axes
-    if t == mujoco.mjtGeom.mjGEOM_SPHERE:
-        return float(size[0])
-    if t == mujoco.mjtGeom.mjGEOM_CAPSULE:
-        return float(size[0] + size[1] * z[2])
-    if t == mujoco.mjtGeom.mjGEOM_CYLINDER:
-        return float(size[1] * z[2] + size[0] * math.sqrt(max(0.0, 1 - z[2] ** 2)))
-    if t == mujoco.mjtGeom.mjGEOM_BOX:
-        return float(np.sum(size * z))
-    if t == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
-        return float(np.sqrt(np.sum((size * rot[2]) ** 2)))
-    return float(m.geom_rbound[g])
+    if int(m.geom_type[g]) not in SHAPES:
+        return float(m.geom_rbound[g])
+    return float(lowest_offset(int(m.geom_type[g]), m.geom_size[g],
+                               d.geom_xmat[g].reshape(3, 3)[2], np))
+
+
+SHAPES = tuple(int(t) for t in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CAPSULE,
+                                mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_BOX,
+                                mujoco.mjtGeom.mjGEOM_ELLIPSOID))
+
+
+def lowest_offset(kind: int, size, z_row, xp=np):
+    """How far a geom's lowest point lies below its centre (m), from its type, its size
+    (3,) and ``z_row`` (..., 3), the world z components of its x, y and z axes (the third
+    row of its rotation matrix); ``xp``: numpy or jax.numpy."""
+    z = xp.abs(z_row)
+    if kind == int(mujoco.mjtGeom.mjGEOM_SPHERE):
+        return size[0] + 0.0 * z[..., 2]
+    if kind == int(mujoco.mjtGeom.mjGEOM_CAPSULE):
+        return size[0] + size[1] * z[..., 2]
+    if kind == int(mujoco.mjtGeom.mjGEOM_CYLINDER):
+        return size[1] * z[..., 2] + size[0] * xp.sqrt(xp.maximum(0.0, 1 - z[..., 2] ** 2))
+    if kind == int(mujoco.mjtGeom.mjGEOM_BOX):
+        return size[0] * z[..., 0] + size[1] * z[..., 1] + size[2] * z[..., 2]
+    return xp.sqrt((size[0] * z_row[..., 0]) ** 2 + (size[1] * z_row[..., 1]) ** 2
+                   + (size[2] * z_row[..., 2]) ** 2)  # ellipsoid
 
 
 # --- what the model gets added ------------------------------------------------------------
 
-def _add_scene(spec: mujoco.MjSpec, trunk: str) -> str:
+def _add_scene(spec: mujoco.MjSpec, trunk: str, leg_length: float) -> str:
     """A checkered floor (where no plane is in the worldbody), a light (where there is
-    none) and a ``side`` camera that tracks the trunk (where there is none). Returns the
-    floor's name (an unnamed plane is named ``floor``)."""
+    none) and a ``side`` camera that tracks the trunk from about four leg lengths
+    (where there is none). Returns the floor's name (an unnamed plane is named
+    ``floor``)."""
     world = spec.worldbody
     planes = [g for g in world.geoms if g.type == mujoco.mjtGeom.mjGEOM_PLANE]
     if planes and not planes[0].name:
@@ -483,7 +508,8 @@ def _add_scene(spec: mujoco.MjSpec, trunk: str) -> str:
                         type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
     if not any(c.name == "side" for c in spec.cameras):
         body = spec.body(trunk)
-        body.add_camera(name="side", pos=[0, -1.3, 0.1], xyaxes=[1, 0, 0, 0, 0.15, 1],
+        body.add_camera(name="side", pos=[0, -(0.1 + 4 * leg_length), 0.1 * leg_length / 0.31],
+                        xyaxes=[1, 0, 0, 0, 0.15, 1],
                         mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM)
     return planes[0].name if planes else "floor"
 

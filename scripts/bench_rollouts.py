@@ -37,11 +37,10 @@ each timed (best of ``--repeats``) after a first call (reported separately), bes
 
 It prints a table and writes JSON with the rows, ``ratio_vs_native`` (MJX over raw
 rollout, steps/s, walker (or the ``--robot``), population 256) and
-``native_backend_ratio`` (native_full over raw rollout, the same). Steps/s count every episode's full length, so a native
-row that stops at falls shows what stopping saves on this population. ``--startup``
-also times ``jaxdmp-train`` from its launch to the end of its first generation, with
-a cold and then a warm
-compilation cache.
+``native_backend_ratio`` (native_full over raw rollout, the same). Steps/s count every
+episode's full length, so a native row that stops at falls shows what stopping saves on
+this population. ``--startup`` also times ``jaxdmp-train`` from its launch to the end of
+its first generation, with a cold and then a warm compilation cache.
 
 It runs with the CPU speed-ups on, as ``jaxdmp-train`` does (:func:`jaxdmp.accelerate_cpu`:
 small loops, MJX's line search among them, as one kernel each, and the physics step's

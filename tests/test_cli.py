@@ -72,7 +72,8 @@ def test_bad_flags_exit_with_a_message(capsys, flags, message):
 
 
 def test_unknown_task_in_the_library():
-    with pytest.raises(ValueError, match="unknown env 'moon'; known: dog, quadruped, quadruped_full, robot, toy"):
+    with pytest.raises(ValueError, match="unknown env 'moon'; known: dog, quadruped, "
+                                         "quadruped_full, robot, toy"):
         tasks.make("moon")
 
 

@@ -281,3 +281,28 @@ def test_the_robustness_suite_reads_the_robot(dog, biped):
     mujoco.mj_forward(tm, d)
     assert sorted(int(c.geom1 + c.geom2 - terrain) for c in d.contact[:d.ncon]) == sorted(
         mujoco.mj_name2id(tm, mujoco.mjtObj.mjOBJ_GEOM, f) for f in dog.feet)
+
+
+@pytest.mark.parametrize("kind", ["box", "capsule", "cylinder", "ellipsoid", "sphere"])
+def test_a_turned_foots_lowest_point(kind):
+    """The height of a foot's lowest point below its centre, from its axes, against C
+    MuJoCo's: the geom in random orientations, just touching a plane."""
+    from jaxdmp_envs.robot import lowest_offset
+
+    size = {"box": "0.1 0.04 0.02", "capsule": "0.03 0.08", "cylinder": "0.04 0.05",
+            "ellipsoid": "0.1 0.05 0.03", "sphere": "0.03"}[kind]
+    m = mujoco.MjModel.from_xml_string(
+        f'<mujoco><worldbody><geom type="plane" size="1 1 .1"/><body><freejoint/>'
+        f'<geom type="{kind}" size="{size}"/></body></worldbody></mujoco>')
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        quat = rng.normal(size=4)
+        d.qpos[:] = [0, 0, 0.5, *(quat / np.linalg.norm(quat))]
+        mujoco.mj_kinematics(m, d)
+        offset = lowest_offset(int(m.geom_type[1]), m.geom_size[1],
+                               d.geom_xmat[1].reshape(3, 3)[2])
+        d.qpos[2] -= d.geom_xpos[1, 2] - offset + 1e-3  # the lowest point 1 mm into the plane
+        mujoco.mj_forward(m, d)
+        dist = min((c.dist for c in d.contact[:d.ncon]), default=np.inf)
+        assert dist == pytest.approx(-1e-3, abs=1e-6), (kind, dist)
