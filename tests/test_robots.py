@@ -306,3 +306,26 @@ def test_a_turned_foots_lowest_point(kind):
         mujoco.mj_forward(m, d)
         dist = min((c.dist for c in d.contact[:d.ncon]), default=np.inf)
         assert dist == pytest.approx(-1e-3, abs=1e-6), (kind, dist)
+
+
+def test_the_foot_pairs_change_no_physics(dog):
+    """The compiled model's explicit foot-floor pairs give the contacts MuJoCo makes
+    from the file's own collision settings (the mixing rules of this MuJoCo): 2 s of
+    the dog standing on its servos, bit for bit with and without them."""
+    from jaxdmp_envs import robot as robot_module
+
+    def qpos_after(spec):
+        m = spec.compile()
+        d = mujoco.MjData(m)
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+        d.qpos[2] -= 0.005  # dropped onto the floor from just above it
+        d.ctrl[:] = np.asarray(dog.stand) + 0.1 * np.sin(np.arange(12))
+        for _ in range(400):
+            mujoco.mj_step(m, d)
+        return d.qpos.copy(), d.ncon
+
+    plain = robot_module._read_spec(DOG)
+    robot_module._add_scene(plain, dog.trunk, dog.leg_length)
+    (with_pairs, n_pairs), (without, n_dynamic) = qpos_after(dog.spec()), qpos_after(plain)
+    assert n_pairs == n_dynamic > 0 and dog.model().npair == 4
+    np.testing.assert_array_equal(with_pairs, without)
