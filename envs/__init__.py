@@ -9,8 +9,10 @@ no environment variable, no XLA flag, no lowering rule. The physics step opens
 :func:`jaxdmp.cpu.scope`, where the CPU speed-ups apply once a program has asked for
 them with :func:`jaxdmp.accelerate_cpu`.
 
-A legged robot from its own MJCF file is a :class:`Robot` (:meth:`Robot.from_mjcf`),
-trained by :func:`gait_task` (:mod:`jaxdmp_envs.legged`).
+Every robot is a :class:`Robot`: the walker and the quadruped
+(:data:`jaxdmp_envs.walker.ROBOT`, :data:`jaxdmp_envs.quadruped.ROBOT`) and a legged
+robot from its own MJCF file (:meth:`Robot.from_mjcf`). :func:`gait_task` builds any
+robot's training task (:mod:`jaxdmp_envs.task`).
 """
 
 import contextlib
@@ -27,12 +29,14 @@ with contextlib.redirect_stdout(io.StringIO()):
     import mujoco.mjx.warp  # noqa: E402,F401
 
 from brax import envs as _brax_envs  # noqa: E402
-from jaxdmp_envs.legged import LeggedEnv, gait_task  # noqa: E402
+from jaxdmp_envs.legged import LeggedEnv  # noqa: E402
 from jaxdmp_envs.quadruped import Quadruped  # noqa: E402
-from jaxdmp_envs.robot import Robot, RobotFileError  # noqa: E402
+from jaxdmp_envs.robot import GaitPlan, Robot, RobotFileError  # noqa: E402
+from jaxdmp_envs.task import gait_task  # noqa: E402
 from jaxdmp_envs.walker import Walker  # noqa: E402
 
 _brax_envs.register_environment("jaxdmp_walker", Walker)
 _brax_envs.register_environment("jaxdmp_quadruped", Quadruped)
 
-__all__ = ["LeggedEnv", "Quadruped", "Robot", "RobotFileError", "Walker", "gait_task"]
+__all__ = ["GaitPlan", "LeggedEnv", "Quadruped", "Robot", "RobotFileError", "Walker",
+           "gait_task"]

@@ -200,8 +200,16 @@ class GaitEnv(Env):
         q_joints = jnp.asarray(q_joints, self.dtype)
         qpos = self._qpos0.at[self.joint_qpos].set(q_joints)
         data = mjx.kinematics(self.sys, mjx.make_data(self.sys).replace(qpos=qpos))
-        lowest = jnp.min(data.geom_xpos[self._feet, 2] - self.foot_radius)
-        return qpos.at[self.height_qpos].add(-lowest)
+        return qpos.at[self.height_qpos].add(-jnp.min(self.foot_bottoms(data)))
+
+    def foot_bottoms(self, data: mjx.Data) -> jax.Array:
+        """(n_feet,) m: the height of each foot's lowest point after the kinematics of
+        ``data``: a round foot's is its radius below its centre."""
+        return data.geom_xpos[self._feet, 2] - self.foot_radius
+
+    def foot_bottoms_mj(self, d: mujoco.MjData) -> np.ndarray:
+        """:meth:`foot_bottoms` of C MuJoCo's data ``d`` (float64)."""
+        return d.geom_xpos[self.feet, 2] - self.foot_radius
 
     def initial_qvel(self, root_vx: jax.Array | float = 0.0) -> jax.Array:
         """At rest but for a forward velocity ``root_vx`` m/s of the root: (nv,)."""
@@ -291,6 +299,9 @@ class EpisodeRecord(NamedTuple):
     finite : (..., n + 1) bool, the physics state is finite
     com_h : (..., n + 1) height of the robot's centre of mass (the subtree of body 1,
         the root body), m
+    sensordata : (..., n + 1, nsensordata) the sensors, where an environment's metrics
+        read more of them (:class:`jaxdmp_envs.legged.LeggedEnv`'s trunk axes); None
+        otherwise
     """
 
     qpos: jax.Array
@@ -299,6 +310,7 @@ class EpisodeRecord(NamedTuple):
     fallen: jax.Array
     finite: jax.Array
     com_h: jax.Array
+    sensordata: jax.Array | None = None
 
 
 def snapshot(ps) -> Episode:

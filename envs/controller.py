@@ -9,7 +9,7 @@ robot's control rate and returns named joint targets, what a real robot's servos
 ``step(state, phase=phi)`` runs from a measured phase instead of its own: the gait's
 canonical phase is set to ``phi`` (rad) before the step, as a phase reset on a
 touchdown does. A run also writes ``gait.csv``, the episode's targets at the control
-rate (:func:`jaxdmp_envs.legged.write_csv`), which C MuJoCo replays to the run's
+rate (:func:`jaxdmp_envs.task.write_csv`), which C MuJoCo replays to the run's
 metrics.
 """
 
@@ -24,8 +24,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxdmp_envs import legged
-from jaxdmp_envs.legged import read_csv, write_csv  # noqa: F401  (the controller's files)
 from jaxdmp_envs.robot import Robot
+from jaxdmp_envs.task import DOG_XML, read_csv, write_csv  # noqa: F401  (the files)
 
 import jaxdmp
 from jaxdmp.dmp.systems import DMPState
@@ -63,7 +63,7 @@ class GaitController(NamedTuple):
             robot = Robot.from_mjcf(r["robot"], feet=r.get("feet"), gait=r.get("gait"),
                                     period=r.get("period"))
         elif r["env"] == "dog":
-            robot = Robot.from_mjcf(legged.DOG_XML)
+            robot = Robot.from_mjcf(DOG_XML)
         else:
             raise ValueError(f"{run_dir} is a run of --env {r['env']}; a controller loads "
                              "the runs of robots from their files (--robot, --env dog)")

@@ -205,17 +205,17 @@ def touchdown_phase(env: common.GaitEnv, targets: np.ndarray, phase: np.ndarray,
     d.qpos[:] = mj.qpos0
     d.qpos[env.joint_qpos] = targets[0]
     mujoco.mj_kinematics(mj, d)  # env.initial_qpos: the lowest foot on the floor
-    d.qpos[env.height_qpos] -= np.min(d.geom_xpos[env.feet, 2]) - env.foot_radius
+    d.qpos[env.height_qpos] -= np.min(env.foot_bottoms_mj(d))
     d.ctrl[:] = targets[0]
     mujoco.mj_forward(mj, d)
     low, high = mj.actuator_ctrlrange.T
-    heights, qpos, sensors = ([d.geom_xpos[env.feet, 2] - env.foot_radius], [d.qpos.copy()],
+    heights, qpos, sensors = ([env.foot_bottoms_mj(d)], [d.qpos.copy()],
                               [d.sensordata.copy()])
     for q in targets[1:]:
         d.ctrl[:] = np.clip(q, low, high)
         for _ in range(env.n_frames):
             mujoco.mj_step(mj, d)
-        heights.append(d.geom_xpos[env.feet, 2] - env.foot_radius)
+        heights.append(env.foot_bottoms_mj(d))
         qpos.append(d.qpos.copy())
         sensors.append(d.sensordata.copy())
     h = np.array(heights)

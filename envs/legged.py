@@ -1,7 +1,8 @@
 """Any legged robot's gait task, from its :class:`jaxdmp_envs.robot.Robot` description:
 the Brax environment (:class:`LeggedEnv`), the rhythmic-DMP gait made from the stand
 pose (:class:`LegGait`), metrics that work for any robot, and the generic cost and
-criterion (:func:`gait_task`).
+criterion, gathered by :func:`plan` for the task builder
+(:func:`jaxdmp_envs.task.gait_task`).
 
 The gait. Every pitch joint of a leg (a hinge whose axis is the trunk's lateral axis
 in the stand pose) follows a rhythmic DMP (K = 8 von Mises basis functions, alpha_z =
@@ -20,23 +21,19 @@ while the foot swings forward; its DMP weights are a least-squares fit of two cy
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import math
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from jaxdmp_envs import common, native
+from jaxdmp_envs import common
 from jaxdmp_envs import feedback as closed_loop
-from jaxdmp_envs.robot import SENSOR_PREFIX, Robot, lowest_offset
+from jaxdmp_envs.robot import SENSOR_PREFIX, GaitPlan, Robot, lowest_offset
 from mujoco import mjx
 
 import jaxdmp
-from jaxdmp import es
-from jaxdmp.training import Task
 
 CONTROL_DT = 0.01  # s: the control step the environment's n_frames aims for
 N_BASIS = 8
@@ -46,7 +43,6 @@ HIP_SWING = 0.15  # rad, the start gait's hip swing either way
 KNEE_SWING = 0.25  # rad, the start gait's knee flexion at mid-swing
 PITCH_AXIS = 0.9  # a hinge is a pitch joint when |axis . lateral| exceeds this
 LIMIT_BAND = 0.02  # rad: a joint this close to a bound of its range is at its limit
-EVAL_BATCH = 32  # populations are evaluated in vmapped chunks of this many episodes
 
 
 class LeggedEnv(common.GaitEnv):
@@ -96,25 +92,28 @@ class LeggedEnv(common.GaitEnv):
         """Every foot is a sphere: its lowest point is its radius below its centre."""
         return all(k == int(mujoco.mjtGeom.mjGEOM_SPHERE) for k, _ in self.robot.foot_shapes)
 
-    def initial_qpos(self, q_joints: jax.Array) -> jax.Array:
-        """As :meth:`jaxdmp_envs.common.GaitEnv.initial_qpos`, with the lowest point of
-        each foot in the pose (a flat foot's depends on how it is turned)."""
+    def foot_bottoms(self, data: mjx.Data) -> jax.Array:
+        """As :meth:`jaxdmp_envs.common.GaitEnv.foot_bottoms`, each foot's lowest point
+        as the foot is turned (a flat foot's heel or toe)."""
         if self.round_feet:
-            return super().initial_qpos(q_joints)
-        q_joints = jnp.asarray(q_joints, self.dtype)
-        qpos = self._qpos0.at[self.joint_qpos].set(q_joints)
-        data = mjx.kinematics(self.sys, mjx.make_data(self.sys).replace(qpos=qpos))
+            return super().foot_bottoms(data)
         z_rows = data.geom_xmat[self._feet, 2, :]  # (n_feet, 3)
-        low = [data.geom_xpos[g, 2] - lowest_offset(k, jnp.asarray(size, self.dtype), z_rows[i], jnp)
-               for i, (g, (k, size)) in enumerate(zip(self._feet, self.robot.foot_shapes,
-                                                      strict=True))]
-        return qpos.at[self.height_qpos].add(-jnp.min(jnp.stack(low)))
+        return jnp.stack([
+            data.geom_xpos[g, 2] - lowest_offset(k, jnp.asarray(size, self.dtype), z_rows[i], jnp)
+            for i, (g, (k, size)) in enumerate(zip(self._feet, self.robot.foot_shapes,
+                                                   strict=True))])
+
+    def foot_bottoms_mj(self, d: mujoco.MjData) -> np.ndarray:
+        """:meth:`foot_bottoms` of C MuJoCo's data ``d`` (float64)."""
+        return np.array([d.geom_xpos[g, 2] - lowest_offset(k, np.asarray(size),
+                                                           d.geom_xmat[g].reshape(3, 3)[2], np)
+                         for g, (k, size) in zip(self.feet, self.robot.foot_shapes, strict=True)])
 
     def record(self, ep: common.Episode) -> common.EpisodeRecord:
-        """As :meth:`jaxdmp_envs.common.GaitEnv.record`, each foot's height that of its
-        lowest point as the foot turns (from its axes' sensors, for a foot that is not a
-        sphere)."""
-        rec = super().record(ep)
+        """As :meth:`jaxdmp_envs.common.GaitEnv.record`, with the sensors (the metrics
+        read the trunk's axes) and each foot's height that of its lowest point as the
+        foot turns (from its axes' sensors, for a foot that is not a sphere)."""
+        rec = super().record(ep)._replace(sensordata=ep.sensordata)
         if self.round_feet:
             return rec
         heights = []
@@ -370,10 +369,10 @@ def phase_error(foot_h: jax.Array, alive: jax.Array, phase: np.ndarray, period: 
     return jnp.max(jnp.abs(diff - jnp.round(diff)))
 
 
-def metrics(env: LeggedEnv, rec: common.EpisodeRecord, targets: jax.Array,
-            sensordata: jax.Array, t_max: float) -> dict:
-    """One episode's metrics (no batch axes), from its record, the servo targets (n + 1,
-    nu) and the sensors (n + 1, nsensordata).
+def metrics(env: LeggedEnv, rec: common.EpisodeRecord, targets: jax.Array, t_max: float
+            ) -> dict:
+    """One episode's metrics (no batch axes), from its record (with its sensors,
+    :meth:`LeggedEnv.record`) and the servo targets (n + 1, nu).
 
     distance_m, stable_time_s, fell, diverged, speed_mps, n_touchdowns :
         :func:`jaxdmp_envs.common.gait_metrics`
@@ -400,8 +399,8 @@ def metrics(env: LeggedEnv, rec: common.EpisodeRecord, targets: jax.Array,
     m["duty_factor"] = jnp.mean(jnp.sum(contact * w[:, None], 0) / n_alive)
     m["steps_per_cycle"] = jnp.min(jnp.sum(touchdown, 0)) / cycles
     m["phase_error_cycles"] = phase_error(rec.foot_h, alive, robot.phase, robot.period, dt)
-    up = env.sensor(sensordata, SENSOR_PREFIX + "trunk_up")
-    fwd = env.sensor(sensordata, SENSOR_PREFIX + "trunk_forward")
+    up = env.sensor(rec.sensordata, SENSOR_PREFIX + "trunk_up")
+    fwd = env.sensor(rec.sensordata, SENSOR_PREFIX + "trunk_forward")
     head = fwd[:, :2] / jnp.maximum(jnp.linalg.norm(fwd[:, :2], axis=-1, keepdims=True), 1e-9)
     along = up[:, 0] * head[:, 0] + up[:, 1] * head[:, 1]
     across = up[:, 1] * head[:, 0] - up[:, 0] * head[:, 1]
@@ -460,162 +459,65 @@ SUMMARY = ("distance_m", "speed_mps", "speed_bl_s", "fell", "stable_time_s", "du
            "tilt_rms_rad", "limit_fraction", "targets_out_of_range", "diverged")
 
 
-# --- the task ---------------------------------------------------------------------------
+# --- the plan --------------------------------------------------------------------------
 
-def episode(env: LeggedEnv, g: LegGait, weights: jax.Array, cfg: common.GaitConfig):
-    """One MJX episode from the stand pose at rest: (Episode, targets (n + 1, nu))."""
-    q = g.targets(weights, cfg.n_steps, cfg.dt)
-    state = env.reset_to(q[0])
-    return common.run_episode(env, state, env.action_from_targets(q[1:])), q
+def gait_loop(env: LeggedEnv, g: LegGait, kind: str, cfg: common.GaitConfig) -> closed_loop.Loop:
+    """The closed-loop form of ``g`` (:mod:`jaxdmp_envs.feedback`) with feedback
+    ``kind``: each foot's touchdown sets the phase at which the start gait
+    (:func:`start_weights`) touches down, plus the leg's lag in the gait's pattern."""
+    closed_loop.check_feedback(kind)
+    loop = closed_loop.Loop(DMP, g.params, g.joint_targets, cfg.dt, g.warm_steps(cfg.dt),
+                            (math.nan,) * len(env.robot.feet), kind)
+    return closed_loop.with_foot_phase(env, loop, start_weights(env, g),
+                                       2.0 * math.pi * env.robot.phase, cfg.n_steps)
 
 
-def gait_task(robot: Robot, *, physics: str = "mjx", t_max: float = 10.0, tuned: bool = False,
-              feedback: str = "none", randomize: bool = False, name: str | None = None,
-              criterion_thresholds: GaitCriterion = DEFAULT_CRITERION) -> Task:
-    """The training task of ``robot``'s gait (its ``gait`` and ``period``; see
-    :meth:`jaxdmp_envs.robot.Robot.replace`): the weights of :class:`LegGait` from the
-    start gait, :func:`cost_from_metrics`, the criterion :func:`meets`.
+def plan(robot: Robot, *, gait: str | None = None, init: str = "start", t_max: float = 10.0,
+         tuned: bool = False, thresholds: GaitCriterion = DEFAULT_CRITERION) -> GaitPlan:
+    """The generic :class:`jaxdmp_envs.robot.GaitPlan` of any legged robot: the weights of
+    :class:`LegGait` from the start gait (``init`` "start", :func:`start_weights`), the
+    cost :func:`cost_from_metrics` and the criterion :func:`meets` with ``thresholds``.
 
-    ``physics``: "mjx" or "native" (C MuJoCo), the same cost and metrics. ``tuned``: the
-    fast solver options instead of the file's. ``feedback`` and ``randomize``: a robot
-    from a file runs its gait open loop on the nominal model ("none", False).
-    """
-    closed_loop.check_options(physics, feedback, randomize)
-    if feedback != "none" or randomize:
-        raise ValueError("a robot from a file trains open loop on its nominal model: leave "
-                         "out --feedback and --randomize")
+    ``gait``: another of the robot's gaits than its own; ``tuned``: the fast solver
+    options instead of the file's."""
+    if gait is not None:
+        robot = robot.replace(gait=gait)
+    if init != "start":
+        raise ValueError(f"a legged robot's init must be 'start' (the start gait); got {init!r}")
     env = LeggedEnv(robot, tuned=tuned)
     cfg = common.GaitConfig(t_max=t_max, dt=env.dt)
     g = leg_gait(env)
-    x0 = start_weights(env, g)
 
-    def scored(ep, q):
-        m = metrics(env, env.record(ep), q, ep.sensordata, cfg.t_max)
+    def score(rec, q):
+        m = metrics(env, rec, q, cfg.t_max)
         return cost_from_metrics(m, cfg.t_max), m
 
-    def summary(j, m):
-        out = {k: m[k] for k in SUMMARY}
-        out["cost"] = j
-        out["meets"] = meets(m, criterion_thresholds)
-        return out
-
-    def run_episode(w):  # (EpisodeRecord, targets (n + 1, nu))
-        ep, q = episode(env, g, w, cfg)
-        return env.record(ep), q
-
-    episodes = None
-    if physics == "mjx":
-        def evaluate(w, c=None):  # one condition only: c is unused
-            return scored(*episode(env, g, w, cfg))
-
-        episodes = es.Episodes(
-            evaluate, lambda key: jnp.zeros(()), jnp.zeros(1),
-            lambda j, m: summary(j[0], jax.tree.map(lambda a: a[0], m)), EVAL_BATCH)
-        cost, task_metrics = episodes.cost(), episodes.metrics
-        episode_out = es.Evaluator(run_episode)
-    else:
-        sim = native.Native(env)
-
-        def plan(w):
-            return native.plan(env, g.targets(w, cfg.n_steps, cfg.dt))
-
-        cost = es.staged(native.staged(sim, plan, lambda w, p, ep: scored(ep, p.targets)[0]))
-        task_metrics = es.staged(native.staged(
-            sim, plan, lambda w, p, ep: summary(*scored(ep, p.targets))))
-        episode_out = es.staged(native.staged_full(
-            sim, plan, lambda w, p, ep: (env.record(ep), p.targets)))
-
-    def save_outputs(w, out_dir, compiler):
-        run = compiler.function(episode_out, "episode")
-        return save_gait_outputs(env, g, w, cfg, out_dir, run)
-
-    return Task(name=name or robot.name, x0=jnp.asarray(x0), cost=cost, metrics=task_metrics,
-                sigma=0.1, final="best",
-                describe=f"{robot.name} ({physics} physics, {robot.path.name}), "
-                         f"{robot.gait} at a {robot.period} s cycle, {g.n_params} DMP "
-                         f"weights, {t_max} s episodes",
-                save_outputs=save_outputs, criterion=criterion, episodes=episodes,
-                cache_key=(env.cache_key, g, cfg, physics, criterion_thresholds))
+    return GaitPlan(
+        env=env, cfg=cfg, name=robot.name,
+        describe=f"{robot.name} ({{physics}} physics, {robot.path.name}), {robot.gait} at a "
+                 f"{robot.period} s cycle, {g.n_params} DMP weights, {t_max} s episodes",
+        x0=start_weights(env, g), sigma=0.1, final="best",
+        targets=lambda w: g.targets(w, cfg.n_steps, cfg.dt), score=score,
+        ok=lambda m: meets(m, thresholds), ok_name="meets", reported=SUMMARY,
+        plot=lambda fig, t, qpos, q: plot_joints(env, g, fig, t, qpos, q),
+        loop=lambda kind: gait_loop(env, g, kind, cfg),
+        cache_key=(env.cache_key, g, cfg, thresholds),
+        speed=thresholds.speed_bl * robot.body_length)
 
 
-def save_gait_outputs(env: LeggedEnv, g: LegGait, weights, cfg: common.GaitConfig, out_dir,
-                      run) -> list[str]:
-    """The driven joints' trajectories (npz + plot), a video of the episode and
-    ``gait.csv``, its targets at the control rate (:func:`write_csv`); ``run(w) ->
-    (EpisodeRecord, targets)``."""
+def plot_joints(env: LeggedEnv, g: LegGait, fig, t, qpos, q):
+    """The driven joints' angles (solid) and targets (dashed), one panel per leg kind."""
     joints = env.robot.joints
-
-    def plot(fig, t, qpos, q):
-        kinds = list(dict.fromkeys(r.split()[0] for r in g.rows))  # fore, hind; or leg
-        axes = np.atleast_1d(fig.subplots(len(kinds), 1, sharex=True))
-        for kind, ax in zip(kinds, axes, strict=True):
-            for a, r in zip(g.dofs, g.row, strict=True):
-                if not g.rows[r].startswith(kind):
-                    continue
-                line, = ax.plot(t, qpos[:, env.joint_qpos[a]], label=joints[a])
-                ax.plot(t, q[:, a], "--", color=line.get_color(), lw=0.8)
-            ax.set_ylabel(f"{kind} joints (rad)")
-            ax.legend(loc="upper right", fontsize=7, ncol=2)
-        axes[-1].set_xlabel("time (s)")
-        axes[0].set_title(f"{env.robot.name}: joint angles (solid) and DMP targets (dashed)")
-        return fig
-
-    kept = {}
-
-    def run_and_keep(w):  # the episode, its targets kept for gait.csv
-        rec, q = run(w)
-        kept["targets"] = q
-        return rec, q
-
-    paths = common.save_episode_outputs(env, run_and_keep, weights, cfg.dt, out_dir, joints,
-                                        plot)
-    return paths + [write_csv(Path(out_dir) / CSV, joints, cfg.dt,
-                              jax.device_get(kept["targets"]))]
-
-
-CSV = "gait.csv"  # the episode's joint targets at the control rate
-
-
-def write_csv(path: str | Path, joints, dt: float, targets: np.ndarray) -> str:
-    """``gait.csv``: a header ``t, joint...`` and one row per control instant, the time
-    (s) and each joint's target (rad), float32 written exactly (9 significant
-    digits)."""
-    targets = np.asarray(targets, np.float32)
-    with open(path, "w", newline="") as f:
-        out = csv.writer(f)
-        out.writerow(["t", *joints])
-        for k, row in enumerate(targets):
-            out.writerow([f"{k * dt:.6g}", *(f"{v:.9g}" for v in row)])
-    return str(path)
-
-
-def read_csv(path: str | Path) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:
-    """(joints, t (n + 1,), targets (n + 1, nu) float32) from a ``gait.csv``."""
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
-    data = np.array(rows[1:], dtype=np.float64)
-    return tuple(rows[0][1:]), data[:, 0], data[:, 1:].astype(np.float32)
-
-
-def robot_task(robot: str = "", gait: str | None = None, feet: str | None = None,
-               period: float | None = None, physics: str = "mjx", t_max: float = 10.0,
-               tuned: bool = False, feedback: str = "none", randomize: bool = False) -> Task:
-    """The task of the robot in the MJCF file ``robot`` (``jaxdmp-train --robot PATH``):
-    :meth:`jaxdmp_envs.robot.Robot.from_mjcf` with ``feet`` (comma-separated geom names),
-    ``gait`` and ``period``, then :func:`gait_task`."""
-    if not robot:
-        raise ValueError("name the robot's MJCF file: --robot PATH.xml")
-    r = Robot.from_mjcf(robot, feet=feet, gait=gait, period=period)
-    return gait_task(r, physics=physics, t_max=t_max, tuned=tuned, feedback=feedback,
-                     randomize=randomize)
-
-
-DOG_XML = common.ASSETS / "dog.xml"
-
-
-def dog_task(physics: str = "mjx", t_max: float = 10.0, feedback: str = "none",
-             randomize: bool = False) -> Task:
-    """``--env dog``: the project's 12-joint dog (``envs/assets/dog.xml``), loaded as a
-    user's file would be, trotting, with the fast solver options."""
-    return gait_task(Robot.from_mjcf(DOG_XML), physics=physics, t_max=t_max, tuned=True,
-                     feedback=feedback, randomize=randomize, name="dog")
+    kinds = list(dict.fromkeys(r.split()[0] for r in g.rows))  # fore, hind; or leg
+    axes = np.atleast_1d(fig.subplots(len(kinds), 1, sharex=True))
+    for kind, ax in zip(kinds, axes, strict=True):
+        for a, r in zip(g.dofs, g.row, strict=True):
+            if not g.rows[r].startswith(kind):
+                continue
+            line, = ax.plot(t, qpos[:, env.joint_qpos[a]], label=joints[a])
+            ax.plot(t, q[:, a], "--", color=line.get_color(), lw=0.8)
+        ax.set_ylabel(f"{kind} joints (rad)")
+        ax.legend(loc="upper right", fontsize=7, ncol=2)
+    axes[-1].set_xlabel("time (s)")
+    axes[0].set_title(f"{env.robot.name}: joint angles (solid) and DMP targets (dashed)")
+    return fig

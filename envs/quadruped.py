@@ -27,11 +27,13 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from jaxdmp_envs import common, native, robustness
+from jaxdmp_envs import common
 from jaxdmp_envs import feedback as closed_loop
+from jaxdmp_envs.robot import GaitPlan, Robot
+from jaxdmp_envs.robustness import RobotSuite
+from jaxdmp_envs.task import gait_task
 
 import jaxdmp
-from jaxdmp import es
 from jaxdmp.training import Task
 
 XML = common.ASSETS / "quadruped.xml"
@@ -138,6 +140,8 @@ def gait(mode: str = "trot") -> Gait:
     return Gait(mode, dofs, goal, offset, joint_dof)
 
 
+gait_of_mode = gait  # the planner's keyword ``gait`` names a mode
+
 GaitConfig = common.GaitConfig  # episode length and control step
 DEFAULT_CONFIG = GaitConfig()  # 10 s episodes at 100 Hz
 
@@ -221,7 +225,6 @@ def gait_loop(env: Quadruped, g: Gait, kind: str = "phase_reset",
 
 # --- episode, metrics and cost ----------------------------------------------------------
 
-EVAL_BATCH = 32  # populations are evaluated in vmapped chunks of this many episodes
 COST_WEIGHTS = (-0.25e-4, 0.4, 1e-3)  # the report's alpha_0, alpha_1, alpha_2 as printed
 DIVERGED_COST = 100.0  # worse than any episode that stays finite
 
@@ -313,119 +316,86 @@ def cost_from_metrics(m: dict) -> jax.Array:
     return common.finite_or(j, ~m["diverged"], DIVERGED_COST)
 
 
-def trots(m: dict, speed: float = 0.18, freq: tuple[float, float] = (0.4, 0.6)) -> jax.Array:
+TROT_SPEED = 0.18  # m/s, the least forward speed of a trot (the criterion's)
+
+
+def trots(m: dict, speed: float = TROT_SPEED, freq: tuple[float, float] = (0.4, 0.6)) -> jax.Array:
     """No fall, at least ``speed`` m/s forward and a step frequency within ``freq`` Hz
     (near the report's 0.5 Hz)."""
     f = m["step_frequency_hz"]
     return (~m["fell"]) & (m["speed_mps"] >= speed) & (f >= freq[0]) & (f <= freq[1])
 
 
-def criterion(task_metrics: dict) -> jax.Array:
-    """The learning criterion: the gait trots (:func:`trots`) from the nominal start."""
-    return task_metrics["trots"] > 0
+def plot_joints(fig, env: Quadruped, t, qpos, q):
+    """The report's Fig. 10: the fore legs' hip and knee angles (solid) and targets
+    (dashed)."""
+    axes = fig.subplots(2, 1, sharex=True)
+    for leg, ax in zip(("LF", "RF"), axes, strict=True):
+        for j in ("hip", "knee"):
+            i = JOINTS.index(f"{leg}_{j}")
+            line, = ax.plot(t, qpos[:, env.joint_qpos[i]], label=f"{leg} {j}")
+            ax.plot(t, q[:, i], "--", color=line.get_color(), lw=0.8)
+        ax.set_ylabel(f"{'left' if leg == 'LF' else 'right'} fore leg (rad)")
+        ax.legend(loc="upper right", fontsize=8, ncol=2)
+    axes[1].set_xlabel("time (s)")
+    axes[0].set_title("quadruped fore legs: joint angles (solid) and DMP targets (dashed)")
+    return fig
+
+
+REPORTED = ("distance_m", "speed_mps", "fell", "stable_time_s", "step_frequency_hz",
+            "touchdown_rate_hz", "com_height_rmse_m", "diverged")
+
+
+def plan(robot: Robot, *, gait: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
+         tuned: bool = True) -> GaitPlan:
+    """The quadruped's :class:`jaxdmp_envs.robot.GaitPlan`: the report's cost
+    (:func:`cost_from_metrics`) over the ``gait`` mode's DMP ("trot", 32 weights, or
+    "full", 96; :func:`gait`) from the fit of the report's sinusoids (``init``
+    "sinusoid", :func:`oscillator_weights`), and the criterion :func:`trots` from the
+    nominal start."""
+    g = gait_of_mode(gait)
+    if init != "sinusoid":
+        raise ValueError(f"quadruped init must be 'sinusoid'; got {init!r}")
+    env = Quadruped(tuned=tuned)
+    cfg = GaitConfig(t_max=t_max)
+    h_des = desired_height(env)
+
+    def score(rec, q):  # the report's cost reads the CoM height, not the targets
+        m = metrics(rec, h_des, cfg)
+        return cost_from_metrics(m), m
+
+    return GaitPlan(
+        env=env, cfg=cfg, name="quadruped" if g.mode == "trot" else "quadruped_full",
+        describe=f"quadruped ({{physics}} physics), {g.mode} mode, {g.n_params} DMP "
+                 f"weights, {t_max} s episodes, init={init}",
+        x0=oscillator_weights(g), sigma=0.05, final="best",
+        targets=lambda w: gait_targets(g, w, cfg.n_steps, cfg.dt), score=score, ok=trots,
+        ok_name="trots", reported=REPORTED,
+        plot=lambda fig, t, qpos, q: plot_joints(fig, env, t, qpos, q),
+        loop=lambda kind: gait_loop(env, g, kind, cfg), cache_key=(env.cache_key, g.mode, cfg),
+        speed=TROT_SPEED)
+
+
+# the quadruped as the task builder reads it: the free root, the four point feet, the
+# trunk; a 2 s cycle and 0.26 m legs, the suite's pushes and roughness scaled to them
+ROBOT = Robot.prepared_file(
+    XML, stand=STAND, feet=tuple(f"{leg}_foot" for leg in LEGS), trunk="trunk", gait="trot",
+    period=PERIOD, min_trunk_height=MIN_TRUNK_HEIGHT, max_tilt=MAX_TILT, planner=plan,
+    name="quadruped",
+    suite=RobotSuite(trunk="trunk", pushes=(0.15, 0.3),
+                     push_times=tuple(3.0 + k * 0.5 for k in range(4)),
+                     roughness=(0.005, 0.01), correlation=0.1, extent=(-1.0, 7.0, 1.0),
+                     cell=0.04, planar=False))
 
 
 def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
               tuned: bool = True, physics: str = "mjx", feedback: str = "none",
               randomize: bool = False) -> Task:
-    """The ``quadruped`` (trot, 32 weights) or ``quadruped_full`` (96) training task.
-
-    ``init``: "sinusoid", the DMP fit of :func:`oscillator_targets` (the report's
-    initial solution). ``physics``: "mjx" (the episodes in JAX) or "native" (C MuJoCo,
-    :mod:`jaxdmp_envs.native`), with the same cost and metrics. ``feedback``: "none"
-    (the open-loop gait), "phase_reset" or "phase_coupling" (closed loop, on MJX:
-    :func:`gait_loop`, :mod:`jaxdmp_envs.feedback`). ``randomize``: each generation's
-    episodes run under one random condition of the robustness suite's distribution
-    (:func:`jaxdmp_envs.robustness.sample`, MJX only); the metrics and the criterion stay
-    those of the nominal model. The run reports the best candidate, or under
-    ``randomize`` the CMA-ES mean: the best cost is then that of the easiest condition
-    drawn, and its candidate may fall on the nominal model.
-    """
-    g = gait(mode)
-    if init != "sinusoid":
-        raise ValueError(f"quadruped init must be 'sinusoid'; got {init!r}")
-    closed_loop.check_options(physics, feedback, randomize)
-    env = Quadruped(tuned=tuned)
-    cfg = GaitConfig(t_max=t_max)
-    h_des = desired_height(env)
-    x0 = oscillator_weights(g)
-
-    def scored(rec):
-        m = metrics(rec, h_des, cfg)
-        return cost_from_metrics(m), m
-
-    def summary(j, m):
-        out = {k: m[k] for k in ("distance_m", "speed_mps", "fell", "stable_time_s",
-                                 "step_frequency_hz", "touchdown_rate_hz", "com_height_rmse_m",
-                                 "diverged")}
-        out["cost"] = j
-        out["trots"] = trots(m)
-        return out
-
-    name = "quadruped" if mode == "trot" else "quadruped_full"
-    cache_key = (env.cache_key, g.mode, cfg, physics)
-    loop = None
-    if feedback != "none":
-        loop = gait_loop(env, g, feedback, cfg)
-        cache_key += (feedback, loop.foot_phase, loop.gain)
-    if randomize:
-        cache_key += ("randomize",)
-
-    on = closed_loop.recorded(env, loop, lambda w: gait_targets(g, w, cfg.n_steps, cfg.dt),
-                              cfg.n_steps)
-
-    def run_episode(w):  # (EpisodeRecord, targets (n + 1, 12))
-        return episode(env, g, w, cfg) if loop is None else on(w, env.sys)
-
-    episodes = None
-    if physics == "mjx":
-        def evaluate(w, c=None):  # one condition only: c is unused
-            return scored(run_episode(w)[0])
-
-        # deterministic (the key is unused), evaluated in chunks of EVAL_BATCH like the walker
-        episodes = es.Episodes(
-            evaluate, lambda key: jnp.zeros(()), jnp.zeros(1),
-            lambda j, m: summary(j[0], jax.tree.map(lambda a: a[0], m)), EVAL_BATCH)
-        cost, task_metrics = episodes.cost(), episodes.metrics
-        if randomize:
-            conditions = robustness.randomized(env, "quadruped", t_max)
-
-            def drawn(w, key):  # the cost on the model and condition drawn from the key
-                return scored(conditions(key, lambda sys, c, trunk: on(w, sys, c, trunk)[0]))[0]
-
-            cost = es.stochastic(drawn, batch_size=EVAL_BATCH)
-            episodes = None  # the criterion's episode is not the cost's
-
-        episode_out = es.Evaluator(run_episode)
-    else:
-        sim = native.Native(env)
-
-        def plan(w):
-            return native.plan(env, gait_targets(g, w, cfg.n_steps, cfg.dt))
-
-        cost = es.staged(native.staged(sim, plan, lambda w, p, ep: scored(env.record(ep))[0]))
-        task_metrics = es.staged(native.staged(
-            sim, plan, lambda w, p, ep: summary(*scored(env.record(ep)))))
-        episode_out = es.staged(native.staged_full(
-            sim, plan, lambda w, p, ep: (env.record(ep), p.targets)))
-
-    def save_outputs(w, out_dir, compiler):
-        run = compiler.function(episode_out, "episode")
-        paths = save_gait_outputs(env, g, w, cfg, out_dir, run=run)
-        if loop is not None or randomize:  # and the gait on the evaluation's rough ground
-            tm, rough = robustness.rough_run(env, "quadruped", on)
-            paths += save_gait_outputs(env, g, w, cfg, out_dir, run=rough, prefix="rough_",
-                                       mj_model=tm)
-        return paths
-
-    return Task(name=name, x0=jnp.asarray(x0), cost=cost,
-                metrics=task_metrics, sigma=0.05, final="mean" if randomize else "best",
-                describe=f"quadruped ({physics} physics), {mode} mode, {g.n_params} DMP "
-                         f"weights, {t_max} s episodes, init={init}"
-                         + ("" if loop is None else f", closed loop ({feedback})")
-                         + (", randomized conditions" if randomize else ""),
-                save_outputs=save_outputs, criterion=criterion, episodes=episodes,
-                cache_key=cache_key)
+    """The ``quadruped`` (trot, 32 weights) or ``quadruped_full`` (96) training task:
+    :func:`jaxdmp_envs.task.gait_task` of :data:`ROBOT` (its :func:`plan`) with
+    ``physics``, ``feedback`` and ``randomize`` as there."""
+    return gait_task(ROBOT, gait=mode, init=init, physics=physics, t_max=t_max, tuned=tuned,
+                     feedback=feedback, randomize=randomize)
 
 
 def make_full_task(init: str = "sinusoid", t_max: float = 10.0, tuned: bool = True,
@@ -434,28 +404,3 @@ def make_full_task(init: str = "sinusoid", t_max: float = 10.0, tuned: bool = Tr
     """:func:`make_task` in ``full`` mode (96 weights)."""
     return make_task("full", init=init, t_max=t_max, tuned=tuned, physics=physics,
                      feedback=feedback, randomize=randomize)
-
-
-def save_gait_outputs(env: Quadruped, g: Gait, weights, cfg: GaitConfig, out_dir,
-                      run=None, prefix: str = "", mj_model=None) -> list[str]:
-    """Fore legs' joint trajectories (npz + plot, the report's Fig. 10) and a video.
-    ``run(weights) -> (EpisodeRecord, targets)`` runs the episode (default: MJX,
-    :func:`episode`, jitted); ``prefix`` starts the files' names and the video renders
-    ``mj_model`` (default ``env.mj_model``)."""
-    run = run or jax.jit(lambda w: episode(env, g, w, cfg))
-
-    def plot(fig, t, qpos, q):
-        axes = fig.subplots(2, 1, sharex=True)
-        for leg, ax in zip(("LF", "RF"), axes, strict=True):
-            for j in ("hip", "knee"):
-                i = JOINTS.index(f"{leg}_{j}")
-                line, = ax.plot(t, qpos[:, env.joint_qpos[i]], label=f"{leg} {j}")
-                ax.plot(t, q[:, i], "--", color=line.get_color(), lw=0.8)
-            ax.set_ylabel(f"{'left' if leg == 'LF' else 'right'} fore leg (rad)")
-            ax.legend(loc="upper right", fontsize=8, ncol=2)
-        axes[1].set_xlabel("time (s)")
-        axes[0].set_title("quadruped fore legs: joint angles (solid) and DMP targets (dashed)")
-        return fig
-
-    return common.save_episode_outputs(env, run, weights, cfg.dt, out_dir, JOINTS, plot,
-                                       prefix, mj_model)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import mujoco
@@ -81,6 +82,14 @@ class Robot:
     gait : the gait's name (a key of :data:`GAITS` for this number of legs)
     period : s, one gait cycle
     suite : the robustness suite's sizes (:func:`suite_for`)
+    push : m/s, the largest forward or backward speed of the criterion's pushed starts
+        (0: the criterion starts at rest only)
+    planner : ``planner(robot, gait=, init=, t_max=, tuned=) ->``
+        :class:`jaxdmp_envs.task.GaitPlan`, how the robot's gait task is made; None for
+        the generic one (:func:`jaxdmp_envs.legged.plan`)
+    prepared : the file already carries the sensors, floor and camera that the robot's
+        environment reads (the project's walker and quadruped): :meth:`model` compiles
+        it as it is
     """
 
     name: str
@@ -104,6 +113,9 @@ class Robot:
     gait: str
     period: float
     suite: RobotSuite
+    push: float = 0.0
+    planner: Callable | None = None
+    prepared: bool = False
 
     @property
     def phase(self) -> np.ndarray:
@@ -123,8 +135,10 @@ class Robot:
         position and axes, the root subtree's centre
         of mass; a floor, a light and a ``side`` camera where the file has none; and
         each foot's contact with the floor as an explicit pair (:func:`_foot_pairs`), so
-        that a condition can set its friction."""
+        that a condition can set its friction. A ``prepared`` robot's file as it is."""
         spec = _read_spec(self.path)
+        if self.prepared:
+            return spec
         floor = _add_scene(spec, self.trunk, self.leg_length)
         _foot_pairs(spec, self.feet, floor)
         axes = (("x", mujoco.mjtSensor.mjSENS_FRAMEXAXIS),
@@ -147,9 +161,13 @@ class Robot:
         return spec
 
     def model(self, tuned: bool = False) -> mujoco.MjModel:
-        """The compiled model (:meth:`spec`); ``tuned``: with the fast solver options
-        (:func:`jaxdmp_envs.common.tune`) instead of the file's."""
-        m = _compile(self.spec(), self.path)
+        """The compiled model (:meth:`spec`; a ``prepared`` robot's file, loaded as it is);
+        ``tuned``: with the fast solver options (:func:`jaxdmp_envs.common.tune`) instead
+        of the file's."""
+        if self.prepared:
+            m = mujoco.MjModel.from_xml_path(str(self.path))
+        else:
+            m = _compile(self.spec(), self.path)
         return common.tune(m) if tuned else m
 
     def replace(self, **changes) -> Robot:
@@ -187,14 +205,26 @@ class Robot:
             number of legs does not have, a period that is not positive
         """
         path = Path(path)
-        spec = _read_spec(path)
-        m = _compile(spec, path)
-        root = _root(m, path)
-        joints = _servo_joints(m, path)
+        m = _compile(_read_spec(path), path)
+        _root(m, path)
+        _servo_joints(m, path)
         key = _keyframe(m, keyframe, path)
         d = mujoco.MjData(m)
         mujoco.mj_resetDataKeyframe(m, d, key)
         mujoco.mj_kinematics(m, d)
+        robot = cls._from_pose(path, m, d, feet=feet, trunk=trunk, keyframe=keyframe,
+                               gait=gait, period=period, name=name)
+        _check_stands(robot)
+        return robot
+
+    @classmethod
+    def _from_pose(cls, path: Path, m: mujoco.MjModel, d: mujoco.MjData, *, feet, trunk,
+                   keyframe: str, gait: str | None, period: float | None, name: str | None
+                   ) -> Robot:
+        """The description of the model ``m`` (from ``path``) in the stand pose that ``d``
+        holds after its kinematics (see :meth:`from_mjcf` for the arguments)."""
+        root = _root(m, path)
+        joints = _servo_joints(m, path)
         root_body = int(m.jnt_bodyid[0])
         trunk_id = root_body if trunk is None else _body(m, trunk)
         if isinstance(feet, str):
@@ -245,7 +275,7 @@ class Robot:
             period = round(FROUDE_PERIOD * math.sqrt(leg_length / GRAVITY), 3)
         elif not period > 0:
             raise ValueError(f"the gait period must be > 0 s; got {period}")
-        robot = cls(
+        return cls(
             name=name or path.stem, path=path.resolve(), digest=_digest(path), root=root,
             joints=joints, feet=tuple(_geom_names(m, foot_ids)), legs=legs,
             leg_joints=tuple(tuple(lj) for lj in legs_joints),
@@ -258,8 +288,74 @@ class Robot:
             period=float(period),
             suite=suite_for(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, trunk_id), root,
                             leg_length, float(period)))
-        _check_stands(robot)
-        return robot
+
+
+    @classmethod
+    def prepared_file(cls, path: str | Path, *, stand, feet: tuple[str, ...], trunk: str,
+                      gait: str, period: float, suite: RobotSuite, min_trunk_height: float,
+                      max_tilt: float, planner: Callable, push: float = 0.0,
+                      name: str | None = None) -> Robot:
+        """The description of one of the project's own robots, whose file carries its
+        environment's sensors (``prepared``): read as :meth:`from_mjcf` reads a file,
+        in the stand pose ``stand`` (nu,) rad instead of a keyframe, with the robot's own
+        fall test, suite, pushed starts and ``planner``."""
+        path = Path(path)
+        m = mujoco.MjModel.from_xml_path(str(path))
+        d = mujoco.MjData(m)
+        d.qpos[m.jnt_qposadr[m.actuator_trnid[:, 0]]] = stand
+        mujoco.mj_kinematics(m, d)
+        robot = cls._from_pose(path, m, d, feet=feet, trunk=trunk, keyframe="", gait=gait,
+                               period=period, name=name)
+        return dataclasses.replace(robot, suite=suite, min_trunk_height=min_trunk_height,
+                                   max_tilt=max_tilt, push=push, planner=planner,
+                                   prepared=True)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class GaitPlan:
+    """What the task builder reads of one robot's gait (a planner's answer).
+
+    Attributes
+    ----------
+    env : the robot's Brax environment (:class:`jaxdmp_envs.common.GaitEnv`)
+    cfg : the episode's length and control step
+    name : the task's name
+    describe : one line on the task, for the run's log, with ``{physics}`` where the
+        backend's name goes
+    x0 : the start weights (the shape that ``targets`` takes)
+    sigma : the initial step size
+    final : the parameters a run reports without a champion, "best" or "mean"
+    targets : ``targets(w) -> (n + 1, nu)`` rad, the open-loop servo targets
+    score : ``score(rec, q) -> (cost, metrics)`` of one episode's
+        :class:`jaxdmp_envs.common.EpisodeRecord` and targets
+    ok : ``ok(metrics) -> bool``: the episode is the gait the criterion asks for
+    ok_name : the metric that holds ``ok`` of the nominal start
+    reported : the episode metrics that the task's metrics report
+    plot : ``plot(fig, t, qpos, q) -> fig``, the joint plot of the outputs
+    loop : ``loop(kind) -> Loop``, the closed-loop gait (:mod:`jaxdmp_envs.feedback`)
+    cache_key : what makes this task's programs differ from another's
+    speed : m/s, the least forward speed that the criterion asks for
+    push : m/s; above 0 the criterion also asks for ``ok`` from four pushed starts,
+        -push .. +push, and each generation's cost starts at one drawn speed
+    """
+
+    env: common.GaitEnv
+    cfg: common.GaitConfig
+    name: str
+    describe: str
+    x0: np.ndarray
+    sigma: float
+    final: str
+    targets: Callable
+    score: Callable
+    ok: Callable
+    ok_name: str
+    reported: tuple[str, ...]
+    plot: Callable
+    loop: Callable
+    cache_key: tuple
+    speed: float
+    push: float = 0.0
 
 
 def suite_for(trunk: str, root: str, leg_length: float, period: float) -> RobotSuite:

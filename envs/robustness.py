@@ -94,18 +94,6 @@ class RobotSuite:
     planar: bool = True
 
 
-# the walker: 32 kg, a 0.6 s cycle, 0.8 m legs; the quadruped: 5.1 kg, a 2 s cycle,
-# 0.26 m legs (its pushes and roughness scaled to its size)
-SUITES = {
-    "walker": RobotSuite(trunk="torso", pushes=(0.15, 0.3),
-                         push_times=tuple(3.0 + k * 0.15 for k in range(4))),
-    "quadruped": RobotSuite(trunk="trunk", pushes=(0.15, 0.3),
-                            push_times=tuple(3.0 + k * 0.5 for k in range(4)),
-                            roughness=(0.005, 0.01), correlation=0.1,
-                            extent=(-1.0, 7.0, 1.0), cell=0.04, planar=False),
-}
-
-
 def body_id(mj_model: mujoco.MjModel, name: str) -> int:
     return mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_BODY, name)
 
@@ -196,13 +184,7 @@ def stack(conditions: list[Condition]) -> Condition:
     return jax.tree.map(lambda *a: np.stack(a), *conditions)
 
 
-def suite_of(name: str | RobotSuite) -> RobotSuite:
-    """A robot's suite: its name's in :data:`SUITES`, or the suite itself (a robot
-    from its file carries its own, :attr:`jaxdmp_envs.robot.Robot.suite`)."""
-    return SUITES[name] if isinstance(name, str) else name
-
-
-def suite(env: common.GaitEnv, name: str | RobotSuite) -> tuple[list[tuple[str, str]], Condition,
+def suite(env: common.GaitEnv, s: RobotSuite) -> tuple[list[tuple[str, str]], Condition,
                                                     list[tuple[str, str]], Condition,
                                                     mujoco.MjModel]:
     """The robot's fixed evaluation suite.
@@ -211,8 +193,8 @@ def suite(env: common.GaitEnv, name: str | RobotSuite) -> tuple[list[tuple[str, 
     the robot's own model (nominal, pushes forward and backward at each size and time,
     slopes, whole-robot and trunk mass changes, frictions) and on the rough-ground
     model (each roughness with each of ``terrain_seeds``), as (group, label) names and
-    stacked :class:`Condition` batches. ``name``: see :func:`suite_of`."""
-    s = suite_of(name)
+    stacked :class:`Condition` batches; ``s``: the robot's suite
+    (:attr:`jaxdmp_envs.robot.Robot.suite`)."""
     m = env.mj_model
     g = float(np.linalg.norm(m.opt.gravity))
     names, flat = [("nominal", "nominal")], [nominal(m)]
@@ -243,13 +225,12 @@ def suite(env: common.GaitEnv, name: str | RobotSuite) -> tuple[list[tuple[str, 
     return names, stack(flat), rough_names, stack(rough), tm
 
 
-def rough_ground(env: common.GaitEnv, name: str | RobotSuite, roughness: float | None = None,
+def rough_ground(env: common.GaitEnv, s: RobotSuite, roughness: float | None = None,
                  seed: int | None = None) -> tuple[mujoco.MjModel, Condition, int]:
-    """One of the evaluation's rough grounds (default: the suite's first, robot ``name``'s
+    """One of the evaluation's rough grounds (default: the suite's first, the suite ``s``'s
     smaller roughness on its first terrain seed): ``(model, condition, trunk)``, the
     rough-ground model with the heights in its data (so that it renders them), the
     condition that runs it on MJX and the pushed body's id."""
-    s = suite_of(name)
     tm = terrain_model(env, s)
     heights = rough_heights(tm, s, min(s.roughness) if roughness is None else roughness,
                             s.terrain_seeds[0] if seed is None else seed)
@@ -270,11 +251,11 @@ def shown(tm: mujoco.MjModel) -> mujoco.MjModel:
     return m
 
 
-def rough_run(env: common.GaitEnv, name: str, on) -> tuple[mujoco.MjModel, object]:
+def rough_run(env: common.GaitEnv, s: RobotSuite, on) -> tuple[mujoco.MjModel, object]:
     """``(model, run)``: :func:`rough_ground`'s model as videos show it (:func:`shown`)
     and ``run(weights) -> on(weights, sys, condition, trunk)``, jitted, the episode on
     that ground (``on`` as :func:`jaxdmp_envs.feedback.recorded` makes it)."""
-    tm, c, trunk = rough_ground(env, name)
+    tm, c, trunk = rough_ground(env, s)
     sys = mjx.put_model(tm, device=jax.local_devices()[0])
     return shown(tm), jax.jit(lambda w: on(w, sys, jax.tree.map(jnp.asarray, c), trunk))
 
@@ -440,13 +421,12 @@ def flat_part(c: Condition) -> Condition:
     return c._replace(hfield=jnp.zeros(c.hfield.shape[:-1] + (0,), jnp.float32))
 
 
-def randomized(env: common.GaitEnv, name: str, t_max: float):
+def randomized(env: common.GaitEnv, s: RobotSuite, t_max: float):
     """``run(key, on) -> on(sys, condition, trunk)``: a random condition from ``key``
-    (:func:`sample`, with the suite of robot ``name``) and ``on`` called with the MJX
+    (:func:`sample`, from the robot's suite ``s``) and ``on`` called with the MJX
     model it runs on (the rough-ground model for rough ground, else ``env.sys``), the
     condition and the trunk's body id. ``key`` must be the same for a whole population
     (common random numbers); the two models are then a ``lax.cond``, and only one runs."""
-    s = SUITES[name]
     terrain = terrain_model(env, s)
     terrain_sys = mjx.put_model(terrain, device=jax.local_devices()[0])
     trunk = body_id(env.mj_model, s.trunk)

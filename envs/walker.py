@@ -21,11 +21,13 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxdmp_envs import common, native, robustness
+from jaxdmp_envs import common
 from jaxdmp_envs import feedback as closed_loop
+from jaxdmp_envs.robot import GaitPlan, Robot
+from jaxdmp_envs.robustness import RobotSuite
+from jaxdmp_envs.task import gait_task
 
 import jaxdmp
-from jaxdmp import es
 from jaxdmp.training import Task
 
 XML = common.ASSETS / "walker.xml"
@@ -294,7 +296,6 @@ def _identity(y):
 
 # --- episode, metrics and cost ----------------------------------------------------------
 
-EVAL_BATCH = 32  # populations are evaluated in vmapped chunks of this many episodes
 PUSH = 0.15  # m/s; training starts get a forward velocity uniform in [-PUSH, PUSH]
 # step progress, time not stable, distance (the report's), and gait penalty
 COST_WEIGHTS = (0.6, 0.2, 0.1, 1.0)
@@ -454,40 +455,48 @@ def walks(m: dict, c: WalkingCriterion = CRITERION) -> jax.Array:
             & (m["pitch_rms_rad"] <= c.pitch_rms))
 
 
-def criterion(task_metrics: dict) -> jax.Array:
-    """The learning criterion: the gait walks (:func:`walks`) from the nominal start and
-    from every pushed start (-PUSH .. +PUSH m/s), so that it is no lucky trajectory."""
-    return (task_metrics["walks"] > 0) & (task_metrics["walks_pushed_fraction"] >= 1.0)
-
-
 REPORTED = ("distance_m", "speed_mps", "fell", "stable_time_s", "step_length_m",
             "step_length_left_m", "step_length_right_m", "step_frequency_hz", "alternation",
             "limit_fraction_max", *(f"limit_fraction_{j}" for j in JOINTS),
             "targets_outside_fraction", "pitch_rms_rad", "diverged")
 
 
-def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
-              gait: str = DEFAULT_GAIT.name, physics: str = "mjx",
-              feedback: str = "none", randomize: bool = False) -> Task:
-    """The ``walker`` training task: the report's cost over a DMP gait.
+def plot_joints(fig, env: Walker, t, qpos, q):
+    """The report's Fig. 7: each joint's angle (solid) and target (dashed), hips above
+    and knees below, with the joint ranges (dotted)."""
+    axes = fig.subplots(2, 1, sharex=True)
+    for i, name in enumerate(JOINTS):
+        ax = axes[i // 2]
+        line, = ax.plot(t, qpos[:, env.joint_qpos[i]], label=name)
+        ax.plot(t, q[:, i], "--", color=line.get_color(), lw=0.8)
+    for ax, lo, hi in zip(axes, Q_MIN[::2], Q_MAX[::2], strict=True):
+        for bound in (lo, hi):
+            ax.axhline(bound, color="0.4", lw=0.8, ls=":")
+    axes[0].set_ylabel("hip angle (rad)")
+    axes[1].set_ylabel("knee angle (rad)")
+    axes[1].set_xlabel("time (s)")
+    for ax in axes:
+        ax.legend(loc="upper right", fontsize=8, ncol=2)
+    axes[0].set_title("walker joint angles (solid), DMP targets (dashed), "
+                      "joint ranges (dotted)")
+    return fig
+
+
+def plan(robot: Robot, *, gait: str = DEFAULT_GAIT.name, init: str = "hand",
+         t_max: float = 10.0, tuned: bool = True) -> GaitPlan:
+    """The walker's :class:`jaxdmp_envs.robot.GaitPlan`: the report's cost over a DMP
+    gait (:func:`cost_from_metrics`), and the criterion :func:`walks` from the nominal
+    start and from every pushed start (-PUSH .. +PUSH m/s).
 
     ``gait``: "symmetric" (the default: the left leg's hip and knee, K = 8, so 16
     weights, the right leg half a cycle later, targets squashed into the joint ranges)
     or "report" (the report's 16 weights: 4 joints x K = 4, targets clipped by the
     servos); see :class:`Gait`. ``init``: "hand" (the hand-tuned start) or
-    "imitation" (a ridge fit of :func:`reference_gait`). ``physics``: "mjx" (the
-    episodes in JAX) or "native" (C MuJoCo, :mod:`jaxdmp_envs.native`); the cost and
-    metrics are the same JAX functions of the recorded episode. ``feedback``: "none"
-    (the open-loop gait), "phase_reset" or "phase_coupling" (closed loop, on MJX:
-    :func:`gait_loop`, :mod:`jaxdmp_envs.feedback`). ``randomize``: each generation's
-    episodes run under one random condition of the robustness suite's distribution
-    (:func:`jaxdmp_envs.robustness.sample`: a push, a slope, mass, friction or rough
-    ground, drawn from the generation's key, MJX only); the metrics and the criterion
-    stay those of the nominal model.
+    "imitation" (a ridge fit of :func:`reference_gait`). ``tuned``: the fast solver
+    options.
     """
     if gait not in GAITS:
         raise ValueError(f"walker gait must be one of {sorted(GAITS)}; got {gait!r}")
-    closed_loop.check_options(physics, feedback, randomize)
     g = GAITS[gait]
     env = Walker(tuned=tuned)
     cfg = GaitConfig(t_max=t_max)
@@ -497,125 +506,42 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
         x0 = imitation_weights(g)
     else:
         raise ValueError(f"walker init must be 'hand' or 'imitation'; got {init!r}")
-    # the nominal start, then the pushed ones (-PUSH .. +PUSH m/s) of the criterion
-    starts = jnp.concatenate([jnp.zeros(1), jnp.linspace(-PUSH, PUSH, 4)])
 
-    def push(key):  # every generation draws one start velocity for the whole population
-        return PUSH * jax.random.uniform(key, (), minval=-1.0, maxval=1.0)
-
-    def scored(rec, q):
+    def score(rec, q):
         m = metrics(rec, q, cfg)
         return cost_from_metrics(m, cfg), m
 
-    def summary(j, m):  # (5,) costs and metrics of the five starts -> the task's metrics
-        out = {k: m[k][0] for k in REPORTED}
-        out["cost"] = j[0]
-        ok = walks(m)
-        out["walks"] = ok[0]
-        out["walks_pushed_fraction"] = jnp.mean(ok[1:])
-        return out
+    return GaitPlan(
+        env=env, cfg=cfg, name="walker" if g is DEFAULT_GAIT else f"walker_{g.name}",
+        describe=f"five-link walker ({{physics}} physics), {g.name} gait, {g.n_params} DMP "
+                 f"weights, {t_max} s episodes, init={init}",
+        x0=x0, sigma=g.sigma, final="mean",
+        targets=lambda w: gait_targets(w, cfg.n_steps, cfg.dt, g), score=score, ok=walks,
+        ok_name="walks", reported=REPORTED,
+        plot=lambda fig, t, qpos, q: plot_joints(fig, env, t, qpos, q),
+        loop=lambda kind: gait_loop(env, g, kind, cfg), cache_key=(env.cache_key, cfg, g),
+        speed=CRITERION.speed, push=robot.push)
 
-    name = "walker" if g is DEFAULT_GAIT else f"walker_{g.name}"
-    cache_key = (env.cache_key, cfg, g, physics)
-    loop = None
-    if feedback != "none":
-        loop = gait_loop(env, g, feedback, cfg)
-        cache_key += (feedback, loop.foot_phase, loop.gain)
 
-    on = closed_loop.recorded(env, loop, lambda w: gait_targets(w, cfg.n_steps, cfg.dt, g),
-                              cfg.n_steps)
+# the walker as the task builder reads it: the planar root, the arc feet, the torso
+ROBOT = Robot.prepared_file(
+    XML, stand=STAND, feet=("foot_left", "foot_right"), trunk="torso", gait="alternate",
+    period=PERIOD, min_trunk_height=MIN_HIP_HEIGHT, max_tilt=min(-PITCH_RANGE[0], PITCH_RANGE[1]),
+    push=PUSH, planner=plan, name="walker",
+    # a 0.6 s cycle and 0.8 m legs: pushes over one cycle from 3 s
+    suite=RobotSuite(trunk="torso", pushes=(0.15, 0.3),
+                     push_times=tuple(3.0 + k * 0.15 for k in range(4))))
 
-    def run_episode(w, root_vx=0.0):  # (EpisodeRecord, targets (n + 1, 4))
-        if loop is None:
-            return episode(env, w, cfg, root_vx, g)
-        return on(w, env.sys, root_vx=root_vx)
 
-    if randomize:
-        cache_key += ("randomize",)
-    episodes = None
-    if physics == "mjx":
-        def evaluate(w, root_vx=0.0):
-            return scored(*run_episode(w, root_vx))
-
-        episodes = es.Episodes(evaluate, push, starts, summary, EVAL_BATCH)
-        cost, task_metrics = episodes.cost(), episodes.metrics
-        if randomize:
-            conditions = robustness.randomized(env, "walker", t_max)
-
-            def drawn(w, key):  # the cost on the model and condition drawn from the key
-                return scored(*conditions(jax.random.fold_in(key, 1),
-                                          lambda sys, c, trunk: on(w, sys, c, trunk,
-                                                                   push(key))))[0]
-
-            cost = es.stochastic(drawn, batch_size=EVAL_BATCH)
-            episodes = None  # the criterion's episodes are not the cost's
-
-        episode_out = es.Evaluator(run_episode)
-    else:
-        sim = native.Native(env)
-
-        def plan(w, root_vx):
-            return native.plan(env, gait_targets(w, cfg.n_steps, cfg.dt, g), root_vx)
-
-        cost = es.staged(native.staged(
-            sim, lambda w, key: plan(w, push(key)),
-            lambda w, key, p, ep: scored(env.record(ep), p.targets)[0]), keyed=True)
-        task_metrics = es.staged(native.staged(
-            sim, lambda w: jax.vmap(lambda v: plan(w, v))(starts),
-            lambda w, p, ep: summary(*jax.vmap(scored)(env.record(ep), p.targets))))
-        episode_out = es.staged(native.staged_full(
-            sim, lambda w: plan(w, 0.0), lambda w, p, ep: (env.record(ep), p.targets)))
-
-    def save_outputs(w, out_dir, compiler):
-        run = compiler.function(episode_out, "episode")
-        paths = save_gait_outputs(env, w, cfg, out_dir, gait=g, run=run)
-        if loop is not None or randomize:  # and the gait on the evaluation's rough ground
-            tm, rough = robustness.rough_run(env, "walker", on)
-            paths += save_gait_outputs(env, w, cfg, out_dir, gait=g, run=rough,
-                                       prefix="rough_", mj_model=tm)
-        return paths
-
-    return Task(name=name, x0=jnp.asarray(x0), cost=cost,
-                metrics=task_metrics, sigma=g.sigma, final="mean",
-                describe=f"five-link walker ({physics} physics), {g.name} gait, "
-                         f"{g.n_params} DMP weights, {t_max} s episodes, init={init}"
-                         + ("" if loop is None else f", closed loop ({feedback})")
-                         + (", randomized conditions" if randomize else ""),
-                save_outputs=save_outputs, criterion=criterion, episodes=episodes,
-                cache_key=cache_key)
+def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
+              gait: str = DEFAULT_GAIT.name, physics: str = "mjx",
+              feedback: str = "none", randomize: bool = False) -> Task:
+    """The ``walker`` training task: :func:`jaxdmp_envs.task.gait_task` of :data:`ROBOT`
+    (its :func:`plan`) with ``physics``, ``feedback`` and ``randomize`` as there."""
+    return gait_task(ROBOT, gait=gait, init=init, physics=physics, t_max=t_max, tuned=tuned,
+                     feedback=feedback, randomize=randomize)
 
 
 # The ``walker_report`` task: :func:`make_task` with the report's gait (its options are
 # make_task's).
 make_report_task = functools.partial(make_task, gait=REPORT.name)
-
-
-def save_gait_outputs(env: Walker, weights, cfg: GaitConfig, out_dir,
-                      gait: Gait = DEFAULT_GAIT, run=None, prefix: str = "",
-                      mj_model=None) -> list[str]:
-    """Joint trajectories (npz + plot, the report's Fig. 7, with the joint ranges) and a
-    video of the gait. ``run(weights) -> (EpisodeRecord, targets)`` runs the episode
-    (default: MJX, :func:`episode`, jitted); ``prefix`` starts the files' names and the
-    video renders ``mj_model`` (default ``env.mj_model``)."""
-    run = run or jax.jit(lambda w: episode(env, w, cfg, gait=gait))
-
-    def plot(fig, t, qpos, q):
-        axes = fig.subplots(2, 1, sharex=True)
-        for i, name in enumerate(JOINTS):
-            ax = axes[i // 2]
-            line, = ax.plot(t, qpos[:, env.joint_qpos[i]], label=name)
-            ax.plot(t, q[:, i], "--", color=line.get_color(), lw=0.8)
-        for ax, lo, hi in zip(axes, Q_MIN[::2], Q_MAX[::2], strict=True):
-            for bound in (lo, hi):
-                ax.axhline(bound, color="0.4", lw=0.8, ls=":")
-        axes[0].set_ylabel("hip angle (rad)")
-        axes[1].set_ylabel("knee angle (rad)")
-        axes[1].set_xlabel("time (s)")
-        for ax in axes:
-            ax.legend(loc="upper right", fontsize=8, ncol=2)
-        axes[0].set_title("walker joint angles (solid), DMP targets (dashed), "
-                          "joint ranges (dotted)")
-        return fig
-
-    return common.save_episode_outputs(env, run, weights, cfg.dt, out_dir, JOINTS, plot,
-                                       prefix, mj_model)

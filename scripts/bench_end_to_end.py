@@ -49,7 +49,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-from jaxdmp_envs import common, legged, quadruped, walker  # noqa: E402
+from jaxdmp_envs import common, quadruped, walker  # noqa: E402
+from jaxdmp_envs import task as gait_tasks  # noqa: E402
 from jaxdmp_envs.robot import Robot  # noqa: E402
 
 from jaxdmp import cli, es  # noqa: E402
@@ -93,37 +94,21 @@ def sequential_episode(env, n_frames: int):
 
 
 def sequential_task(name: str, robot_file: str | None = None):
-    """(x0, cost(w, vx), criterion(w), pushed): the task's cost and criterion over
-    :func:`sequential_episode`, with the task's own JAX targets and metrics; ``name``
-    "robot": the robot in ``robot_file`` (:mod:`jaxdmp_envs.legged`)."""
+    """(x0, cost(w, vx), criterion(w)): the task's cost and criterion over
+    :func:`sequential_episode`, from the robot's own plan (its JAX targets, cost and
+    metrics, :func:`jaxdmp_envs.task.plan_of`); ``name`` "robot": the robot in
+    ``robot_file`` (the file's solver options, as ``--robot``)."""
     if name == "robot":
-        env = legged.LeggedEnv(Robot.from_mjcf(robot_file))  # the file's solver, as --robot
-        g = legged.leg_gait(env)
-        cfg = common.GaitConfig(t_max=10.0, dt=env.dt)
-        x0 = legged.start_weights(env, g)
-        targets = jax.jit(lambda w: g.targets(w, cfg.n_steps, cfg.dt))
-
-        def score(ep, q):
-            m = legged.metrics(env, env.record(ep), q, ep.sensordata, cfg.t_max)
-            return legged.cost_from_metrics(m, cfg.t_max), legged.meets(m)
-    elif name == "walker":
-        env, cfg = walker.Walker(), walker.GaitConfig()
-        x0 = walker.hand_tuned_weights()
-        targets = jax.jit(lambda w: walker.gait_targets(w, cfg.n_steps, cfg.dt))
-
-        def score(ep, q):
-            m = walker.metrics(env.record(ep), q, cfg)
-            return walker.cost_from_metrics(m, cfg), walker.walks(m)
+        robot = Robot.from_mjcf(robot_file)
     else:
-        env, cfg = quadruped.Quadruped(), quadruped.GaitConfig()
-        g = quadruped.gait("trot")
-        x0 = quadruped.oscillator_weights(g)
-        h_des = quadruped.desired_height(env)
-        targets = jax.jit(lambda w: quadruped.gait_targets(g, w, cfg.n_steps, cfg.dt))
+        robot = walker.ROBOT if name == "walker" else quadruped.ROBOT
+    p = gait_tasks.plan_of(robot, t_max=10.0)
+    env, x0 = p.env, p.x0
+    targets = jax.jit(p.targets)
 
-        def score(ep, q):
-            m = quadruped.metrics(env.record(ep), h_des, cfg)
-            return quadruped.cost_from_metrics(m), quadruped.trots(m)
+    def score(ep, q):
+        j, m = p.score(env.record(ep), q)
+        return j, p.ok(m)
 
     score = jax.jit(score)
     reset = jax.jit(lambda q, v: (env.initial_qpos(q), env.initial_qvel(v)))
@@ -139,9 +124,8 @@ def sequential_task(name: str, robot_file: str | None = None):
     def criterion(w):
         if not evaluate(w)[1]:
             return False
-        if name != "walker":
-            return True
-        return all(evaluate(w, v)[1] for v in np.linspace(-walker.PUSH, walker.PUSH, 4))
+        return all(evaluate(w, v)[1] for v in np.linspace(-robot.push, robot.push, 4)
+                   ) if robot.push > 0 else True
 
     return x0, evaluate, criterion
 

@@ -63,6 +63,7 @@ if __name__ == "__main__":  # one CPU device per core, before JAX starts (as tra
 
 import argparse  # noqa: E402
 import dataclasses  # noqa: E402
+import functools  # noqa: E402
 import json  # noqa: E402
 import subprocess  # noqa: E402
 import tempfile  # noqa: E402
@@ -72,7 +73,8 @@ import jax  # noqa: E402
 import mujoco  # noqa: E402
 import mujoco.rollout  # noqa: E402
 import numpy as np  # noqa: E402
-from jaxdmp_envs import common, legged, native, quadruped, walker  # noqa: E402
+from jaxdmp_envs import common, native, quadruped, walker  # noqa: E402
+from jaxdmp_envs import task as gait_tasks  # noqa: E402
 from jaxdmp_envs.robot import Robot  # noqa: E402
 
 from jaxdmp import es  # noqa: E402
@@ -118,18 +120,13 @@ def raw_inputs(mj: mujoco.MjModel, p, n_frames: int) -> tuple[np.ndarray, np.nda
 
 
 def _setups(seconds, robot_file=None):
-    """(name, make_task(physics) -> Task, env)."""
-    if robot_file is not None:
-        robot = Robot.from_mjcf(robot_file)
-        return [(robot.name, lambda physics: legged.gait_task(robot, t_max=seconds,
-                                                                physics=physics),
-                 legged.LeggedEnv(robot))]
-    return [
-        ("walker", lambda physics: walker.make_task(t_max=seconds, physics=physics),
-         walker.Walker()),
-        ("quadruped", lambda physics: quadruped.make_task(t_max=seconds, physics=physics),
-         quadruped.Quadruped()),
-    ]
+    """(name, make_task(physics) -> Task, env): each robot's task from its description
+    (:func:`jaxdmp_envs.task.gait_task`)."""
+    robots = [Robot.from_mjcf(robot_file)] if robot_file is not None else [walker.ROBOT,
+                                                                            quadruped.ROBOT]
+    return [(r.name, functools.partial(lambda r, physics: gait_tasks.gait_task(
+        r, t_max=seconds, physics=physics), r), gait_tasks.plan_of(r, t_max=seconds).env)
+        for r in robots]
 
 
 def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds, with_lapack=False,

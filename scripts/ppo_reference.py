@@ -67,10 +67,10 @@ if not hasattr(jax, "device_put_replicated"):
 from brax.training.agents.ppo import networks as ppo_networks  # noqa: E402
 from brax.training.agents.ppo import train as ppo  # noqa: E402
 from jaxdmp_envs import common, quadruped, walker  # noqa: E402
+from jaxdmp_envs import task as gait_tasks  # noqa: E402
 
 T_MAX = 10.0  # s
-WALKER_STARTS = (0.0, -0.15, -0.05, 0.05, 0.15)  # m/s: at rest, then the pushed starts
-SPEED = {"walker": 0.4, "quadruped": 0.18}  # m/s, the robots' criteria
+ROBOTS = {"walker": walker.ROBOT, "quadruped": quadruped.ROBOT}
 GAIT_MEASURES = {  # what each evaluation also records, per start (the criteria's terms)
     "walker": ("alternation", "step_length_left_m", "step_length_right_m",
                "limit_fraction_max", "targets_outside_fraction", "pitch_rms_rad"),
@@ -78,17 +78,13 @@ GAIT_MEASURES = {  # what each evaluation also records, per start (the criteria'
 }
 
 
-def make_env(name: str):
-    return walker.Walker() if name == "walker" else quadruped.Quadruped()
-
-
-def evaluator(name: str, env):
+def evaluator(robot, p):
     """``evaluate(policy) -> (fell (s,), speed (s,), task criterion (s,), measures)`` over
-    the robot's starts (s = 5 for the walker, 1 for the quadruped), scored by the DMP
-    task's metrics; ``measures``: :data:`GAIT_MEASURES`, each (s,)."""
-    cfg = common.GaitConfig(t_max=T_MAX)
-    starts = jnp.asarray(WALKER_STARTS if name == "walker" else (0.0,))
-    h_des = quadruped.desired_height(env) if name == "quadruped" else None
+    the robot's criterion starts (:func:`jaxdmp_envs.task.starts`: s = 5 for the walker,
+    1 for the quadruped), scored by the DMP task's plan ``p`` (its metrics and episode
+    criterion); ``measures``: :data:`GAIT_MEASURES`, each (s,)."""
+    env, cfg = p.env, p.cfg
+    starts = gait_tasks.starts(robot.push)
 
     def one(policy, vx):
         state = env.reset_to(jnp.asarray(env.stand, env.dtype), vx)
@@ -102,14 +98,8 @@ def evaluator(name: str, env):
         first = common.snapshot(state.pipeline_state)
         ep = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first, ep)
         q = jnp.concatenate([state.pipeline_state.ctrl[None], q])
-        rec = env.record(ep)
-        if name == "walker":
-            m = walker.metrics(rec, q, cfg)
-            ok = walker.walks(m)
-        else:
-            m = quadruped.metrics(rec, h_des, cfg)
-            ok = quadruped.trots(m)
-        return m["fell"], m["speed_mps"], ok, {k: m[k] for k in GAIT_MEASURES[name]}
+        _, m = p.score(env.record(ep), q)
+        return m["fell"], m["speed_mps"], p.ok(m), {k: m[k] for k in GAIT_MEASURES[robot.name]}
 
     return lambda policy: jax.vmap(functools.partial(one, policy))(starts)
 
@@ -123,9 +113,11 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=None, help="JSON file (default ppo_ENV.json)")
     args = ap.parse_args(argv)
-    env = make_env(args.env)
-    evaluate = evaluator(args.env, env)
-    task_key = "walks" if args.env == "walker" else "trots"
+    robot = ROBOTS[args.env]
+    p = gait_tasks.plan_of(robot, t_max=T_MAX)
+    env = p.env
+    evaluate = evaluator(robot, p)
+    task_key = p.ok_name
     t0 = time.perf_counter()
     rows = []
     compiled = {}
@@ -134,7 +126,7 @@ def main(argv=None) -> int:
         if "evaluate" not in compiled:  # one program for every evaluation
             compiled["evaluate"] = jax.jit(lambda p: evaluate(make_policy(p, deterministic=True)))
         fell, speed, task_ok, measures = jax.tree.map(np.asarray, compiled["evaluate"](params))
-        ok = (~fell) & (speed >= SPEED[args.env])
+        ok = (~fell) & (speed >= p.speed)
         row = dict(steps=int(step), wall_s=time.perf_counter() - t0, fell=fell.tolist(),
                    speed=speed.tolist(), nominal=bool(ok[0]), pushed=bool(ok.all()),
                    **{task_key: task_ok.tolist(), f"{task_key}_all": bool(task_ok.all())},
@@ -156,12 +148,12 @@ def main(argv=None) -> int:
               num_updates_per_batch=4, normalize_observations=True, reward_scaling=1.0,
               num_evals=args.evals, seed=args.seed, network_factory=make_networks,
               policy_params_fn=policy_params_fn, run_evals=False)
-    criteria = ("nominal", "pushed", f"{task_key}_all") if args.env == "walker" else \
+    criteria = ("nominal", "pushed", f"{task_key}_all") if robot.push > 0 else \
         ("nominal", f"{task_key}_all")
     first = {k: next((r for r in rows if r[k]), None) for k in criteria}
     safe = [r["speed"][0] for r in rows if not r["fell"][0]]
     result = dict(env=args.env, steps=args.steps, envs=args.envs, seed=args.seed,
-                  speed_criterion_mps=SPEED[args.env], wall_s=time.perf_counter() - t0,
+                  speed_criterion_mps=p.speed, wall_s=time.perf_counter() - t0,
                   evaluations=rows, **{f"first_{k}": r for k, r in first.items()},
                   best_speed_without_fall=max(safe) if safe else None)
     out = args.out or f"ppo_{args.env}.json"

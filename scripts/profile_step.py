@@ -68,6 +68,7 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 from jaxdmp_envs import quadruped, walker
+from jaxdmp_envs import task as gait_tasks
 from mujoco import mjx
 from mujoco.mjx._src import solver
 
@@ -199,7 +200,7 @@ def profile(env_name: str, popsize: int, steps: int, repeats: int,
             loop_forms: bool = False, chunks=(), with_lapack: bool = False,
             with_fused: bool = False) -> list[dict]:
     rows = []
-    chunk = (walker if env_name == "walker" else quadruped).EVAL_BATCH
+    chunk = gait_tasks.EVAL_BATCH
     cases = [(v, None, chunk) for v in ("full", "solver_1_1", "no_constraints", "kinematics")]
     cases += [("full", form, chunk) for form in (LOOP_FORMS if loop_forms else ())]
     cases += [("full", "lapack", chunk)] if with_lapack else []

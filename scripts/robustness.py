@@ -32,34 +32,33 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxdmp_envs import feedback as feedback_module
-from jaxdmp_envs import legged, quadruped, robustness, walker
+from jaxdmp_envs import quadruped, robustness, walker
+from jaxdmp_envs import task as gait_tasks
 from jaxdmp_envs.robot import Robot
 from mujoco import mjx
 
 ENVS = ("walker", "walker_report", "quadruped", "quadruped_full", "dog")
 
 
-def robot(env_name: str, feedback: str = "none", robot_file: str | None = None):
-    """``(suite, env, targets(weights, n_steps) -> (n + 1, nu), loop or None)``: the
-    robustness suite (a name of :data:`jaxdmp_envs.robustness.SUITES`, or a robot's own)
-    and the gait; ``robot_file``: a robot from its MJCF (the file's solver options, as
-    ``jaxdmp-train --robot`` trains it), ``env_name`` "dog" the project's dog (tuned)."""
-    if robot_file is not None or env_name == "dog":
-        if feedback != "none":
-            raise SystemExit("robustness.py: a robot from its file runs open loop")
-        r = Robot.from_mjcf(legged.DOG_XML if robot_file is None else robot_file)
-        env = legged.LeggedEnv(r, tuned=robot_file is None)
-        g = legged.leg_gait(env)
-        return r.suite, env, lambda w, n: g.targets(w, n, env.dt), None
-    if env_name.startswith("walker"):
-        g = walker.REPORT if env_name == "walker_report" else walker.DEFAULT_GAIT
-        env = walker.Walker()
-        loop = None if feedback == "none" else walker.gait_loop(env, g, feedback)
-        return "walker", env, lambda w, n: walker.gait_targets(w, n, env.dt, g), loop
-    g = quadruped.gait("full" if env_name == "quadruped_full" else "trot")
-    env = quadruped.Quadruped()
-    loop = None if feedback == "none" else quadruped.gait_loop(env, g, feedback)
-    return "quadruped", env, lambda w, n: quadruped.gait_targets(g, w, n, env.dt), loop
+def robot(env_name: str, feedback: str = "none", robot_file: str | None = None,
+          t_max: float = 10.0):
+    """``(robot, plan, loop or None)``: the robot's description (its suite), its gait's
+    plan (:func:`jaxdmp_envs.task.plan_of`, episodes of ``t_max`` s) and, for a
+    ``feedback`` other than "none", the closed-loop gait. ``robot_file``: a robot from its
+    MJCF (the file's solver options, as ``jaxdmp-train --robot`` trains it); ``env_name``
+    "dog": the project's dog (tuned)."""
+    if robot_file is not None:
+        r, options = Robot.from_mjcf(robot_file), {}
+    elif env_name == "dog":
+        r, options = Robot.from_mjcf(gait_tasks.DOG_XML), {"tuned": True}
+    elif env_name.startswith("walker"):
+        r = walker.ROBOT
+        options = {"gait": "report" if env_name == "walker_report" else "symmetric"}
+    else:
+        r = quadruped.ROBOT
+        options = {"gait": "full" if env_name == "quadruped_full" else "trot"}
+    p = gait_tasks.plan_of(r, t_max=t_max, **options)
+    return r, p, None if feedback == "none" else p.loop(feedback)
 
 
 def load_params(path: str, env_name: str) -> np.ndarray:
@@ -92,15 +91,16 @@ def run_suite(env_name: str, weights: np.ndarray, t_max: float = 10.0,
     """Every gait of ``weights`` (G, ...) over the suite (or its ``groups``), open loop
     or closed loop (``feedback``): per condition (C,) the group, the label and, per gait
     (G, C), survived, speed and distance. ``robot_file``: see :func:`robot`."""
-    suite, env, targets_of, loop = robot(env_name, feedback, robot_file)
-    flat_names, flat, rough_names, rough, terrain = robustness.suite(env, suite)
-    trunk = robustness.body_id(env.mj_model, robustness.suite_of(suite).trunk)
-    n = round(t_max / env.dt)
+    r, p, loop = robot(env_name, feedback, robot_file, t_max)
+    env = p.env
+    flat_names, flat, rough_names, rough, terrain = robustness.suite(env, r.suite)
+    trunk = robustness.body_id(env.mj_model, r.suite.trunk)
+    n = p.cfg.n_steps
 
     def batch(sys, conditions):
         def per_gait(w):
             if loop is None:
-                q = targets_of(w, n)
+                q = p.targets(w)
                 run = lambda c: robustness.episode(env, sys, q, c, trunk)  # noqa: E731
             else:
                 run = lambda c: feedback_module.episode(env, sys, loop, w, n, c, trunk)[0]  # noqa: E731

@@ -6,7 +6,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import jax
+import numpy as np
 import pytest
+from jaxdmp_envs import walker
 
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "bench_rollouts.py"
 
@@ -44,3 +47,20 @@ def test_end_to_end_keeps_each_backends_fastest_repeat(script):
     rows = [dict(env="walker", seed=s, native=dict(criterion_wall_s=n),
                  sequential=dict(criterion_wall_s=q)) for s, n, q in ((0, 1.0, 3.0), (1, 2.0, 2.0))]
     assert e2e.speedup(rows, "walker", "native") == pytest.approx(2.0)
+
+
+def test_the_sequential_loop_scores_as_the_task(script):
+    """The end-to-end benchmark's sequential loop reads the walker's description: its
+    one-``mj_step``-at-a-time episode of the start gait gets the native task's cost and
+    criterion, from rest and from each pushed start. (The task's functions run compiled:
+    op by op, XLA rounds the metrics differently, enough to move a touchdown.)"""
+    e2e = script("bench_end_to_end")
+    x0, evaluate, criterion = e2e.sequential_task("walker")
+    task = walker.make_task(physics="native")
+    m = jax.device_get(jax.jit(task.metrics)(task.x0))  # compiled, as training runs it
+    np.testing.assert_array_equal(x0, np.asarray(task.x0))
+    j, ok = evaluate(x0)
+    assert j == pytest.approx(float(m["cost"]), abs=1e-5) and ok == bool(m["walks"])
+    pushed = [evaluate(x0, v)[1] for v in np.linspace(-walker.PUSH, walker.PUSH, 4)]
+    assert np.mean(pushed) == pytest.approx(float(m["walks_pushed_fraction"]))
+    assert criterion(x0) == bool(task.criterion(m))

@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 import pytest
 from jaxdmp_envs import common, legged, native, robustness
+from jaxdmp_envs import task as gait_tasks
 from jaxdmp_envs.controller import GaitController
 from jaxdmp_envs.robot import GAITS, Robot
 from oracles import replay_c_mujoco
@@ -20,8 +21,14 @@ from oracles import replay_c_mujoco
 import jaxdmp
 from jaxdmp import cli, tasks
 
-DOG = legged.DOG_XML
+DOG = gait_tasks.DOG_XML
 BIPED = Path(__file__).resolve().parent / "models" / "biped.xml"
+
+
+def open_loop(env, g, w, cfg):
+    """One MJX episode of the gait's targets from the stand pose: (Episode, targets)."""
+    q = g.targets(w, cfg.n_steps, cfg.dt)
+    return common.run_episode(env, env.reset_to(q[0]), env.action_from_targets(q[1:])), q
 
 
 @pytest.fixture(scope="module")
@@ -181,13 +188,29 @@ def test_the_command_trains_a_robot_file(dog_run):
 def test_the_biped_trains(biped):
     """The biped's task trains (two generations of a small population, C MuJoCo) with
     finite costs; its trunk pitches but, planar, never rolls."""
-    task = legged.gait_task(biped, physics="native", t_max=2.0)
+    task = gait_tasks.gait_task(biped, physics="native", t_max=2.0)
     result = jaxdmp.train(task, generations=2, popsize=4, key=jax.random.key(0))
     costs = result.history.generation.best_cost
     assert np.all(np.isfinite(costs)) and costs.shape == (2,)
     m = jax.device_get(task.metrics(task.x0))
     assert m["roll_rms_rad"] == 0.0 and m["pitch_rms_rad"] > 0.0
     assert m["pitch_rms_rad"] == pytest.approx(m["tilt_rms_rad"], rel=1e-5)
+
+
+def test_a_robot_from_its_file_closes_the_loop(biped):
+    """The builder closes any robot's loop: each foot's set phase is measured on the
+    start gait, the two feet's half a cycle apart as the pattern has them, and a
+    generation of the closed-loop task (MJX) has finite costs and reports the foot
+    phases in its cache key."""
+    p = gait_tasks.plan_of(biped, t_max=2.0)
+    loop = p.loop("phase_reset")
+    assert np.all(np.isfinite(loop.foot_phase))
+    gap = (loop.foot_phase[1] - loop.foot_phase[0]) % (2 * math.pi)
+    assert gap == pytest.approx(2 * math.pi * (biped.phase[1] - biped.phase[0]), abs=1e-9)
+    task = gait_tasks.gait_task(biped, feedback="phase_reset", t_max=2.0)
+    assert loop.foot_phase in task.cache_key
+    result = jaxdmp.train(task, generations=1, popsize=4, key=jax.random.key(0))
+    assert np.all(np.isfinite(result.history.generation.best_cost))
 
 
 def test_mjx_tracks_c_mujoco_on_the_dog(dog):
@@ -201,7 +224,7 @@ def test_mjx_tracks_c_mujoco_on_the_dog(dog):
     env = legged.LeggedEnv(dog, tuned=True)
     g = legged.leg_gait(env)
     cfg = common.GaitConfig(t_max=1.0, dt=env.dt)
-    ep, q = jax.jit(lambda w: legged.episode(env, g, w, cfg))(
+    ep, q = jax.jit(lambda w: open_loop(env, g, w, cfg))(
         jnp.asarray(legged.start_weights(env, g)))
     ref = replay_c_mujoco(dog.model(), ep.qpos[0], q, env.n_frames)
     got = np.asarray(ep.qpos[-1])
@@ -217,15 +240,15 @@ def test_gait_csv_replays_to_the_runs_metrics(dog_run):
     """``gait.csv`` holds what a robot's servos would be sent: replayed in C MuJoCo from
     the stand pose, it gives the run's reported metrics back."""
     _, out = dog_run
-    joints, t, q = legged.read_csv(out / legged.CSV)
+    joints, t, q = gait_tasks.read_csv(out / gait_tasks.CSV)
     robot = Robot.from_mjcf(DOG)
     assert joints == robot.joints and q.shape == (1001, 12)
     np.testing.assert_allclose(np.diff(t), 0.01, atol=1e-9)
     env = legged.LeggedEnv(robot)  # --robot: the file's solver options
     ep = native.Native(env).full(jax.tree.map(np.asarray, jax.jit(
         lambda q: native.plan(env, q))(jnp.asarray(q))))
-    m = jax.device_get(jax.jit(lambda ep, q: legged.metrics(env, env.record(ep), q,
-                                                             ep.sensordata, 10.0))(ep, q))
+    m = jax.device_get(jax.jit(lambda ep, q: legged.metrics(env, env.record(ep), q, 10.0))(
+        ep, q))
     r = json.loads((out / "result.json").read_text())["metrics"]
     for k in legged.SUMMARY:
         assert float(m[k]) == pytest.approx(r[k], abs=1e-6), k
@@ -238,7 +261,7 @@ def test_the_controller_steps_the_training_targets(dog_run):
     changes nothing, and another moves the targets."""
     _, out = dog_run
     ctrl = GaitController.load(out)
-    _, _, q = legged.read_csv(out / legged.CSV)
+    _, _, q = gait_tasks.read_csv(out / gait_tasks.CSV)
     np.testing.assert_array_equal(ctrl.run(1000), q)
     s = ctrl.reset()
     assert list(ctrl.targets(s)) == list(ctrl.joints)

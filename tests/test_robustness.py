@@ -57,7 +57,7 @@ def conditions(env):
     times the mass, and on a 6 degree slope."""
     m = env.mj_model
     slippery = np.full(m.npair, MU, np.float32)
-    push = robustness.push_condition(m, robustness.SUITES["walker"], 0.3, 0.2, env.dt)
+    push = robustness.push_condition(m, walker.ROBOT.suite, 0.3, 0.2, env.dt)
     push = push._replace(friction=slippery)
     slope = robustness.nominal(m)._replace(gravity=robustness.slope_gravity(9.81, 6.0))
     return [robustness.nominal(m), push,
@@ -102,7 +102,7 @@ def test_push_slope_and_mass_follow_newton_without_friction(env, conditions, epi
 
 
 def test_rough_ground_has_its_roughness_and_a_flat_start(env):
-    s = robustness.SUITES["walker"]
+    s = walker.ROBOT.suite
     tm = robustness.terrain_model(env, s)
     assert tm.npair == env.mj_model.npair
     terrain = mjx.put_model(tm)  # MJX takes the heightfield pairs
@@ -120,7 +120,7 @@ def test_rough_ground_has_its_roughness_and_a_flat_start(env):
 
 
 def test_terrain_model_flat_ground_holds_the_robot_like_the_floor(env, run, episodes):
-    tm = robustness.terrain_model(env, robustness.SUITES["walker"])
+    tm = robustness.terrain_model(env, walker.ROBOT.suite)
     c = robustness.nominal(tm, np.full(tm.hfield_data.shape, 0.5, np.float32))
     on_field = run(mjx.put_model(tm), standing(), robustness.stack([c]))
     on_floor = episodes[2]
@@ -129,7 +129,7 @@ def test_terrain_model_flat_ground_holds_the_robot_like_the_floor(env, run, epis
 
 
 def test_videos_show_the_rough_ground_with_the_same_physics(env):
-    tm, _, _ = robustness.rough_ground(env, "walker")
+    tm, _, _ = robustness.rough_ground(env, walker.ROBOT.suite)
     m = robustness.shown(tm)
     floor, terrain = (mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in ("floor", "terrain"))
     assert m.geom_rgba[floor, 3] == 0.0 and tm.geom_rgba[floor, 3] == 1.0  # a copy
@@ -143,8 +143,8 @@ def test_videos_show_the_rough_ground_with_the_same_physics(env):
 
 
 def test_suite_lists_every_group(env):
-    names, flat, rough_names, rough, tm = robustness.suite(env, "walker")
-    s = robustness.SUITES["walker"]
+    names, flat, rough_names, rough, tm = robustness.suite(env, walker.ROBOT.suite)
+    s = walker.ROBOT.suite
     assert names[0] == ("nominal", "nominal")
     groups = [g for g, _ in names + rough_names]
     n_push = 2 * len(s.pushes) * len(s.push_times)
@@ -190,7 +190,7 @@ def test_script_reports_survival_per_condition(tmp_path, script):
 
 
 def test_random_conditions_stay_in_the_suites_ranges(env):
-    s = robustness.SUITES["walker"]
+    s = walker.ROBOT.suite
     tm = robustness.terrain_model(env, s)
     draw = jax.jit(jax.vmap(lambda k: robustness.sample(k, s, env.mj_model, tm, env.dt, 10.0)))
     c, rough = jax.tree.map(np.asarray, draw(jax.random.split(jax.random.key(0), 300)))
@@ -221,7 +221,7 @@ def test_randomized_training_cost(env):
     cost = jax.jit(jax.vmap(task.cost, in_axes=(0, None)))
     x = jnp.stack([task.x0, 0.9 * task.x0])
     keys = [jax.random.key(i) for i in range(12)]
-    s = robustness.SUITES["walker"]
+    s = walker.ROBOT.suite
     tm = robustness.terrain_model(env, s)
     draws = [bool(robustness.sample(jax.random.fold_in(k, 1), s, env.mj_model, tm, env.dt,
                                     0.3)[1]) for k in keys]
