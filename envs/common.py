@@ -11,7 +11,9 @@ sequences.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import warnings
 from pathlib import Path
 from typing import NamedTuple
 
@@ -449,25 +451,53 @@ def render_frames(mj_model: mujoco.MjModel, qpos: np.ndarray, size=(360, 480),
         gl.free()
 
 
+VIDEOS = ("mp4", "gif", "none")  # the video formats of the outputs (none: no video)
+MP4_CRF = 23  # H.264 constant rate factor: x264's default quality
+
+
+def mp4_encoder() -> str | None:
+    """Why an MP4 cannot be written here (imageio's ffmpeg plugin needs the
+    ``imageio-ffmpeg`` package and its ffmpeg binary), or None when it can."""
+    try:
+        import imageio_ffmpeg
+
+        imageio_ffmpeg.get_ffmpeg_exe()
+    except (ImportError, RuntimeError, OSError) as exc:
+        return f"no H.264 encoder ({type(exc).__name__}: {exc}; pip install imageio-ffmpeg)"
+    return None
+
+
 def render_video(mj_model: mujoco.MjModel, qpos: np.ndarray, dt: float, path: str | Path,
                  fps: int = 20, size=(360, 480), camera: str = "side") -> str:
-    """Render ``qpos`` (n, nq), sampled every ``dt`` s, to a GIF or MP4 at ``fps``
-    (:func:`render_frames`). Returns the path written."""
+    """Render ``qpos`` (n, nq), sampled every ``dt`` s, at ``fps`` frames per second
+    (:func:`render_frames`, without multisampling: the software rasterizer spends half
+    of each frame on it) to an MP4 (H.264 at :data:`MP4_CRF`, yuv420p, which browsers
+    and players show) or a GIF, by ``path``'s suffix. Returns the path written."""
     import imageio.v2 as imageio
 
     stride = max(1, round(1.0 / (fps * dt)))
-    frames = render_frames(mj_model, np.asarray(qpos)[::stride], size, camera)
+    plain = copy.deepcopy(mj_model)
+    plain.vis.quality.offsamples = 0
+    frames = render_frames(plain, np.asarray(qpos)[::stride], size, camera)
     path = str(path)
     if path.endswith(".gif"):
         imageio.mimsave(path, frames, duration=1000.0 / fps, loop=0)
     else:
-        imageio.mimsave(path, frames, fps=fps)
+        with warnings.catch_warnings():  # the encoder's fork is followed by exec
+            warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called",
+                                    category=RuntimeWarning)
+            with imageio.get_writer(path, format="FFMPEG", fps=fps, codec="libx264",
+                                    quality=None, macro_block_size=2, ffmpeg_log_level="error",
+                                    output_params=["-crf", str(MP4_CRF), "-preset", "veryfast"]
+                                    ) as writer:
+                for frame in frames:
+                    writer.append_data(frame)
     return path
 
 
 def save_episode_outputs(env: GaitEnv, run_episode, weights, dt: float, out_dir, joints,
-                         plot, prefix: str = "", mj_model: mujoco.MjModel | None = None
-                         ) -> list[str]:
+                         plot, prefix: str = "", mj_model: mujoco.MjModel | None = None,
+                         video: str = "mp4") -> list[str]:
     """Run one episode and save what a training run shows of it: ``trajectories.npz``
     (t, qpos, DMP targets, joint names), ``joint_trajectories.png`` and ``gait.gif``,
     each name after ``prefix``.
@@ -492,18 +522,27 @@ def save_episode_outputs(env: GaitEnv, run_episode, weights, dt: float, out_dir,
     paths.append(str(out / f"{prefix}joint_trajectories.png"))
     fig.savefig(paths[-1], dpi=120)
     return paths + try_render_video(env.mj_model if mj_model is None else mj_model, rec.qpos,
-                                    dt, out / f"{prefix}gait.gif")
+                                    dt, out / f"{prefix}gait", video)
 
 
 def try_render_video(mj_model: mujoco.MjModel, qpos: np.ndarray, dt: float,
-                     path: str | Path) -> list[str]:
-    """:func:`render_video`, or nothing (with one line that says why and what to
-    install) where there is no offscreen OpenGL, so that a training run keeps its other
-    outputs."""
+                     stem: str | Path, video: str = "mp4") -> list[str]:
+    """:func:`render_video` to ``stem`` plus the ``video`` format's suffix (one of
+    :data:`VIDEOS`; "none" writes nothing), or nothing (with one line that says why and
+    what to install) where there is no offscreen OpenGL, so that a training run keeps its
+    other outputs. An MP4 without an H.264 encoder (:func:`mp4_encoder`) is a GIF, with
+    one line that says so."""
+    if video not in VIDEOS:
+        raise ValueError(f"video must be one of {', '.join(VIDEOS)}; got {video!r}")
+    if video == "none":
+        return []
+    if video == "mp4" and (why := mp4_encoder()) is not None:
+        print(f"{why}: writing a GIF")
+        video = "gif"
     missing = opengl.missing_message()
     if missing is None:
         try:
-            return [render_video(mj_model, qpos, dt, path)]
+            return [render_video(mj_model, qpos, dt, f"{stem}.{video}")]
         except Exception as exc:  # a backend that loads but cannot make a context
             missing = (f"{type(exc).__name__}: {exc}; on Debian or Ubuntu: apt-get install "
                        f"{opengl.DEBIAN_PACKAGES}")

@@ -162,13 +162,13 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
         episode_out = es.staged(native.staged_full(
             sim, plan, lambda w, pl, ep: (env.record(ep), pl.targets)))
 
-    def save_outputs(w, out_dir, compiler):
+    def save_outputs(w, out_dir, compiler, video="mp4"):
         run = compiler.function(episode_out, "episode")
-        paths = save_gait_outputs(p, robot.joints, w, out_dir, run)
+        paths = save_gait_outputs(p, robot.joints, w, out_dir, run, video=video)
         if loop is not None or randomize:  # and the gait on the evaluation's rough ground
             tm, rough = robustness.rough_run(env, robot.suite, on)
             paths += save_gait_outputs(p, robot.joints, w, out_dir, rough, prefix="rough_",
-                                       mj_model=tm)
+                                       mj_model=tm, video=video)
         return paths
 
     return Task(name=name or p.name, x0=jnp.asarray(p.x0), cost=cost, metrics=task_metrics,
@@ -181,11 +181,12 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
 
 
 def save_gait_outputs(p: GaitPlan, joints: tuple[str, ...], weights, out_dir, run,
-                      prefix: str = "", mj_model=None) -> list[str]:
-    """The joint trajectories (npz + the plan's plot), a video of the episode and
-    ``gait.csv``, its targets at the control rate (:func:`write_csv`), each name after
-    ``prefix``; ``run(w) -> (EpisodeRecord, targets)``; the video renders ``mj_model``
-    (default the env's); ``joints``: the actuated joints' names."""
+                      prefix: str = "", mj_model=None, video: str = "mp4") -> list[str]:
+    """The joint trajectories (npz + the plan's plot), a video of the episode (``video``:
+    :data:`jaxdmp_envs.common.VIDEOS`) and ``gait.csv``, its targets at the control rate
+    (:func:`write_csv`), each name after ``prefix``; ``run(w) -> (EpisodeRecord,
+    targets)``; the video renders ``mj_model`` (default the env's); ``joints``: the
+    actuated joints' names."""
     kept = {}
 
     def run_and_keep(w):  # the episode, its targets kept for gait.csv
@@ -194,7 +195,7 @@ def save_gait_outputs(p: GaitPlan, joints: tuple[str, ...], weights, out_dir, ru
         return rec, q
 
     paths = common.save_episode_outputs(p.env, run_and_keep, weights, p.cfg.dt, out_dir,
-                                        joints, p.plot, prefix, mj_model)
+                                        joints, p.plot, prefix, mj_model, video)
     return paths + [write_csv(Path(out_dir) / f"{prefix}{CSV}", joints, p.cfg.dt,
                               jax.device_get(kept["targets"]))]
 

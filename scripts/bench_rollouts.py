@@ -227,8 +227,10 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds, with_
 
 
 def startup_times(env="walker", popsize=16, warm_runs=5) -> dict:
-    """Seconds from launching ``jaxdmp-train`` to the end of its first generation, with
-    fresh (cold) caches, then ``warm_runs`` times with the same caches (warm)."""
+    """Seconds from launching ``jaxdmp-train`` to the end of its first (and only)
+    generation, with fresh (cold) caches, then ``warm_runs`` times with the same caches
+    (warm); and from there to the command's exit (the end of a run: its outputs, the
+    video included), and in all."""
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         for i, label in enumerate(["cold"] + ["warm"] * warm_runs):
@@ -238,19 +240,26 @@ def startup_times(env="walker", popsize=16, warm_runs=5) -> dict:
             launch = time.time()
             subprocess.run(cmd, check=True, capture_output=True,
                            env=dict(os.environ, JAXDMP_CACHE_DIR=os.path.join(tmp, "cache")))
+            done = time.time()
             with open(os.path.join(run, "result.json")) as f:
                 s = json.load(f)["startup"]
             out.setdefault(f"{label}_runs_s", []).append(s["first_generation_end_unix"] - launch)
+            out.setdefault(f"{label}_end_runs_s", []).append(done - s["first_generation_end_unix"])
+            out.setdefault(f"{label}_total_runs_s", []).append(done - launch)
             out.setdefault(f"{label}_in_main_s", []).append(s["first_generation_s"])
             out[f"{label}_programs"] = s.get("programs")
             print(f"start-up ({env}, {label} caches): "
                   f"{out[f'{label}_runs_s'][-1]:.1f} s from launch to the end of generation 1 "
                   f"({s['first_generation_s']:.1f} s of it in main(); programs "
-                  f"{s.get('programs')})", flush=True)
-    out["cold_s"] = out["cold_runs_s"][0]
-    out["warm_s"] = float(np.median(out["warm_runs_s"]))
+                  f"{s.get('programs')}), then {out[f'{label}_end_runs_s'][-1]:.1f} s to the "
+                  "exit", flush=True)
+    out["cold_s"] = out["startup_cold_s"] = out["cold_runs_s"][0]
+    out["warm_s"] = out["startup_warm_s"] = float(np.median(out["warm_runs_s"]))
+    out["warm_end_s"] = float(np.median(out["warm_end_runs_s"]))
+    out["warm_total_s"] = float(np.median(out["warm_total_runs_s"]))
     print(f"start-up: cold {out['cold_s']:.1f} s, warm {out['warm_s']:.1f} s (median of "
-          f"{warm_runs}; target under 5 s)", flush=True)
+          f"{warm_runs}); the end of a warm run {out['warm_end_s']:.1f} s, "
+          f"{out['warm_total_s']:.1f} s in all", flush=True)
     return out
 
 

@@ -1,8 +1,8 @@
 """Pick evenly spaced frames of a gait video and save them side by side as one PNG.
 
-    python scripts/frames.py runs/quadruped-seeds/seed0/gait.gif docs/figures/quadruped_frames.png
+    python scripts/frames.py runs/quadruped-seeds/seed0/gait.mp4 docs/figures/quadruped_frames.png
 
-(the README's frame strips were made this way).
+(the README's frame strips were made this way; an MP4 or a GIF, imageio reads either).
 """
 
 from __future__ import annotations

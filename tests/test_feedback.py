@@ -135,9 +135,9 @@ def test_closed_loop_outputs_show_the_gait_on_rough_ground(tmp_path):
     assert flat["qpos"][-1, 0] > 1.2  # past the flat start and the ramp, onto the rough ground
     assert np.all(np.isfinite(rough["qpos"])) and rough["qpos"][-1, 0] > 1.2
     assert np.max(np.abs(rough["qpos"][-1] - flat["qpos"][-1])) > 1e-2
-    if "gait.gif" in names:  # where there is offscreen OpenGL: the heightfield is drawn
+    if "gait.mp4" in names:  # where there is offscreen OpenGL: the heightfield is drawn
         import imageio.v2 as imageio
 
-        assert "rough_gait.gif" in names
-        a, b = (imageio.mimread(tmp_path / f) for f in ("gait.gif", "rough_gait.gif"))
+        assert "rough_gait.mp4" in names
+        a, b = (imageio.mimread(tmp_path / f) for f in ("gait.mp4", "rough_gait.mp4"))
         assert np.mean(np.abs(a[-1].astype(float) - b[-1].astype(float))) > 1.0

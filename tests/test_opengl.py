@@ -92,4 +92,5 @@ def test_walker_trains_on_a_machine_without_opengl(tmp_path):
         skipped = [line for line in r.stdout.splitlines() if line.startswith("video skipped")]
         assert len(skipped) == 1 and opengl.DEBIAN_PACKAGES in skipped[0], r.stdout
         assert json.loads((out / "result.json").read_text())["generations"] == 1
-        assert (out / "joint_trajectories.png").exists() and not (out / "gait.gif").exists()
+        assert (out / "joint_trajectories.png").exists()
+        assert not list(out.glob("gait.*[!v]"))  # a video: neither gait.mp4 nor gait.gif

@@ -1,6 +1,7 @@
 """The MJX five-link walker: model, Brax interface, tuned physics, DMP gait, cost."""
 
 import math
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -435,3 +436,30 @@ def test_video_renders_offscreen(env, tmp_path):
     frames = imageio.mimread(path)
     assert len(frames) == 10 and frames[0].shape[:2] == (120, 160)
     assert np.asarray(frames[0]).std() > 1.0  # not a blank image
+
+
+@pytest.mark.parametrize("encoder", ["ffmpeg", "missing"])
+def test_the_video_is_an_mp4_or_a_gif_without_an_encoder(env, tmp_path, monkeypatch, capsys,
+                                                         encoder):
+    """The outputs' video is an H.264 MP4 of every frame at 20 fps; without
+    imageio-ffmpeg (hidden from the import), the same frames as a GIF with one line that
+    says so; "none" writes no video."""
+    import imageio.v2 as imageio
+
+    rec, _ = walker_short_episode(jnp.asarray(walker.hand_tuned_weights()))
+    if encoder == "missing":
+        monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)
+    paths = common.try_render_video(env.mj_model, np.asarray(rec.qpos[:40]), 0.01,
+                                    tmp_path / "gait", "mp4")
+    if encoder == "missing":
+        assert paths == [str(tmp_path / "gait.gif")]
+        assert "no H.264 encoder" in capsys.readouterr().out
+    else:
+        assert paths == [str(tmp_path / "gait.mp4")]
+        meta = imageio.get_reader(paths[0]).get_meta_data()
+        assert meta["codec"] == "h264" and meta["fps"] == 20.0
+    frames = imageio.mimread(paths[0])
+    assert len(frames) == 8 and frames[0].shape[:2] == (360, 480)
+    assert common.try_render_video(env.mj_model, np.asarray(rec.qpos[:40]), 0.01,
+                                   tmp_path / "none", "none") == []
+    assert not list(tmp_path.glob("none*"))

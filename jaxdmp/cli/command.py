@@ -107,6 +107,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                     help="train the robots under random pushes, slopes, masses, friction "
                          "and rough ground, one draw per generation (MJX; the robustness "
                          "suite's distribution)")
+    ap.add_argument("--video", default="mp4", choices=("mp4", "gif", "none"),
+                    help="the robots' video of the reported gait: mp4 (H.264; a GIF where "
+                         "imageio-ffmpeg is missing), gif, or none")
     ap.add_argument("--report", default=None, choices=tasks.REPORTS,
                     help="the parameters the outputs save, render and describe: champion (the "
                          "default: the latest that met the task's criterion, else the task's "
@@ -342,7 +345,7 @@ def _run(args, t_start: float) -> int:
         r = outputs.write_outputs(args.out, task, result, config,
                                   devices=1 if mesh is None else mesh.size,
                                   processes=jax.process_count(), startup=startup,
-                                  report=args.report, compiler=compiler)
+                                  report=args.report, compiler=compiler, video=args.video)
     except OSError as exc:
         raise Failure(EXIT_IO, f"could not write the outputs to {args.out} ({exc}); free the "
                       f"space: {resume_hint}") from None

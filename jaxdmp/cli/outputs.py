@@ -154,7 +154,9 @@ def write_outputs(out: str, task: Task, result: TrainResult, config: dict, **rec
     """Write every output file to ``out``, of the parameters ``result.reported(report)``;
     returns the ``result.json`` record. ``record``: :func:`result_record`'s keywords
     (devices, processes, startup, report, compiler: the program cache, which also
-    compiles the task's own outputs' programs)."""
+    compiles the task's own outputs' programs) and ``video``, the task's video format
+    ("mp4", "gif" or "none")."""
+    video = record.pop("video", "mp4")
     r = result_record(task, result, config, **record)
     params = result.reported(record.get("report")).params
     with open(os.path.join(out, "result.json"), "w") as f:
@@ -167,7 +169,7 @@ def write_outputs(out: str, task: Task, result: TrainResult, config: dict, **rec
                               f"{LABELS[config.get('optimizer', 'cma_es')]}, "
                               f"lambda = {config['popsize']}")
     if task.save_outputs is not None:
-        task.save_outputs(params, out, record.get("compiler") or Jit())
+        task.save_outputs(params, out, record.get("compiler") or Jit(), video=video)
     return r
 
 

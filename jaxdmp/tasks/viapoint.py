@@ -70,7 +70,7 @@ def make_task(tau: float = 1.0, dt: float = 0.01, init: str = "minjerk"):
                 "acceleration_cost": ACCELERATION_WEIGHT * acceleration,
                 "end_error_m": jnp.linalg.norm(tr.y[-1] - base.goal)}
 
-    def save_outputs(w, out_dir, compiler):
+    def save_outputs(w, out_dir, compiler, video="mp4"):  # a plot, no video
         return [plot(base, w, n_steps, dt, k, f"{out_dir}/viapoint.png")]
 
     return Task(name="viapoint", x0=base.weights, cost=cost, metrics=metrics, sigma=30.0,

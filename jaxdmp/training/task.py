@@ -37,10 +37,11 @@ class Task:
         too), the task's description of a candidate
     sigma : default initial step size (exploration rate)
     describe : one line for logs and result.json
-    save_outputs : optional ``save_outputs(x, out_dir, compiler) -> list[str]`` for
-        extra files (trajectory plots, videos) written at the end of training;
-        ``compiler`` (:class:`jaxdmp.training.Jit`, or the command's program cache)
-        compiles what it runs: ``compiler.function(evaluator, part)``
+    save_outputs : optional ``save_outputs(x, out_dir, compiler, video="mp4") ->
+        list[str]`` for extra files (trajectory plots, videos) written at the end of
+        training; ``compiler`` (:class:`jaxdmp.training.Jit`, or the command's program
+        cache) compiles what it runs: ``compiler.function(evaluator, part)``; ``video``:
+        "mp4", "gif" or "none" (no video)
     criterion : optional ``criterion(metrics) -> bool``, the task's success test,
         checked on the parameters that ``final`` names; training records the first
         rollout count at which they pass it, and keeps the latest that did as the
