@@ -64,3 +64,21 @@ def test_the_sequential_loop_scores_as_the_task(script):
     pushed = [evaluate(x0, v)[1] for v in np.linspace(-walker.PUSH, walker.PUSH, 4)]
     assert np.mean(pushed) == pytest.approx(float(m["walks_pushed_fraction"]))
     assert criterion(x0) == bool(task.criterion(m))
+
+
+@pytest.mark.slow
+def test_the_gpu_check_runs_on_the_cpu(tmp_path):
+    """``scripts/gpu_check.py`` runs end to end on the CPU at tiny sizes, so that it runs
+    the first time it gets a GPU: each part's row, the device and the ratio."""
+    out = tmp_path / "gpu.json"
+    cmd = [sys.executable, str(SCRIPT.with_name("gpu_check.py")), "--tiny", "--robots",
+           "walker", "--repeats", "1", "--out", str(out)]
+    subprocess.run(cmd, check=True, capture_output=True, timeout=600)
+    r = json.loads(out.read_text())
+    assert r["platform"] == "cpu" and r["seconds"] == 0.05
+    (mjx,), (train,), (nat,) = r["throughput"], r["training"], r["native"]
+    assert mjx["popsize"] == 8 and mjx["batch_size"] is None and mjx["steps_per_s"] > 0
+    assert mjx["physics_steps_per_episode"] == 10  # 0.05 s of 5 ms steps
+    assert train["env"] == "walker" and train["generations"] == 1
+    assert nat["backend"] == "native" and nat["steps_per_s"] > 0
+    assert r["mjx_over_native"]["walker"] == pytest.approx(mjx["steps_per_s"] / nat["steps_per_s"])
