@@ -1,6 +1,7 @@
 """The training command's output files, from a TrainResult."""
 
 import csv
+import dataclasses
 import json
 import subprocess
 import sys
@@ -62,6 +63,26 @@ def test_every_file_holds_what_the_result_says(run, tmp_path):
         np.testing.assert_array_equal(p["w"], result.params["w"])
     png = (tmp_path / "learning_curve.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
+
+
+def test_the_tasks_outputs_run_beside_the_record_and_hand_back_their_error(run, tmp_path):
+    """The task's own outputs (its video) run in a thread beside the record: they get
+    the reported parameters and the video format, and their error reaches the caller
+    once the other files are written."""
+    task, result = run
+    seen = {}
+
+    def save(x, out_dir, compiler, video="mp4"):
+        seen.update(x=x, video=video)
+        raise OSError("No space left on device")
+
+    config = dict(env="sphere", popsize=8, init=None)
+    with pytest.raises(OSError, match="No space left"):
+        outputs.write_outputs(str(tmp_path), dataclasses.replace(task, save_outputs=save),
+                              result, config, video="none")
+    assert seen["video"] == "none"
+    np.testing.assert_array_equal(seen["x"]["w"], result.reported(None).params["w"])
+    assert (tmp_path / "result.json").exists() and (tmp_path / "history.csv").exists()
 
 
 def test_the_plot_is_skipped_with_a_line_without_matplotlib(tmp_path):

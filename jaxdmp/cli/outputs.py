@@ -15,6 +15,7 @@ import csv
 import json
 import os
 import sys
+import threading
 
 import jax
 import numpy as np
@@ -157,8 +158,13 @@ def write_outputs(out: str, task: Task, result: TrainResult, config: dict, **rec
     compiles the task's own outputs' programs) and ``video``, the task's video format
     ("mp4", "gif" or "none")."""
     video = record.pop("video", "mp4")
-    r = result_record(task, result, config, **record)
     params = result.reported(record.get("report")).params
+    # the task's own outputs (its episode, plot and video: mostly rendering, which
+    # releases the GIL) in a thread, beside the record, the history and the curve
+    task_outputs = _Background(task.save_outputs, params, out,
+                               record.get("compiler") or Jit(), video=video) \
+        if task.save_outputs is not None else None
+    r = result_record(task, result, config, **record)
     with open(os.path.join(out, "result.json"), "w") as f:
         json.dump(r, f, indent=2)
     write_history(result.history, config["popsize"], os.path.join(out, "history.csv"))
@@ -168,9 +174,32 @@ def write_outputs(out: str, task: Task, result: TrainResult, config: dict, **rec
                         title=f"{config['env']}: "
                               f"{LABELS[config.get('optimizer', 'cma_es')]}, "
                               f"lambda = {config['popsize']}")
-    if task.save_outputs is not None:
-        task.save_outputs(params, out, record.get("compiler") or Jit(), video=video)
+    if task_outputs is not None:
+        task_outputs.result()
     return r
+
+
+class _Background:
+    """``fn(*args, **kwargs)`` started in a daemon thread; :meth:`result` waits for it
+    and returns its value or raises its exception."""
+
+    def __init__(self, fn, *args, **kwargs):
+        self._out = {}
+
+        def run():
+            try:
+                self._out["value"] = fn(*args, **kwargs)
+            except BaseException as exc:  # handed to the caller by result()
+                self._out["error"] = exc
+
+        self._thread = threading.Thread(target=run, name="jaxdmp-outputs", daemon=True)
+        self._thread.start()
+
+    def result(self):
+        self._thread.join()
+        if "error" in self._out:
+            raise self._out["error"]
+        return self._out["value"]
 
 
 def plot_learning_curve(history: History, popsize: int, path: str, title: str = "") -> None:
