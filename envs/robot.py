@@ -363,13 +363,15 @@ def suite_for(trunk: str, root: str, leg_length: float, period: float) -> RobotS
     walker's is to its 0.8 m legs: pushes of 0.15 and 0.3 m/s on the trunk at four
     times over one cycle from 3 s; rough ground of 1.25% and 2.5% of the leg length RMS,
     correlated over 0.375 leg lengths, on a grid of 0.125 leg lengths (0.02-0.05 m),
-    20 m long; slopes, masses and frictions as every robot's."""
+    20 m long and 5 leg lengths either side (at least 1 m; the ``side`` camera, at about
+    4 leg lengths, then looks at it from above it); slopes, masses and frictions as
+    every robot's."""
     return RobotSuite(
         trunk=trunk, pushes=(0.15, 0.3),
         push_times=tuple(round(3.0 + k * period / 4, 4) for k in range(4)),
         roughness=(round(0.0125 * leg_length, 4), round(0.025 * leg_length, 4)),
         correlation=round(0.375 * leg_length, 4),
-        extent=(-1.0, 20.0, 0.5 if root == "planar" else 1.0),
+        extent=(-1.0, 20.0, max(1.0, round(5.0 * leg_length, 2))),
         cell=round(min(0.05, max(0.02, 0.125 * leg_length)), 3), planar=root == "planar")
 
 
