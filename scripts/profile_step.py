@@ -72,7 +72,6 @@ from jaxdmp_envs import task as gait_tasks
 from mujoco import mjx
 from mujoco.mjx._src import solver
 
-from jaxdmp import es
 from jaxdmp.cpu import lapack, scope
 
 LOOP_FORMS = ("ls_while", "newton_scan", "ls_unrolled")
@@ -147,12 +146,13 @@ def _population(env_name: str, popsize: int, steps: int):
     ``mujoco.rollout``'s (initial states, controls) for them: the starts and
     per-physics-step servo targets of the task's initial gait plus noise, as
     ``bench_rollouts.py`` benchmarks them."""
-    env = walker.Walker() if env_name == "walker" else quadruped.Quadruped()
-    make_task = walker.make_task if env_name == "walker" else quadruped.make_task
-    task = make_task(t_max=-(-steps // env.n_frames) * float(env.dt), physics="native")
-    stage = es.host_stage(task.cost)
+    robot = walker.ROBOT if env_name == "walker" else quadruped.ROBOT
+    env = gait_tasks.plan_of(robot).env
+    task = gait_tasks.gait_task(robot, t_max=-(-steps // env.n_frames) * float(env.dt),
+                                physics="native")
+    stage = task.cost.host
     w = bench_rollouts.population(task.x0, popsize)
-    if isinstance(task.cost, es.Evaluator):
+    if task.cost.keyed:
         p = jax.vmap(stage.plan, in_axes=(0, None))(w, jax.random.key(0))
     else:
         p = jax.vmap(stage.plan)(w)
