@@ -26,8 +26,8 @@ training run still going then is stopped, each recorded as such, so that the run
 in time on a slower card (every population size is a compile of its own).
 
 ``--tiny`` runs every part with populations of 8 (no chunked rows), 0.05 s episodes and
-one generation, and ``--robots`` picks the robots (the tests run ``--tiny --robots
-walker`` on a CPU).
+one generation of 16 (the README command's population), and ``--robots`` picks the
+robots (the tests run ``--tiny --robots walker`` on a CPU).
 """
 
 from __future__ import annotations
@@ -141,7 +141,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="gpu_check.json")
     ap.add_argument("--tiny", action="store_true",
-                    help="populations of 8, 0.05 s episodes, one generation (a CPU test)")
+                    help="populations of 8, 0.05 s episodes, one generation of 16 (a CPU test)")
     ap.add_argument("--seconds", type=float, default=2.0, help="episode length, s")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--robots", nargs="+", default=list(ROBOTS), choices=ROBOTS)
@@ -157,7 +157,8 @@ def main(argv=None) -> int:
         return lambda: max(10.0, fraction * args.budget - (time.perf_counter() - t_start))
 
     if args.tiny:
-        pops, chunked, train_pops, generations, seconds, native_pop = [8], [], [8], 1, 0.05, 8
+        # training at the README command's population, whose programs it has cached
+        pops, chunked, train_pops, generations, seconds, native_pop = [8], [], [16], 1, 0.05, 8
     else:
         pops, chunked, train_pops, generations, seconds, native_pop = (
             [1024, 8192, 32768], [1024], [256, 4096], 100, args.seconds, 256)

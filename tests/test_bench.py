@@ -79,6 +79,6 @@ def test_the_gpu_check_runs_on_the_cpu(tmp_path):
     (mjx,), (train,), (nat,) = r["throughput"], r["training"], r["native"]
     assert mjx["popsize"] == 8 and mjx["batch_size"] is None and mjx["steps_per_s"] > 0
     assert mjx["physics_steps_per_episode"] == 10  # 0.05 s of 5 ms steps
-    assert train["env"] == "walker" and train["generations"] == 1
+    assert train["env"] == "walker" and train["popsize"] == 16 and train["generations"] == 1
     assert nat["backend"] == "native" and nat["steps_per_s"] > 0
     assert r["mjx_over_native"]["walker"] == pytest.approx(mjx["steps_per_s"] / nat["steps_per_s"])
