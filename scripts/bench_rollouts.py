@@ -94,7 +94,7 @@ def _best_of_each(repeats, *calls):
     return best
 
 
-def _best_of(repeats, fn, *args):
+def best_of(repeats, fn, *args):
     """Shortest wall time of ``repeats`` calls of ``fn(*args)``."""
     return _best_of_each(repeats, (fn, *args))[0]
 
@@ -184,13 +184,13 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds, with_
         t0 = time.perf_counter()
         jax.block_until_ready(native_cost(w))
         compile_native = time.perf_counter() - t0
-        t_native = _best_of(repeats, native_cost, w)
+        t_native = best_of(repeats, native_cost, w)
         # where native_full's time goes: the DMP targets (JAX), C MuJoCo, the metrics (JAX)
         plans = jax.device_get(plan(*args(w)))
         episodes = stage.simulate.full(plans)
-        stages = dict(plan_s=_best_of(repeats, lambda a: jax.device_get(plan(*a)), args(w)),
-                      simulate_s=_best_of(repeats, stage.simulate.full, plans),
-                      finish_s=_best_of(repeats, finish, *args(w), plans, episodes))
+        stages = dict(plan_s=best_of(repeats, lambda a: jax.device_get(plan(*a)), args(w)),
+                      simulate_s=best_of(repeats, stage.simulate.full, plans),
+                      finish_s=best_of(repeats, finish, *args(w), plans, episodes))
         # raw: the same initial states and targets, each held for n_frames steps
         s0, ctrl = raw_inputs(mj, plans, env.n_frames)
         state_out = np.empty((pop, n_phys, nstate))

@@ -41,6 +41,7 @@ import sys
 import tempfile
 import time
 
+import bench_rollouts  # this folder's population benchmark: the same population and timing
 import jax
 from jaxdmp_envs import quadruped, walker
 from jaxdmp_envs import task as gait_tasks
@@ -62,21 +63,6 @@ def robots(names) -> list[tuple[str, Robot, dict]]:
     return [(name, *known[name]()) for name in names]
 
 
-def population(x0, pop: int) -> jax.Array:
-    """The timed population (pop, *x0.shape): the task's initial gait plus noise."""
-    return x0 + 0.02 * jax.random.normal(jax.random.key(pop), (pop,) + x0.shape)
-
-
-def best_of(repeats: int, fn, *args) -> float:
-    """The shortest wall time of ``repeats`` calls of ``fn(*args)``, s."""
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t0)
-    return best
-
-
 def cost_rows(name: str, task, env, seconds: float, pops, chunked_pops, repeats: int,
               backend: str, over_budget) -> list[dict]:
     """One row per population size (and chunking) of ``task``'s population cost, whose
@@ -94,11 +80,11 @@ def cost_rows(name: str, task, env, seconds: float, pops, chunked_pops, repeats:
         cost = task.cost if backend == "native" else dataclasses.replace(task.cost,
                                                                           batch_size=chunk)
         fn = jax.jit(lambda w, c=cost: es.evaluate(c, w, key))
-        w = population(task.x0, pop)
+        w = bench_rollouts.population(task.x0, pop)
         t0 = time.perf_counter()
         jax.block_until_ready(fn(w))
         first = time.perf_counter() - t0
-        t = best_of(repeats, fn, w)
+        t = bench_rollouts.best_of(repeats, fn, w)
         steps = pop * n_phys
         rows.append(dict(row, physics_steps_per_episode=n_phys, seconds=t,
                          steps_per_s=steps / t, first_call_s=first))
