@@ -512,7 +512,7 @@ def save_episode_outputs(env: GaitEnv, run_episode, weights, dt: float, out_dir,
     from matplotlib.figure import Figure
 
     out = Path(out_dir)
-    rec, q = jax.device_get(run_episode(jnp.asarray(weights)))
+    rec, q = jax.device_get(run_episode(jax.tree.map(jnp.asarray, weights)))
     t = np.arange(q.shape[0]) * dt
     paths = [str(out / f"{prefix}trajectories.npz")]
     np.savez(paths[0], t=t, qpos=rec.qpos, targets=q, joints=np.array(joints))

@@ -14,6 +14,26 @@ and then feeds the measured foot contacts back into the DMP's phase:
   set phase of the last foot that touched down, advanced at the gait's nominal rate
   ``1 / tau`` since.
 
+and, SIMBICON-style balance feedback on the hips' goals (:mod:`jaxdmp.dmp.coupling`),
+whose gains the task learns with the weights:
+
+* ``posture``: each stance hip servos the trunk's pitch from the vertical to a target,
+  ``kp (target - pitch) - kd pitch_rate`` (:class:`jaxdmp.dmp.coupling.Posture`);
+* ``placement``: each swing hip follows the trunk's offset from the stance feet and its
+  velocity, ``cd (offset - offset_ref) + cv (velocity - velocity_ref)``
+  (:class:`jaxdmp.dmp.coupling.FootPlacement`);
+* ``lean``: the trunk leans into the ground's slope, estimated at each touchdown from
+  the feet's heights along gravity and low-passed
+  (:func:`jaxdmp.dmp.coupling.ground_slope`): with ``posture``, its pitch target is
+  ``pitch_ref - k_lean slope``; without, the hips shift by ``k_lean slope``
+  (:class:`jaxdmp.dmp.coupling.SlopeLean`).
+
+A feedback is a comma-separated combination of these terms, for example
+``posture,placement,phase_coupling`` (:func:`parse_feedback`). The pitch and the
+slope are measured against gravity, as an IMU's accelerometer would give them; the
+trunk's offset and velocity are its centre of mass's, along the ground's forward
+direction perpendicular to gravity; "stance" is foot contact.
+
 A foot is in contact when its nearest contact with the ground is closer than
 ``DOWN`` m; it lifts off above ``UP`` m (the gait metrics' hysteresis). The contacts are
 MuJoCo's, so they hold on rough ground and slopes. A foot's set phase is the phase at
@@ -31,6 +51,7 @@ import dataclasses
 import functools
 import math
 from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -40,12 +61,78 @@ from jaxdmp_envs import common, native, robustness
 from mujoco import mjx
 
 import jaxdmp
+from jaxdmp.dmp import coupling as couplings
 from jaxdmp.dmp.coupling import PhaseCoupling, reset_phase
 from jaxdmp.dmp.integrate import step_unchecked
 
-FEEDBACKS = ("none", "phase_reset", "phase_coupling")
+TERMS = ("phase_reset", "phase_coupling", "posture", "placement", "lean")
+BALANCE = ("posture", "placement", "lean")  # the terms with learned gains
+FEEDBACKS = ("none",) + TERMS  # the single terms; any combination of TERMS runs too
 DOWN, UP = 0.002, 0.006  # m: contact hysteresis, as common.contact_states
 COUPLING_GAIN = 2.0  # k of phase_coupling (per unit of tau): errors decay as exp(-k t / tau)
+SLOPE_RATE = 0.3  # the share of each touchdown's slope measurement in the estimate
+
+
+@dataclasses.dataclass(frozen=True)
+class Gain:
+    """One learned feedback gain: the parameter vector holds ``value / scale``, so that
+    one CMA-ES sigma (about 0.1-0.2) explores each gain over a sensible range."""
+
+    name: str
+    term: str
+    scale: float
+    unit: str
+
+
+GAINS = (Gain("kp", "posture", 2.0, "rad/rad"), Gain("kd", "posture", 0.2, "rad s/rad"),
+         Gain("pitch_ref", "posture", 0.2, "rad"),
+         Gain("cd", "placement", 2.0, "rad/m"), Gain("cv", "placement", 0.5, "rad s/m"),
+         Gain("offset_ref", "placement", 0.1, "m"),
+         Gain("velocity_ref", "placement", 1.0, "m/s"),
+         Gain("k_lean", "lean", 1.0, "rad/rad"))
+
+
+def parse_feedback(feedback: str) -> tuple[str, ...]:
+    """The terms of a feedback combination (``"posture,placement,phase_coupling"``), in
+    :data:`TERMS` order; () for "none". ValueError for an unknown or repeated term."""
+    if feedback == "none":
+        return ()
+    names = [t.strip() for t in feedback.split(",")]
+    unknown = [t for t in names if t not in TERMS]
+    if unknown or not names:
+        raise ValueError(f"feedback must be none or a comma-separated combination of "
+                         f"{', '.join(TERMS)}; got {feedback!r}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"feedback names a term twice: {feedback!r}")
+    return tuple(t for t in TERMS if t in names)
+
+
+def canonical(feedback: str) -> str:
+    """``feedback`` with its terms in :data:`TERMS` order ("none" for none)."""
+    return ",".join(parse_feedback(feedback)) or "none"
+
+
+def gains_of(feedback: str) -> tuple[Gain, ...]:
+    """The learned gains of a feedback combination, in :data:`GAINS` order."""
+    terms = parse_feedback(feedback)
+    return tuple(g for g in GAINS if g.term in terms)
+
+
+@dataclasses.dataclass(frozen=True)
+class Balance:
+    """What the balance terms measure and act on (static, from the robot's model).
+
+    legs : (n_feet, n_dofs) the leg map of :mod:`jaxdmp.dmp.coupling`: row f shifts the
+        DMP DoF of foot f's fore-aft hip so that the foot moves forward
+    trunk : the trunk's body id
+    trunk_up : (3,) the trunk's up axis in its own frame (the world's up, standing)
+    gains : the learned gains (:func:`gains_of`)
+    """
+
+    legs: tuple[tuple[float, ...], ...]
+    trunk: int
+    trunk_up: tuple[float, float, float]
+    gains: tuple[Gain, ...]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,8 +147,9 @@ class Loop:
         that the episode starts on the limit cycle at the gait's start phase
     foot_phase : (n_feet,) rad, the phase each foot's touchdown sets (NaN: not yet
         measured, see :func:`with_foot_phase`)
-    feedback : one of :data:`FEEDBACKS`
+    feedback : "none" or a combination of :data:`TERMS` (:func:`parse_feedback`)
     gain : k of ``phase_coupling``
+    balance : what the balance terms need (:func:`with_balance`); None without them
     """
 
     dmp: jaxdmp.RhythmicDMP
@@ -72,11 +160,24 @@ class Loop:
     foot_phase: tuple[float, ...]
     feedback: str = "none"
     gain: float = COUPLING_GAIN
+    balance: Balance | None = None
+
+    @property
+    def terms(self) -> tuple[str, ...]:
+        return parse_feedback(self.feedback)
+
+    def split(self, x):
+        """``(weights, gains (n_gains,) in their units or None)`` from the parameters:
+        the weights alone, or ``{"weights", "gains"}`` (gains over their scales) when
+        the loop has balance terms."""
+        if self.balance is None:
+            return x, None
+        scales = jnp.asarray([g.scale for g in self.balance.gains], x["gains"].dtype)
+        return x["weights"], x["gains"] * scales
 
 
 def check_feedback(feedback: str) -> None:
-    if feedback not in FEEDBACKS:
-        raise ValueError(f"feedback must be one of {', '.join(FEEDBACKS)}; got {feedback!r}")
+    parse_feedback(feedback)
 
 
 def check_options(physics: str, feedback: str, randomize: bool) -> None:
@@ -85,7 +186,7 @@ def check_options(physics: str, feedback: str, randomize: bool) -> None:
     MJX only (ValueError otherwise)."""
     native.check_physics(physics)
     check_feedback(feedback)
-    if feedback != "none" and physics != "mjx":
+    if parse_feedback(feedback) and physics != "mjx":
         raise ValueError(f"closed-loop gaits (feedback {feedback!r}) run on MJX physics; "
                          f"got physics {physics!r}")
     if randomize and physics != "mjx":
@@ -125,20 +226,22 @@ def foot_distances(env: common.GaitEnv, d: mjx.Data) -> jax.Array:
     return jnp.min(jnp.where(mine, con.dist[None, :], 1.0), axis=-1)
 
 
-def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights: jax.Array,
+def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
             n_steps: int, c: robustness.Condition | None = None, trunk: int = 1,
             root_vx: jax.Array | float = 0.0):
     """One closed-loop episode of ``n_steps`` control steps on the MJX model ``sys``
     under condition ``c`` (default: the model as it is; ``trunk``: the id of the body
     that its push acts on), from ``env.reset_to(q0,
-    root_vx)`` with q0 the DMP's targets at the start.
+    root_vx)`` with q0 the DMP's targets at the start. ``weights``: the gait's weights,
+    or ``{"weights", "gains"}`` for a loop with balance terms (:meth:`Loop.split`).
 
     Returns ``(Episode, targets (n + 1, nu) rad, phase (n + 1,) rad, touchdown (n + 1,
     n_feet) bool)``: the phase after each step's feedback, and the touchdowns it saw.
     """
-    check_feedback(loop.feedback)
+    terms = loop.terms
     c = robustness.nominal(env.mj_model) if c is None else c
     m = robustness.apply(sys, c)
+    weights, gains = loop.split(weights)
     params = loop.params(weights)
     dt = jnp.asarray(loop.dt, weights.dtype)
     tau = params.tau
@@ -147,14 +250,23 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights: jax.Array,
     d0 = robustness.start(env, m, q0, root_vx)
     foot_phase = jnp.asarray(loop.foot_phase, weights.dtype)
     contact0 = foot_distances(env, d0) < DOWN
-    couple = loop.feedback == "phase_coupling"
+    couple = "phase_coupling" in terms
+    balance = loop.balance is not None and any(t in BALANCE for t in terms)
+    if balance:
+        sense = _Sensing(env, m, loop.balance, loop.dt, weights.dtype)
+        gain = dict(zip((g.name for g in loop.balance.gains), gains, strict=True))
+        felt0 = sense.start(d0)
 
     def body(carry, i):
-        d, s, contact, measured, seen = carry
+        d, s, contact, measured, seen = carry[:5]
         coupling = None
         if couple:  # pulls towards the stepping's phase once a touchdown was seen; the
             # measured phase at the step's midpoint (it advances at 1 / tau meanwhile)
             coupling = PhaseCoupling(measured + dt / (2 * tau), jnp.where(seen, loop.gain, 0.0))
+        if balance:
+            felt = carry[5]
+            parts = _balance_terms(loop.balance, terms, gain, felt, contact)
+            coupling = couplings.Sum(tuple(parts) + (() if coupling is None else (coupling,)))
         s = step_unchecked(loop.dmp, params, s, dt, coupling=coupling)
         q = loop.to_targets(s.y).astype(env.dtype)
         d = robustness.advance(env, m, d, q, c, i, trunk)
@@ -163,16 +275,102 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights: jax.Array,
         td = now & ~contact
         landed = jnp.any(td)
         value = foot_phase[jnp.argmax(td)]  # the first foot that landed
-        if loop.feedback == "phase_reset":
+        if "phase_reset" in terms:
             s = reset_phase(s, landed, value)
         measured = jnp.where(landed, value, jnp.mod(measured + dt / tau, 2 * math.pi))
         carry = (d, s, now, measured, seen | landed)
+        if balance:
+            carry += (sense.update(felt, d, contact, now, td),)
         return carry, (common.snapshot(d), q, s.phase, td)
 
     carry0 = (d0, s0, contact0, s0.phase, jnp.asarray(False))
+    if balance:
+        carry0 += (felt0,)
     _, (ep, q, phase, td) = jax.lax.scan(body, carry0, jnp.arange(n_steps))
     first = (common.snapshot(d0), q0, s0.phase, jnp.zeros_like(contact0))
     return common.stack_instants(first, (ep, q, phase, td))
+
+
+class Felt(NamedTuple):
+    """What the balance terms read, measured after each control step (scalars, m, rad,
+    s): the trunk's pitch from the vertical and its rate, the centre of mass's forward
+    position and velocity, its offset from the stance feet, and the slope estimate."""
+
+    pitch: jax.Array
+    pitch_rate: jax.Array
+    com: jax.Array
+    velocity: jax.Array
+    offset: jax.Array
+    slope: jax.Array
+
+
+class _Sensing:
+    """The balance terms' measurements on model ``m`` (its gravity gives the vertical)."""
+
+    def __init__(self, env: common.GaitEnv, m: mjx.Model, b: Balance, dt, dtype):
+        self.env, self.b, self.dt = env, b, jnp.asarray(dt, dtype)
+        g = jnp.asarray(m.opt.gravity, dtype)
+        self.up = -g / jnp.linalg.norm(g)
+        x = jnp.asarray([1.0, 0.0, 0.0], dtype)
+        f = x - jnp.dot(x, self.up) * self.up
+        self.forward = f / jnp.linalg.norm(f)
+        self.feet = jnp.asarray(env.feet)
+        self.dtype = dtype
+
+    def pitch(self, d: mjx.Data) -> jax.Array:
+        """rad, positive leaning back: the trunk's up axis against the vertical, in the
+        plane of the vertical and the forward direction."""
+        u = d.xmat[self.b.trunk] @ jnp.asarray(self.b.trunk_up, d.xmat.dtype)
+        return jnp.arctan2(-jnp.dot(u, self.forward), jnp.dot(u, self.up)).astype(self.dtype)
+
+    def com(self, d: mjx.Data) -> jax.Array:
+        return jnp.dot(d.subtree_com[self.b.trunk], self.forward).astype(self.dtype)
+
+    def feet_s(self, d: mjx.Data) -> jax.Array:
+        return (d.geom_xpos[self.feet] @ self.forward).astype(self.dtype)
+
+    def offset(self, d, contact, last) -> jax.Array:
+        w = contact.astype(self.dtype)
+        n = jnp.sum(w)
+        feet = jnp.sum(w * self.feet_s(d)) / jnp.maximum(n, 1.0)
+        return jnp.where(n > 0, self.com(d) - feet, last)
+
+    def start(self, d0: mjx.Data) -> Felt:
+        z = jnp.zeros((), self.dtype)
+        contact = foot_distances(self.env, d0) < DOWN
+        return Felt(self.pitch(d0), z, self.com(d0), z, self.offset(d0, contact, z), z)
+
+    def update(self, felt: Felt, d: mjx.Data, before, now, td) -> Felt:
+        pitch, com = self.pitch(d), self.com(d)
+        first = jnp.arange(td.shape[0]) == jnp.argmax(td)
+        landed = (first & td).astype(self.dtype)
+        slope, valid = couplings.ground_slope(
+            d.geom_xpos[self.feet].astype(self.dtype), self.up, self.forward,
+            before.astype(self.dtype), landed)
+        return Felt(pitch, (pitch - felt.pitch) / self.dt, com, (com - felt.com) / self.dt,
+                    self.offset(d, now, felt.offset),
+                    couplings.low_pass(felt.slope, slope, valid, SLOPE_RATE))
+
+
+def _balance_terms(b: Balance, terms, gain: dict, felt: Felt, contact) -> list:
+    """The balance couplings of ``terms`` from the measurements ``felt`` and the feet's
+    contacts (n_feet,) bool (stance)."""
+    legs = jnp.asarray(b.legs, felt.pitch.dtype)
+    stance = contact.astype(felt.pitch.dtype)
+    parts = []
+    if "posture" in terms:
+        target = gain["pitch_ref"]
+        if "lean" in terms:
+            target = target + couplings.slope_lean_target(felt.slope, gain["k_lean"])
+        parts.append(couplings.Posture(felt.pitch, felt.pitch_rate, stance, legs, gain["kp"],
+                                       gain["kd"], target))
+    elif "lean" in terms:
+        parts.append(couplings.SlopeLean(felt.slope, legs, gain["k_lean"]))
+    if "placement" in terms:
+        parts.append(couplings.FootPlacement(felt.offset, felt.velocity, 1.0 - stance, legs,
+                                             gain["cd"], gain["cv"], gain["offset_ref"],
+                                             gain["velocity_ref"]))
+    return parts
 
 
 def recorded(env: common.GaitEnv, loop: Loop | None, open_targets: Callable, n_steps: int
@@ -242,3 +440,68 @@ def with_foot_phase(env: common.GaitEnv, loop: Loop, weights, foot_offset, n_ste
     phi0 = touchdown_phase(env, q, phase, foot_offset)
     return dataclasses.replace(loop, foot_phase=tuple(
         float(v) for v in np.mod(phi0 + foot_offset, 2 * math.pi)))
+
+
+def with_balance(loop: Loop, env: common.GaitEnv, robot, weights) -> Loop:
+    """``loop`` with what its balance terms need (:class:`Balance`), from the robot's
+    description (:class:`jaxdmp_envs.robot.Robot`: its legs' joints, feet and trunk) and
+    the env's model in the stand pose; ``loop`` itself when it has none. ``weights``: any
+    of the gait's weights (the DMP's goal is read from them).
+
+    Each foot's fore-aft hip is the first joint of its leg, from the trunk, whose axis
+    is within 45 degrees of the lateral (y) axis; its sign is that of the foot's forward
+    velocity per unit of the joint's (MuJoCo's Jacobian). Its DMP DoF, and the
+    DoF's factor on the hip's target, come from the Jacobian of ``loop.to_targets`` at
+    the DMP's goal; legs that share a DoF (a trot's diagonal pairs) share its shift."""
+    gains = gains_of(loop.feedback)
+    if not gains:
+        return loop
+    mj = env.mj_model
+    d = mujoco.MjData(mj)
+    d.qpos[:] = mj.qpos0
+    d.qpos[env.joint_qpos] = np.asarray(robot.stand)
+    mujoco.mj_kinematics(mj, d)
+    mujoco.mj_comPos(mj, d)
+    goal = np.asarray(loop.params(jnp.asarray(weights, jnp.float32)).goal, np.float32)
+    a = np.asarray(jax.jacfwd(loop.to_targets)(jnp.asarray(goal)))
+    a = np.where(np.abs(a) < 1e-6, 0.0, a)  # (nu, n_dofs)
+    rows, dofs = [], []
+    for foot, leg in zip(robot.feet, robot.leg_joints, strict=True):
+        hip = None
+        for k in leg:
+            jid = mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_JOINT, robot.joints[k])
+            if abs(d.xaxis[jid][1]) >= math.cos(math.pi / 4):
+                hip = (k, jid)
+                break
+        if hip is None:
+            raise ValueError(f"balance feedback: the leg of foot {foot!r} has no joint about "
+                             f"the lateral axis (a fore-aft hip)")
+        k, jid = hip
+        gid = mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_GEOM, foot)
+        jacp = np.zeros((3, mj.nv))
+        mujoco.mj_jacGeom(mj, d, jacp, None, gid)
+        sign = np.sign(jacp[0, mj.jnt_dofadr[jid]]) or 1.0
+        row = a[k]
+        if not np.any(row):
+            raise ValueError(f"balance feedback: no DMP DoF drives the hip {robot.joints[k]!r}")
+        rows.append(sign * row / np.dot(row, row))
+        dofs.append(np.nonzero(row)[0])
+    rows = np.array(rows)
+    share = np.zeros(rows.shape[1])
+    for nz in dofs:
+        share[nz] += 1
+    rows = rows / np.maximum(share, 1.0)
+    trunk = mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_BODY, robot.trunk)
+    up = d.xmat[trunk].reshape(3, 3).T @ np.array([0.0, 0.0, 1.0])
+    b = Balance(tuple(tuple(float(v) for v in r) for r in rows), int(trunk),
+                tuple(float(v) for v in up), gains)
+    return dataclasses.replace(loop, balance=b)
+
+
+def initial_gains(loop: Loop, speed: float) -> np.ndarray:
+    """The learned gains' start (n_gains,) over their scales: every gain 0 (the gait as
+    it runs open loop), ``velocity_ref`` at ``speed`` m/s."""
+    if loop.balance is None:
+        return np.zeros(0, np.float32)
+    return np.array([speed / g.scale if g.name == "velocity_ref" else 0.0
+                     for g in loop.balance.gains], np.float32)

@@ -109,9 +109,10 @@ def terrain_model(env: common.GaitEnv, s: RobotSuite) -> mujoco.MjModel:
     h = spec.add_hfield(name="terrain", size=[(x1 - x0) / 2, half, TERRAIN_RANGE, 0.1],
                         nrow=nrow, ncol=ncol)
     h.userdata = list(np.linspace(0.0, 1.0, nrow * ncol))  # replaced below
-    spec.worldbody.add_geom(name="terrain", type=mujoco.mjtGeom.mjGEOM_HFIELD,
-                            hfieldname="terrain",
-                            pos=[(x0 + x1) / 2, 0.0, -TERRAIN_RANGE / 2])
+    # on a static body after the robot's, so that every body and geom of the robot keeps
+    # its id (the envs' feet, trunk and contacts are read by id)
+    ground = spec.worldbody.add_body(name="terrain", pos=[(x0 + x1) / 2, 0.0, -TERRAIN_RANGE / 2])
+    ground.add_geom(name="terrain", type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="terrain")
     for pair in spec.pairs:
         pair.geomname2 = "terrain"
     if not spec.pairs:  # contacts by contype/conaffinity: the terrain replaces the floor
@@ -273,9 +274,13 @@ def apply(sys: mjx.Model, c: Condition) -> mjx.Model:
     ``c.hfield`` is not empty) heightfield; traceable, so it vmaps over conditions."""
     dtype = sys.body_mass.dtype
     mu = jnp.asarray(c.friction, dtype)[:, None]
+    # the robot's bodies' factors; the terrain model's static ground body, last, keeps 1
+    scale = jnp.asarray(c.mass_scale)
+    scale = jnp.concatenate([scale, jnp.ones(sys.body_mass.shape[0] - scale.shape[-1],
+                                             scale.dtype)])
     sys = sys.replace(opt=sys.opt.replace(gravity=jnp.asarray(c.gravity, dtype)),
-                      body_mass=sys.body_mass * c.mass_scale,
-                      body_inertia=sys.body_inertia * c.mass_scale[:, None],
+                      body_mass=sys.body_mass * scale,
+                      body_inertia=sys.body_inertia * scale[:, None],
                       pair_friction=sys.pair_friction.at[:, :2].set(mu))
     if c.hfield.shape[-1]:
         sys = sys.replace(hfield_data=jnp.asarray(c.hfield, sys.hfield_data.dtype))

@@ -13,6 +13,7 @@ closed loop, on the nominal model or under random conditions, and writes the out
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 
 import jax
@@ -27,8 +28,57 @@ from jaxdmp.training import Task
 
 EVAL_BATCH = 32  # populations are evaluated in vmapped chunks of this many episodes
 CSV = "gait.csv"  # the episode's joint targets at the control rate
+GAINS_JSON = "feedback_gains.json"  # a closed loop's learned gains, in their units
 
 
+def is_params_file(init: str) -> bool:
+    """``--init`` names parameters to start from: an ``.npz``/``.npy`` or a run folder."""
+    return init.endswith((".npz", ".npy")) or Path(init).is_dir()
+
+
+def load_init(path: str, template, feedback: str):
+    """The start parameters in ``path`` (a run's ``best_params.npz`` or its folder, or an
+    ``.npy`` of weights), shaped as ``template`` (the task's ``x0``): weights alone start a
+    loop with balance terms at its initial gains. ValueError for a file that is not
+    there or whose weights or gains have the wrong shape."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "best_params.npz"
+    if not p.is_file():
+        raise ValueError(f"--init {path}: no such parameter file")
+    if p.suffix == ".npy":
+        saved = {"params": np.load(p)}
+    else:
+        with np.load(p) as z:
+            saved = dict(z)
+    weights = saved.get("weights", saved.get("params"))
+    t_weights = template["weights"] if isinstance(template, dict) else template
+    if weights is None or np.shape(weights) != tuple(t_weights.shape):
+        raise ValueError(f"--init {path}: the weights must have shape {tuple(t_weights.shape)}; "
+                         f"got {None if weights is None else np.shape(weights)}")
+    weights = jnp.asarray(weights, t_weights.dtype)
+    if not isinstance(template, dict):
+        if "gains" in saved:
+            raise ValueError(f"--init {path} holds feedback gains; feedback {feedback!r} "
+                             f"learns none")
+        return weights
+    gains = saved.get("gains")
+    if gains is None:
+        return {"weights": weights, "gains": template["gains"]}
+    names = [g.name for g in closed_loop.gains_of(feedback)]
+    if np.shape(gains) != tuple(template["gains"].shape):
+        raise ValueError(f"--init {path}: feedback {feedback!r} learns {len(names)} gains "
+                         f"({', '.join(names)}); the file holds {np.shape(gains)}")
+    return {"weights": weights, "gains": jnp.asarray(gains, template["gains"].dtype)}
+
+
+def write_gains(path: Path, loop: closed_loop.Loop, x) -> str:
+    """``feedback_gains.json``: each learned gain's value in its unit, and its scale."""
+    _, gains = loop.split(jax.device_get(x))
+    record = {g.name: {"term": g.term, "value": float(v), "unit": g.unit, "scale": g.scale}
+              for g, v in zip(loop.balance.gains, np.asarray(gains), strict=True)}
+    path.write_text(json.dumps(record, indent=2) + "\n")
+    return str(path)
 
 
 def starts(push: float) -> jax.Array:
@@ -47,28 +97,43 @@ def plan_of(robot: Robot, **options) -> GaitPlan:
 
 def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
               physics: str = "mjx", t_max: float = 10.0, tuned: bool | None = None,
-              feedback: str = "none", randomize: bool = False, name: str | None = None
-              ) -> Task:
+              feedback: str = "none", randomize: bool = False, conditions: int = 1,
+              fall_penalty: float = 0.0, name: str | None = None) -> Task:
     """The training task of ``robot``'s gait.
 
     Parameters
     ----------
     robot : the description (:class:`jaxdmp_envs.robot.Robot`)
-    gait, init, tuned : passed to the robot's planner (None: its defaults)
+    gait, init, tuned : passed to the robot's planner (None: its defaults); ``init``
+        may also name a parameter file to start from (:func:`load_init`)
     physics : "mjx" (the episodes in JAX) or "native" (C MuJoCo,
         :mod:`jaxdmp_envs.native`), with the same cost and metrics
     t_max : s, the episode's length
-    feedback : "none" (the open-loop gait), "phase_reset" or "phase_coupling" (closed
-        loop, on MJX: :mod:`jaxdmp_envs.feedback`)
+    feedback : "none" (the open-loop gait), or a comma-separated combination of
+        phase_reset, phase_coupling, posture, placement and lean (closed loop, on MJX:
+        :mod:`jaxdmp_envs.feedback`); the balance terms' gains are learned with the
+        weights: the parameters are then ``{"weights", "gains"}``
     randomize : each generation's episodes run under one random condition of the
         robot's robustness suite (:func:`jaxdmp_envs.robustness.sample`, MJX only); the
         metrics and the criterion stay those of the nominal model, and the run reports
         the mean (the best cost is that of the easiest condition drawn)
+    conditions : with ``randomize``, the conditions drawn per generation; every candidate
+        runs all of them and its cost is their mean
+    fall_penalty : with ``randomize``, what an episode that falls adds to its cost
     name : the task's name (default the planner's)
     """
     closed_loop.check_options(physics, feedback, randomize)
-    options = {k: v for k, v in (("gait", gait), ("init", init), ("tuned", tuned))
-               if v is not None}
+    if conditions < 1 or conditions != int(conditions):
+        raise ValueError(f"conditions must be a whole number >= 1; got {conditions}")
+    if not fall_penalty >= 0.0:
+        raise ValueError(f"fall_penalty must be >= 0; got {fall_penalty}")
+    if (conditions != 1 or fall_penalty != 0.0) and not randomize:
+        raise ValueError("--conditions and --fall-penalty shape the cost under random "
+                         "conditions: add --randomize")
+    feedback = closed_loop.canonical(feedback)
+    init_file = init if init is not None and is_params_file(init) else None
+    options = {k: v for k, v in (("gait", gait), ("init", None if init_file else init),
+                                 ("tuned", tuned)) if v is not None}
     p = plan_of(robot, t_max=t_max, **options)
     env, cfg = p.env, p.cfg
     pushed = p.push > 0.0
@@ -97,11 +162,19 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
 
     cache_key = p.cache_key + (physics,)
     loop = None
+    x0 = jnp.asarray(p.x0)
     if feedback != "none":
-        loop = p.loop(feedback)
+        loop = closed_loop.with_balance(p.loop(feedback), env, robot, p.x0)
         cache_key += (feedback, loop.foot_phase, loop.gain)
+        if loop.balance is not None:  # the gains are learned with the weights
+            cache_key += (loop.balance,)
+            x0 = {"weights": x0, "gains": jnp.asarray(closed_loop.initial_gains(loop, p.speed))}
+    if init_file is not None:
+        x0 = load_init(init_file, x0, feedback)
     if randomize:
         cache_key += ("randomize",)
+        if conditions != 1 or fall_penalty != 0.0:
+            cache_key += (int(conditions), float(fall_penalty))
     on = closed_loop.recorded(env, loop, p.targets, cfg.n_steps)
 
     def run_episode(w, root_vx=0.0):  # (EpisodeRecord, targets (n + 1, nu))
@@ -126,17 +199,20 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
                                    summary_of_starts, EVAL_BATCH)
         cost, task_metrics = episodes.cost(), episodes.metrics
         if randomize:
-            conditions = robustness.randomized(env, robot.suite, t_max)
+            draw = robustness.randomized(env, robot.suite, t_max)
 
             if pushed:
                 def drawn(w, key):  # the cost on the model and condition drawn from the key
-                    return p.score(*conditions(
+                    return p.score(*draw(
                         jax.random.fold_in(key, 1),
                         lambda sys, c, trunk: on(w, sys, c, trunk, push(key))))[0]
             else:
                 def drawn(w, key):
-                    return p.score(*conditions(key, lambda sys, c, trunk: on(w, sys, c, trunk)))[0]
+                    return p.score(*draw(key, lambda sys, c, trunk: on(w, sys, c, trunk)))[0]
 
+            if conditions != 1 or fall_penalty != 0.0:
+                drawn = robust_cost(p, conditions, fall_penalty, on, draw,
+                                    push if pushed else None)
             cost = es.stochastic(drawn, batch_size=EVAL_BATCH)
             episodes = None  # the criterion's episodes are not the cost's
         episode_out = es.Evaluator(run_episode)
@@ -165,19 +241,52 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
     def save_outputs(w, out_dir, compiler, video="mp4"):
         run = compiler.function(episode_out, "episode")
         paths = save_gait_outputs(p, robot.joints, w, out_dir, run, video=video)
+        if loop is not None and loop.balance is not None:
+            paths.append(write_gains(Path(out_dir) / GAINS_JSON, loop, w))
         if loop is not None or randomize:  # and the gait on the evaluation's rough ground
             tm, rough = robustness.rough_run(env, robot.suite, on)
             paths += save_gait_outputs(p, robot.joints, w, out_dir, rough, prefix="rough_",
                                        mj_model=tm, video=video)
         return paths
 
-    return Task(name=name or p.name, x0=jnp.asarray(p.x0), cost=cost, metrics=task_metrics,
+    return Task(name=name or p.name, x0=x0, cost=cost, metrics=task_metrics,
                 sigma=p.sigma, final="mean" if randomize else p.final,
                 describe=p.describe.format(physics=physics)
                          + ("" if loop is None else f", closed loop ({feedback})")
-                         + (", randomized conditions" if randomize else ""),
+                         + (", randomized conditions" if randomize else "")
+                         + (f" ({conditions} per generation, a fall costs {fall_penalty:g} more)"
+                            if conditions != 1 or fall_penalty != 0.0 else ""),
                 save_outputs=save_outputs, criterion=criterion, episodes=episodes,
                 cache_key=cache_key)
+
+
+def condition_cost(p: GaitPlan, fall_penalty: float, on, draw, push=None):
+    """``cost(w, key) -> scalar``: the plan's cost of one random condition
+    (``draw(key, run)``, :func:`jaxdmp_envs.robustness.randomized`; with ``push``, from a
+    pushed start of ``push(key)`` m/s), plus ``fall_penalty`` if the episode falls."""
+
+    def cost(w, key):
+        if push is None:
+            run = lambda sys, c, trunk: on(w, sys, c, trunk)  # noqa: E731
+            j, m = p.score(*draw(key, run))
+        else:
+            run = lambda sys, c, trunk: on(w, sys, c, trunk, push(key))  # noqa: E731
+            j, m = p.score(*draw(jax.random.fold_in(key, 1), run))
+        return j + fall_penalty * m["fell"]
+
+    return cost
+
+
+def robust_cost(p: GaitPlan, n: int, fall_penalty: float, on, draw, push=None):
+    """``cost(w, key)``: the mean of :func:`condition_cost` over ``n`` keys split from
+    ``key``. The conditions run one after the other (``lax.map``), so that each one's
+    rough or flat model stays a ``lax.cond`` that runs only the drawn one."""
+    one = condition_cost(p, fall_penalty, on, draw, push)
+
+    def cost(w, key):
+        return jnp.mean(jax.lax.map(lambda k: one(w, k), jax.random.split(key, n)))
+
+    return cost
 
 
 def save_gait_outputs(p: GaitPlan, joints: tuple[str, ...], weights, out_dir, run,
@@ -223,7 +332,8 @@ def read_csv(path: str | Path) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]
 
 def robot_task(robot: str = "", gait: str | None = None, feet: str | None = None,
                period: float | None = None, physics: str = "mjx", t_max: float = 10.0,
-               tuned: bool = False, feedback: str = "none", randomize: bool = False) -> Task:
+               tuned: bool = False, feedback: str = "none", randomize: bool = False,
+               init: str | None = None, conditions: int = 1, fall_penalty: float = 0.0) -> Task:
     """The task of the robot in the MJCF file ``robot`` (``jaxdmp-train --robot PATH``):
     :meth:`jaxdmp_envs.robot.Robot.from_mjcf` with ``feet`` (comma-separated geom names),
     ``gait`` and ``period``, then :func:`gait_task`."""
@@ -231,15 +341,18 @@ def robot_task(robot: str = "", gait: str | None = None, feet: str | None = None
         raise ValueError("name the robot's MJCF file: --robot PATH.xml")
     r = Robot.from_mjcf(robot, feet=feet, gait=gait, period=period)
     return gait_task(r, physics=physics, t_max=t_max, tuned=tuned, feedback=feedback,
-                     randomize=randomize)
+                     randomize=randomize, init=init, conditions=conditions,
+                     fall_penalty=fall_penalty)
 
 
 DOG_XML = common.ASSETS / "dog.xml"
 
 
 def dog_task(physics: str = "mjx", t_max: float = 10.0, feedback: str = "none",
-             randomize: bool = False) -> Task:
+             randomize: bool = False, init: str | None = None, conditions: int = 1,
+             fall_penalty: float = 0.0) -> Task:
     """``--env dog``: the project's 12-joint dog (``envs/assets/dog.xml``), loaded as a
     user's file would be, trotting, with the fast solver options."""
     return gait_task(Robot.from_mjcf(DOG_XML), physics=physics, t_max=t_max, tuned=True,
-                     feedback=feedback, randomize=randomize, name="dog")
+                     feedback=feedback, randomize=randomize, init=init, conditions=conditions,
+                     fall_penalty=fall_penalty, name="dog")

@@ -535,11 +535,14 @@ ROBOT = Robot.prepared_file(
 
 def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
               gait: str = DEFAULT_GAIT.name, physics: str = "mjx",
-              feedback: str = "none", randomize: bool = False) -> Task:
+              feedback: str = "none", randomize: bool = False, conditions: int = 1,
+              fall_penalty: float = 0.0) -> Task:
     """The ``walker`` training task: :func:`jaxdmp_envs.task.gait_task` of :data:`ROBOT`
-    (its :func:`plan`) with ``physics``, ``feedback`` and ``randomize`` as there."""
+    (its :func:`plan`) with ``physics``, ``feedback``, ``randomize``, ``conditions`` and
+    ``fall_penalty`` as there."""
     return gait_task(ROBOT, gait=gait, init=init, physics=physics, t_max=t_max, tuned=tuned,
-                     feedback=feedback, randomize=randomize)
+                     feedback=feedback, randomize=randomize, conditions=conditions,
+                     fall_penalty=fall_penalty)
 
 
 # The ``walker_report`` task: :func:`make_task` with the report's gait (its options are

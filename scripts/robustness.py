@@ -3,6 +3,8 @@ seeded suite of pushes, slopes, rough ground, mass and friction changes.
 
     python scripts/robustness.py --env walker --params runs/walker/best_params.npz --out robustness.json
     python scripts/robustness.py --robot envs/assets/dog.xml --params runs/dog-seed0 --out dog.json
+    python scripts/robustness.py --env walker --feedback posture,placement \
+        --params runs/walker-balance/seed0 --video "+6 deg" slope.mp4
 
 ``--params`` takes one or more files: a run's ``best_params.npz`` (or its directory), or
 a ``.npy`` of the weights. Every gait runs every condition of
@@ -58,12 +60,16 @@ def robot(env_name: str, feedback: str = "none", robot_file: str | None = None,
         r = quadruped.ROBOT
         options = {"gait": "full" if env_name == "quadruped_full" else "trot"}
     p = gait_tasks.plan_of(r, t_max=t_max, **options)
-    return r, p, None if feedback == "none" else p.loop(feedback)
+    if feedback == "none":
+        return r, p, None
+    return r, p, feedback_module.with_balance(p.loop(feedback_module.canonical(feedback)),
+                                              p.env, r, p.x0)
 
 
-def load_params(path: str, env_name: str) -> np.ndarray:
-    """The weights in ``path``: a run directory (its ``best_params.npz``, whose
-    ``result.json`` must be of ``env_name``), an ``.npz`` or an ``.npy``."""
+def load_params(path: str, env_name: str):
+    """The parameters in ``path``: a run directory (its ``best_params.npz``, whose
+    ``result.json`` must be of ``env_name``), an ``.npz`` or an ``.npy``: the weights, or
+    ``{"weights", "gains"}`` for a closed loop with balance terms."""
     if os.path.isdir(path):
         with open(os.path.join(path, "result.json")) as f:
             r = json.load(f)
@@ -73,6 +79,8 @@ def load_params(path: str, env_name: str) -> np.ndarray:
         path = os.path.join(path, "best_params.npz")
     if path.endswith(".npz"):
         with np.load(path) as z:
+            if "gains" in z:
+                return {k: np.asarray(z[k], np.float32) for k in ("gains", "weights")}
             return np.asarray(z["params"], np.float32)
     return np.asarray(np.load(path), np.float32)
 
@@ -106,7 +114,8 @@ def run_suite(env_name: str, weights: np.ndarray, t_max: float = 10.0,
                 run = lambda c: feedback_module.episode(env, sys, loop, w, n, c, trunk)[0]  # noqa: E731
             return robustness.evaluate(env, run, conditions, n * env.dt)
 
-        return jax.tree.map(np.asarray, jax.jit(jax.vmap(per_gait))(jnp.asarray(weights)))
+        return jax.tree.map(np.asarray, jax.jit(jax.vmap(per_gait))(
+            jax.tree.map(jnp.asarray, weights)))
 
     names, parts = [], []
     for model, chosen in ((lambda: env.sys, select(flat_names, flat, groups)),
@@ -116,6 +125,57 @@ def run_suite(env_name: str, weights: np.ndarray, t_max: float = 10.0,
             parts.append(batch(model(), chosen[1]))
     out = {k: np.concatenate([p[k] for p in parts], axis=1) for k in parts[0]}
     return dict(groups=[g for g, _ in names], labels=[label for _, label in names], **out)
+
+
+def render_condition(env_name: str, weights, condition: str, out: str, t_max: float = 10.0,
+                     feedback: str = "none", robot_file: str | None = None) -> dict:
+    """A video (MP4 or GIF by ``out``'s suffix) of one gait's episode under the suite's
+    condition whose label is ``condition`` (as the table prints it, "+6 deg", "2 cm,
+    ground 0"). On a slope, the frames are turned by the slope's angle, so that gravity
+    points down and the ground rises or falls as the robot sees it. Returns what it
+    ran: the condition, whether the gait fell, and when."""
+    from jaxdmp_envs import common
+    from PIL import Image
+
+    r, p, loop = robot(env_name, feedback, robot_file, t_max)
+    env = p.env
+    flat_names, flat, rough_names, rough, terrain = robustness.suite(env, r.suite)
+    trunk = robustness.body_id(env.mj_model, r.suite.trunk)
+    found = [(i, False) for i, (_, label) in enumerate(flat_names) if label == condition]
+    found += [(i, True) for i, (_, label) in enumerate(rough_names) if label == condition]
+    if not found:
+        labels = [label for _, label in flat_names + rough_names]
+        raise SystemExit(f"robustness.py: no condition {condition!r}; the suite's: "
+                         f"{', '.join(labels)}")
+    i, is_rough = found[0]
+    c = jax.tree.map(lambda a: jnp.asarray(a[i]), rough if is_rough else flat)
+    sys_ = mjx.put_model(terrain) if is_rough else env.sys
+    n = p.cfg.n_steps
+
+    def run(w):
+        if loop is None:
+            return robustness.episode(env, sys_, p.targets(w), c, trunk)
+        return feedback_module.episode(env, sys_, loop, w, n, c, trunk)[0]
+
+    rec = env.record(jax.jit(run)(jax.tree.map(jnp.asarray, weights)))
+    qpos, fallen = np.asarray(rec.qpos), np.asarray(rec.fallen) > 0
+    model = robustness.shown(terrain) if is_rough else env.mj_model
+    frames = common.render_frames(model, qpos[::max(1, round(1.0 / (20 * env.dt)))])
+    g = np.asarray(c.gravity, np.float64)
+    tilt = float(np.degrees(np.arctan2(-g[0], -g[2])))  # the slope, uphill in +x
+    if abs(tilt) > 1e-6:
+        frames = [np.asarray(Image.fromarray(f).rotate(tilt, resample=Image.BICUBIC,
+                                                       fillcolor=(0, 0, 0)))
+                  for f in frames]
+    import imageio.v2 as imageio
+
+    if out.endswith(".gif"):
+        imageio.mimsave(out, frames, duration=50.0, loop=0)
+    else:
+        imageio.mimsave(out, frames, fps=20, codec="libx264", macro_block_size=2)
+    fell_at = float(np.argmax(fallen) * env.dt) if fallen.any() else None
+    return dict(condition=condition, video=out, fell_at_s=fell_at,
+                distance_m=float(qpos[-1, 0] - qpos[0, 0]))
 
 
 def summarize(r: dict) -> dict:
@@ -159,11 +219,27 @@ def main(argv=None) -> int:
     ap.add_argument("--groups", default=None,
                     help="comma-separated groups to run (nominal, push, slope, mass, "
                          "friction, rough; default all)")
-    ap.add_argument("--feedback", default="none", choices=feedback_module.FEEDBACKS,
+    ap.add_argument("--feedback", default="none", metavar="TERM[,TERM...]",
                     help="run the gaits closed loop (as trained with jaxdmp-train --feedback)")
+    ap.add_argument("--video", nargs=2, default=None, metavar=("CONDITION", "OUT.mp4"),
+                    help="instead of the table, render the first gait's episode under the "
+                         "condition with this label (\"+6 deg\", \"2 cm, ground 0\")")
     args = ap.parse_args(argv)
+    try:
+        args.feedback = feedback_module.canonical(args.feedback)
+    except ValueError as exc:
+        ap.error(str(exc))
     env_name = "robot" if args.robot else args.env
-    weights = np.stack([load_params(p, env_name) for p in args.params])
+    loaded = [load_params(p, env_name) for p in args.params]
+    if feedback_module.gains_of(args.feedback) != () and not all(isinstance(x, dict)
+                                                                  for x in loaded):
+        ap.error(f"feedback {args.feedback} learns gains: give runs trained with it")
+    weights = jax.tree.map(lambda *a: np.stack(a), *loaded)
+    if args.video is not None:
+        shown = render_condition(env_name, jax.tree.map(lambda a: a[0], weights), args.video[0],
+                                 args.video[1], args.t_max, args.feedback, args.robot)
+        print(json.dumps(shown))
+        return 0
     t0 = time.perf_counter()
     groups = None if args.groups is None else set(args.groups.split(","))
     known = {"nominal", "push", "slope", "mass", "friction", "rough"}
@@ -171,7 +247,7 @@ def main(argv=None) -> int:
         ap.error(f"unknown groups {sorted(groups - known)}; known: {', '.join(sorted(known))}")
     r = run_suite(env_name, weights, args.t_max, args.feedback, groups, args.robot)
     s = summarize(r)
-    print(table(s, len(weights)))
+    print(table(s, len(loaded)))
     result = dict(env=env_name, robot=args.robot, feedback=args.feedback, params=args.params,
                   t_max=args.t_max,
                   wall_s=time.perf_counter() - t0, **s,

@@ -111,7 +111,9 @@ def plot(out: dict, path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(len(out), 1, figsize=(12, 3.6 * len(out)), squeeze=False)
+    rows = [int(np.ceil(len(by_label) / 2)) for by_label in out.values()]  # legend rows
+    fig, axes = plt.subplots(len(out), 1, figsize=(12, sum(3.4 + 0.2 * r for r in rows)),
+                             squeeze=False, height_ratios=[3.4 + 0.2 * r for r in rows])
     for ax, (name, by_label) in zip(axes[:, 0], out.items(), strict=True):
         labels = list(by_label)
         conditions = by_label[labels[0]]["conditions"]
@@ -128,7 +130,7 @@ def plot(out: dict, path: str) -> None:
         ax.set_ylim(0, 1.05)
         ax.set_ylabel(f"{name}: survival")
         ax.axhline(0.9, color="0.4", lw=0.8, ls=":")
-        ax.legend(fontsize=8, loc="lower right", bbox_to_anchor=(1.0, 1.0), ncol=3,
+        ax.legend(fontsize=8, loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=2,
                   frameon=False)
         groups = [c.split(": ", 1)[0] for c in conditions]
         for i in range(1, len(groups)):  # a line between the suite's groups

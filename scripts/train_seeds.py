@@ -42,9 +42,12 @@ def main(argv=None) -> int:
     ap.add_argument("--sigma", type=float, default=None)
     ap.add_argument("--init", default=None)
     ap.add_argument("--physics", default="mjx", choices=("mjx", "native"))
-    ap.add_argument("--feedback", default="none",
-                    choices=("none", "phase_reset", "phase_coupling"))
+    ap.add_argument("--feedback", default="none", metavar="TERM[,TERM...]",
+                    help="as jaxdmp-train --feedback")
     ap.add_argument("--randomize", action="store_true")
+    ap.add_argument("--conditions", type=int, default=1, help="as jaxdmp-train --conditions")
+    ap.add_argument("--fall-penalty", type=float, default=0.0,
+                    help="as jaxdmp-train --fall-penalty")
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
@@ -65,6 +68,10 @@ def main(argv=None) -> int:
             flags += ["--feedback", args.feedback]
         if args.randomize:
             flags += ["--randomize"]
+        if args.conditions != 1:
+            flags += ["--conditions", str(args.conditions)]
+        if args.fall_penalty != 0.0:
+            flags += ["--fall-penalty", str(args.fall_penalty)]
         if cli.main(flags) != 0:
             return 1
         with open(os.path.join(run_dir, "result.json")) as f:
@@ -118,8 +125,11 @@ def saved_check(args):
     ``best_params.npz``) meet the task's criterion, from the task's metrics evaluated
     here (not the training's programs)."""
     kwargs = {k: v for k, v in dict(init=args.init, physics=args.physics,
-                                    feedback=args.feedback, randomize=args.randomize).items()
-              if v not in (None, "mjx", "none", False)}
+                                    feedback=args.feedback, randomize=args.randomize,
+                                    conditions=args.conditions,
+                                    fall_penalty=args.fall_penalty).items()
+              if v not in (None, "mjx", "none", False) and not (k == "conditions" and v == 1)
+              and not (k == "fall_penalty" and v == 0.0)}
     task = tasks.make(args.env, **kwargs)
     metrics = jax.jit(task.metrics)
 

@@ -171,3 +171,125 @@ def test_a_phase_reset_lands_on_its_phase():
     out = coupling.reset_phase(state, jnp.asarray([True, False, True]), jnp.pi)
     np.testing.assert_array_equal(out.phase, [np.float32(np.pi), 2.0, np.float32(np.pi)])
     np.testing.assert_array_equal(out.y, state.y)
+
+
+# --- balance feedback: posture, foot placement, slope lean -----------------------------
+
+RHYTHMIC = jaxdmp.RhythmicDMP(n_basis=4)
+# two legs whose hips are DoFs 0 and 1 of four (the walker's order); leg 1's hip is
+# mirrored, so its shifts change sign
+LEGS = jnp.asarray([[1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0]])
+K = RHYTHMIC.alpha_z * RHYTHMIC.beta_z
+
+
+def rhythmic_state(batch=()):
+    p = jaxdmp.rhythmic_params(jnp.zeros(batch + (4, 4)), jnp.zeros(batch + (4,)),
+                               jnp.full(batch, 0.1))
+    return p, jaxdmp.initial_state(RHYTHMIC, p)
+
+
+def test_posture_shifts_the_stance_hips_by_its_closed_form():
+    p, s = rhythmic_state()
+    c = coupling.Posture(pitch=jnp.asarray(0.1), pitch_rate=jnp.asarray(-0.5),
+                         stance=jnp.asarray([1.0, 0.0]), legs=LEGS, kp=2.0, kd=0.3,
+                         target=jnp.asarray(-0.05))
+    shift = 2.0 * (-0.05 - 0.1) - 0.3 * (-0.5)  # kp (target - pitch) - kd rate
+    np.testing.assert_allclose(c.terms(RHYTHMIC, p, s).z, K * np.array([shift, 0, 0, 0]),
+                               rtol=1e-6)
+    swapped = c._replace(stance=jnp.asarray([0.0, 1.0]))  # the other leg, mirrored
+    np.testing.assert_allclose(swapped.terms(RHYTHMIC, p, s).z, K * np.array([0, -shift, 0, 0]),
+                               rtol=1e-6)
+
+
+def test_foot_placement_shifts_the_swing_hips_by_its_closed_form():
+    p, s = rhythmic_state()
+    c = coupling.FootPlacement(offset=jnp.asarray(0.12), velocity=jnp.asarray(0.9),
+                               swing=jnp.asarray([0.0, 1.0]), legs=LEGS, cd=1.5, cv=0.4,
+                               offset_ref=0.02, velocity_ref=0.7)
+    shift = 1.5 * (0.12 - 0.02) + 0.4 * (0.9 - 0.7)
+    np.testing.assert_allclose(c.terms(RHYTHMIC, p, s).z, K * np.array([0, -shift, 0, 0]),
+                               rtol=1e-6)
+
+
+def test_the_slope_lean_and_its_pitch_target():
+    p, s = rhythmic_state()
+    lean = coupling.SlopeLean(slope=jnp.asarray(0.1), legs=LEGS, k=0.5)
+    np.testing.assert_allclose(lean.terms(RHYTHMIC, p, s).z, K * 0.05 * np.array([1, -1, 0, 0]),
+                               rtol=1e-6)
+    np.testing.assert_allclose(coupling.slope_lean_target(jnp.asarray(0.1), 0.5), -0.05)
+
+
+def test_balance_terms_are_zero_without_an_error():
+    p, s = rhythmic_state()
+    zero = jnp.zeros(())
+    terms = (coupling.Posture(jnp.asarray(0.2), zero, jnp.ones(2), LEGS, 3.0, 0.2,
+                              jnp.asarray(0.2)),
+             coupling.FootPlacement(jnp.asarray(0.05), jnp.asarray(0.8), jnp.ones(2), LEGS,
+                                    2.0, 0.5, 0.05, 0.8),
+             coupling.SlopeLean(zero, LEGS, 1.0),
+             # gains of zero: nothing, whatever the errors
+             coupling.Posture(jnp.asarray(0.3), jnp.asarray(1.0), jnp.ones(2), LEGS),
+             coupling.FootPlacement(jnp.asarray(0.3), jnp.asarray(1.0), jnp.ones(2), LEGS))
+    for c in terms:
+        np.testing.assert_array_equal(c.terms(RHYTHMIC, p, s).z, np.zeros(4))
+    # and a stepped DMP with them is the uncoupled one
+    free = jaxdmp.step(RHYTHMIC, p, s, 0.01)
+    coupled = jaxdmp.step(RHYTHMIC, p, s, 0.01, coupling=coupling.Sum(terms))
+    np.testing.assert_array_equal(coupled.y, free.y)
+
+
+def test_a_goal_shift_moves_the_limit_cycle_by_it():
+    """K delta on tau dz: the DMP settles at g + delta (zero weights: a fixed point)."""
+    p, s = rhythmic_state()
+    c = coupling.SlopeLean(slope=jnp.asarray(0.2), legs=LEGS, k=1.0)
+    traj = jaxdmp.rollout(RHYTHMIC, p, n_steps=400, dt=0.005, coupling=c)
+    np.testing.assert_allclose(traj.y[-1], [0.2, -0.2, 0.0, 0.0], atol=1e-4)
+
+
+def test_the_sum_of_couplings_adds_their_terms_and_batches():
+    p, s = rhythmic_state((3,))
+    pitch = jnp.asarray([0.0, 0.1, -0.2])
+    post = coupling.Posture(pitch, jnp.zeros(3), jnp.ones((3, 2)), LEGS, 1.0)
+    place = coupling.FootPlacement(jnp.asarray([0.1, 0.0, 0.2]), jnp.zeros(3),
+                                   jnp.ones((3, 2)), LEGS, cd=2.0)
+    phase = coupling.PhaseCoupling(jnp.asarray([1.0, 0.0, 2.0]), 2.0)
+    total = coupling.Sum((post, place, phase)).terms(RHYTHMIC, p, s)
+    parts = [c.terms(RHYTHMIC, p, s) for c in (post, place, phase)]
+    np.testing.assert_allclose(total.z, parts[0].z + parts[1].z, rtol=1e-6)
+    np.testing.assert_allclose(total.phase, parts[2].phase, rtol=1e-6)
+    assert total.z.shape == (3, 4)
+
+
+def test_balance_gains_have_finite_gradients():
+    p, s = rhythmic_state()
+
+    def final(gains):
+        kp, kd, cd, cv, k = gains
+        c = coupling.Sum((
+            coupling.Posture(jnp.asarray(0.1), jnp.asarray(0.3), jnp.asarray([1.0, 0.0]), LEGS,
+                             kp, kd, coupling.slope_lean_target(jnp.asarray(0.05), k)),
+            coupling.FootPlacement(jnp.asarray(0.1), jnp.asarray(0.5), jnp.asarray([0.0, 1.0]),
+                                   LEGS, cd, cv)))
+        return jnp.sum(jaxdmp.rollout(RHYTHMIC, p, n_steps=50, dt=0.01, coupling=c).y[-1] ** 2)
+
+    g = jax.grad(final)(jnp.asarray([1.0, 0.1, 1.0, 0.2, 0.5]))
+    assert np.all(np.isfinite(g)) and np.all(g != 0)
+
+
+@pytest.mark.parametrize("degrees", [-6.0, 0.0, 3.0])
+def test_the_ground_slope_of_feet_on_an_incline(degrees):
+    """Feet on a plane inclined by theta, measured against a gravity tilted by theta (the
+    suite's slopes): the slope is theta, whichever foot is ahead."""
+    th = math.radians(degrees)
+    up = jnp.asarray([math.sin(th), 0.0, math.cos(th)])
+    forward = jnp.asarray([math.cos(th), 0.0, -math.sin(th)])
+    points = jnp.asarray([[0.3, 0.1, 0.05], [-0.1, -0.1, 0.05]])  # on the floor, z = radius
+    for landed in ([1.0, 0.0], [0.0, 1.0]):
+        slope, valid = coupling.ground_slope(points, up, forward, jnp.ones(2), jnp.asarray(landed))
+        assert bool(valid)
+        np.testing.assert_allclose(slope, th, atol=1e-6)
+    _, valid = coupling.ground_slope(points, up, forward, jnp.asarray([1.0, 0.0]),
+                                     jnp.asarray([1.0, 0.0]))
+    assert not bool(valid)  # no other foot down: no measurement
+    est = coupling.low_pass(jnp.asarray(0.0), jnp.asarray(th), jnp.asarray(True), 0.3)
+    np.testing.assert_allclose(est, 0.3 * th, atol=1e-7)

@@ -141,3 +141,129 @@ def test_closed_loop_outputs_show_the_gait_on_rough_ground(tmp_path):
         assert "rough_gait.mp4" in names
         a, b = (imageio.mimread(tmp_path / f) for f in ("gait.mp4", "rough_gait.mp4"))
         assert np.mean(np.abs(a[-1].astype(float) - b[-1].astype(float))) > 1.0
+
+
+# --- balance feedback: posture, foot placement, slope lean ------------------------------
+
+BALANCE = "posture,placement,lean"
+
+
+def _plan_and_loop(robot, feedback_terms=BALANCE, **options):
+    from jaxdmp_envs import task as gait_tasks
+
+    p = gait_tasks.plan_of(robot, t_max=SHORT.t_max, **options)
+    return p, feedback.with_balance(p.loop(feedback_terms), p.env, robot, p.x0)
+
+
+def _feet_x(env, loop, y):
+    """The feet's x (n_feet,) m in the pose of the DMP's positions ``y`` (kinematics)."""
+    import mujoco
+
+    mj = env.mj_model
+    d = mujoco.MjData(mj)
+    d.qpos[:] = mj.qpos0
+    d.qpos[env.joint_qpos] = np.asarray(loop.to_targets(jnp.asarray(y, jnp.float32)))
+    mujoco.mj_kinematics(mj, d)
+    return d.geom_xpos[np.asarray(env.feet), 0].copy()
+
+
+def test_each_leg_map_moves_its_foot_forward():
+    """On the walker, the quadruped's trot (diagonal legs share DoFs) and the dog from its
+    file (hips whose positive angle swings the foot back): a positive shift through
+    row f of the leg map moves foot f forward and leaves the other legs' joints alone,
+    except a leg that shares the hip's DoF."""
+    from jaxdmp_envs import task as gait_tasks
+    from jaxdmp_envs.robot import Robot
+
+    for robot, options in ((walker.ROBOT, {}), (quadruped.ROBOT, {}),
+                           (Robot.from_mjcf(gait_tasks.DOG_XML), {"tuned": True})):
+        p, loop = _plan_and_loop(robot, **options)
+        legs = np.asarray(loop.balance.legs)
+        goal = np.asarray(loop.params(jnp.asarray(p.x0)).goal)
+        base = _feet_x(p.env, loop, goal)
+        for f, row in enumerate(legs):
+            moved = _feet_x(p.env, loop, goal + 0.05 * row) - base
+            assert moved[f] > 0.005, (robot.name, f, moved)
+            shared = [k for k, r in enumerate(legs) if np.any((r != 0) & (row != 0))]
+            others = [k for k in range(len(legs)) if k not in shared]
+            np.testing.assert_allclose(moved[others], 0.0, atol=1e-6)
+
+
+def test_the_sensed_pitch_is_against_gravity(env):
+    """The trunk's pitch is measured from the vertical (gravity), as an IMU gives it: on
+    the suite's +6 degree slope the walker standing square to the floor leans back by 6
+    degrees."""
+    from jaxdmp_envs import robustness
+
+    p, loop = _plan_and_loop(walker.ROBOT)
+    q0 = jnp.asarray(walker.STAND, jnp.float32)
+    g = float(np.linalg.norm(env.mj_model.opt.gravity))
+
+    @jax.jit
+    def sensed(gravity):  # (the sensed pitch, the pitch from the floor)
+        m = robustness.apply(env.sys, robustness.nominal(env.mj_model)._replace(gravity=gravity))
+        d0 = robustness.start(env, m, q0)
+        return feedback._Sensing(env, m, loop.balance, loop.dt, jnp.float32).pitch(d0), d0.qpos[2]
+
+    for degrees in (0.0, 6.0, -3.0):
+        pitch, floor = sensed(jnp.asarray(robustness.slope_gravity(g, degrees)))
+        np.testing.assert_allclose(pitch, float(floor) + math.radians(degrees), atol=1e-5)
+
+
+def test_balance_with_zero_gains_is_the_open_loop_gait_and_gains_act(env):
+    """Gains of zero run the open-loop gait exactly; posture and placement gains change
+    the targets of the hips only, and only once the feet are down."""
+    p, loop = _plan_and_loop(walker.ROBOT)
+    w = jnp.asarray(p.x0)
+    gains = jnp.asarray(feedback.initial_gains(loop, p.speed))
+    run = jax.jit(lambda x: feedback.episode(env, env.sys, loop, x, N)[1])
+    open_q = feedback.open_loop_targets(dataclasses.replace(loop, feedback="none", balance=None),
+                                        w, N)[0]
+    np.testing.assert_array_equal(run({"weights": w, "gains": gains}), np.asarray(
+        jax.jit(lambda w: feedback.episode(env, env.sys, dataclasses.replace(
+            loop, feedback="none", balance=None), w, N)[1])(w)))
+    np.testing.assert_allclose(run({"weights": w, "gains": gains}), open_q, atol=1e-4)
+    shifted = np.asarray(run({"weights": w, "gains": gains + 0.5}))
+    diff = np.abs(shifted - np.asarray(open_q))
+    assert diff[:, :2].max() > 0.05  # the hips move
+    assert diff[:, 2:].max() < diff[:, :2].max()  # the knees only through the motion
+
+
+def test_balance_tasks_learn_the_gains_and_bad_input_is_one_line(tmp_path, capsys):
+    from jaxdmp_envs import task as gait_tasks
+
+    task = tasks.make("walker", t_max=1.0, feedback="placement,posture,phase_coupling")
+    assert "closed loop (phase_coupling,posture,placement)" in task.describe
+    names = [g.name for g in feedback.gains_of("posture,placement")]
+    assert names == ["kp", "kd", "pitch_ref", "cd", "cv", "offset_ref", "velocity_ref"]
+    assert task.x0["weights"].shape == (2, 8) and task.x0["gains"].shape == (7,)
+    x = jax.tree.map(lambda a: jnp.stack([a, a + 0.1]), task.x0)
+    costs = jax.jit(jax.vmap(task.cost, in_axes=(0, None)))(x, jax.random.key(0))
+    assert costs.shape == (2,) and np.all(np.isfinite(costs)) and costs[0] != costs[1]
+    # the gains, in their units
+    loop = feedback.with_balance(walker.gait_loop(walker.Walker(), kind="posture,placement",
+                                                  cfg=SHORT), walker.Walker(), walker.ROBOT,
+                                 task.x0["weights"])
+    path = gait_tasks.write_gains(tmp_path / "g.json", loop, task.x0)
+    import json
+
+    saved = json.loads(open(path).read())
+    assert list(saved) == names and saved["velocity_ref"]["value"] == pytest.approx(0.4)
+    # --init: an open-loop run's weights start the gains at theirs; a wrong shape is named
+    np.savez(tmp_path / "open.npz", params=np.asarray(task.x0["weights"]) * 0.5)
+    warm = tasks.make("walker", t_max=1.0, feedback="posture,placement",
+                      init=str(tmp_path / "open.npz"))
+    np.testing.assert_allclose(warm.x0["weights"], np.asarray(task.x0["weights"]) * 0.5)
+    np.testing.assert_array_equal(warm.x0["gains"], task.x0["gains"])
+    np.savez(tmp_path / "bad.npz", weights=np.asarray(task.x0["weights"]), gains=np.zeros(3))
+    out = str(tmp_path / "run")
+    capsys.readouterr()
+    for flags in (["--feedback", "posture,wobble"],
+                  ["--feedback", "posture,posture"],
+                  ["--feedback", "posture", "--physics", "native"],
+                  ["--feedback", "posture,placement", "--init", str(tmp_path / "bad.npz")],
+                  ["--feedback", "posture", "--init", str(tmp_path / "missing.npz")],
+                  ["--conditions", "3"], ["--fall-penalty", "2"]):
+        assert cli.main(["--env", "walker", *flags, "--out", out, "--no-progress"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1, err

@@ -189,6 +189,29 @@ def test_script_reports_survival_per_condition(tmp_path, script):
     assert (tmp_path / "plot.png").stat().st_size > 0
 
 
+def test_script_runs_balance_gaits_and_renders_a_condition(tmp_path, script):
+    """A closed-loop gait with learned gains (a run's {weights, gains}) through the suite,
+    and its video under one condition; an unknown condition is named."""
+    from jaxdmp_envs import opengl
+
+    run = tmp_path / "run"
+    run.mkdir()
+    np.savez(run / "best_params.npz", weights=walker.hand_tuned_weights(),
+             gains=np.array([0.0, 0.0, 0.0, 0.2, 0.0, 0.0, 0.4], np.float32))
+    (run / "result.json").write_text(json.dumps({"env": "walker"}))
+    out = tmp_path / "r.json"
+    flags = ["--env", "walker", "--feedback", "posture,placement", "--params", str(run),
+             "--t-max", "0.5"]
+    assert script("robustness").main(flags + ["--groups", "slope", "--out", str(out)]) == 0
+    assert np.asarray(json.loads(out.read_text())["per_gait"]["survived"]).shape == (1, 4)
+    with pytest.raises(SystemExit, match="no condition"):
+        script("robustness").main(flags + ["--video", "+7 deg", str(tmp_path / "v.gif")])
+    if opengl.missing_message() is None:
+        assert script("robustness").main(flags + ["--video", "+6 deg",
+                                                  str(tmp_path / "v.gif")]) == 0
+        assert (tmp_path / "v.gif").stat().st_size > 0
+
+
 def test_random_conditions_stay_in_the_suites_ranges(env):
     s = walker.ROBOT.suite
     tm = robustness.terrain_model(env, s)
@@ -235,3 +258,54 @@ def test_randomized_training_cost(env):
     # a randomized run reports the mean: its best cost is that of its easiest draw
     assert tasks.make("quadruped", t_max=0.3).final == "best"
     assert tasks.make("quadruped", t_max=0.3, randomize=True).final == "mean"
+
+
+def test_several_conditions_average_and_a_fall_costs_its_penalty():
+    """``conditions=K``: every candidate's cost is the mean of its K single-condition
+    costs (:func:`jaxdmp_envs.task.condition_cost`), each from one of K keys split from
+    the generation's; ``fall_penalty`` adds to each episode that falls."""
+    from jaxdmp_envs import feedback as closed_loop
+    from jaxdmp_envs import task as gait_tasks
+
+    t_max = 1.5
+    task = tasks.make("walker", t_max=t_max, randomize=True, conditions=2, fall_penalty=5.0)
+    assert "2 per generation, a fall costs 5 more" in task.describe
+    x = jnp.stack([task.x0, jnp.zeros_like(task.x0)])  # the walk, and a stand that falls
+    key = jax.random.key(3)
+    costs = np.asarray(jax.jit(jax.vmap(task.cost, in_axes=(0, None)))(x, key))
+    p = gait_tasks.plan_of(walker.ROBOT, t_max=t_max)
+    on = closed_loop.recorded(p.env, None, p.targets, p.cfg.n_steps)
+    draw = robustness.randomized(p.env, walker.ROBOT.suite, t_max)
+
+    @jax.jit
+    def single(x, k, penalty):  # each candidate's cost of the one condition of key k
+        return jax.vmap(gait_tasks.condition_cost(
+            p, penalty, on, draw,
+            lambda k: walker.PUSH * jax.random.uniform(k, (), minval=-1.0, maxval=1.0)),
+            in_axes=(0, None))(x, k)
+
+    keys = jax.random.split(key, 2)
+    each = np.stack([np.asarray(single(x, k, 5.0)) for k in keys])
+    np.testing.assert_allclose(costs, each.mean(axis=0), rtol=1e-5, atol=1e-5)
+    falls = (each - np.stack([np.asarray(single(x, k, 0.0)) for k in keys])) / 5.0
+    np.testing.assert_allclose(falls[:, 1], 1.0, atol=1e-5)  # the stand falls in both
+    assert np.all(np.isin(np.round(falls, 4), [0.0, 1.0]))
+    with pytest.raises(ValueError, match="add --randomize"):
+        tasks.make("walker", conditions=2)
+    with pytest.raises(ValueError, match="whole number"):
+        tasks.make("walker", randomize=True, conditions=0)
+
+
+def test_the_terrain_model_keeps_the_robots_ids():
+    """The rough-ground model adds its heightfield on a static body after the robot's, so
+    that every body and geom the envs read by id (feet, trunk, contacts) keeps it."""
+    import mujoco
+    from jaxdmp_envs import walker
+
+    env = walker.Walker()
+    m, tm = env.mj_model, robustness.terrain_model(env, walker.ROBOT.suite)
+    for kind, n in ((mujoco.mjtObj.mjOBJ_GEOM, m.ngeom), (mujoco.mjtObj.mjOBJ_BODY, m.nbody)):
+        assert [mujoco.mj_id2name(tm, kind, i) for i in range(n)] == \
+            [mujoco.mj_id2name(m, kind, i) for i in range(n)]
+    np.testing.assert_array_equal(tm.geom_type[:m.ngeom], m.geom_type)
+    assert tm.geom_type[-1] == mujoco.mjtGeom.mjGEOM_HFIELD

@@ -60,6 +60,7 @@ LOCK = ".jaxdmp-train.lock"  # held by the run that writes to an output folder
 # a task without the option lacks
 OPTIONS = dict(init=(None, "initial parameters"), physics=("mjx", "physics backends"),
                feedback=("none", "closed-loop gaits"), randomize=(False, "random conditions"),
+               conditions=(1, "random conditions"), fall_penalty=(0.0, "random conditions"),
                robot=(None, "robot file"), gait=(None, "gait choice"),
                feet=(None, "feet to name"), period=(None, "gait period"))
 ROBOT_ENV = "robot"  # the task that --robot PATH runs
@@ -94,19 +95,28 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--init", default=None,
                     help="initial parameters, task-specific (toy: imitation|random; "
-                         "walker: hand|imitation; viapoint: minjerk|zeros)")
+                         "walker: hand|imitation; viapoint: minjerk|zeros), or for the "
+                         "robots a run's best_params.npz (or its folder) to start from")
     ap.add_argument("--physics", default="mjx", choices=("mjx", "native"),
                     help="the robots' physics: mjx (JAX, vectorized; GPUs) or native (C "
                          "MuJoCo's rollout on a thread pool; the fastest on a CPU)")
-    ap.add_argument("--feedback", default="none",
-                    choices=("none", "phase_reset", "phase_coupling"),
+    ap.add_argument("--feedback", default="none", metavar="TERM[,TERM...]",
                     help="the robots' gaits: none (open loop, default), or closed loop on "
-                         "MJX: phase_reset (a touchdown resets the DMP's phase) or "
-                         "phase_coupling (the phase is pulled towards the stepping's)")
+                         "MJX, a comma-separated combination of phase_reset (a touchdown "
+                         "resets the DMP's phase), phase_coupling (the phase is pulled "
+                         "towards the stepping's), posture (the stance hips servo the "
+                         "trunk's pitch), placement (the swing hips follow the trunk's "
+                         "offset and velocity) and lean (into the ground's slope); the "
+                         "balance terms' gains are learned with the weights")
     ap.add_argument("--randomize", action="store_true",
                     help="train the robots under random pushes, slopes, masses, friction "
                          "and rough ground, one draw per generation (MJX; the robustness "
                          "suite's distribution)")
+    ap.add_argument("--conditions", type=int, default=1, metavar="K",
+                    help="with --randomize: random conditions per generation; each candidate "
+                         "runs all K and its cost is their mean (default 1)")
+    ap.add_argument("--fall-penalty", type=float, default=0.0, metavar="P",
+                    help="with --randomize: what a fall adds to an episode's cost (default 0)")
     ap.add_argument("--video", default="mp4", choices=("mp4", "gif", "none"),
                     help="the robots' video of the reported gait: mp4 (H.264; a GIF where "
                          "imageio-ffmpeg is missing), gif, or none")
@@ -240,7 +250,7 @@ def _run(args, t_start: float) -> int:
             why = ("it simulates no robot" if not tasks.takes(args.env, "physics") else
                    "only --robot takes it")
             print(f"jaxdmp-train: --env {args.env} has no {OPTIONS[flag][1]} ({why}); leave "
-                  f"--{flag} out", file=sys.stderr)
+                  f"--{flag.replace('_', '-')} out", file=sys.stderr)
             return EXIT_USAGE
     try:
         task = tasks.make(args.env, **options)
@@ -265,6 +275,8 @@ def _run(args, t_start: float) -> int:
                   init=args.init, physics=args.physics, constants=es.DEFAULT_CONSTANTS,
                   stop_on=args.stop_on, x64=args.x64, optimizer=args.optimizer,
                   feedback=args.feedback, randomize=args.randomize)
+    if args.conditions != 1 or args.fall_penalty != 0.0:  # (older records have neither)
+        config.update(conditions=args.conditions, fall_penalty=args.fall_penalty)
     if args.robot is not None:  # the file the run learned on, and its exact bytes
         config.update(robot=os.path.abspath(args.robot), robot_sha256=_sha256(args.robot),
                       gait=args.gait, feet=args.feet, period=args.period)

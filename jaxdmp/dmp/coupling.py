@@ -28,7 +28,21 @@ Provided:
   obstacle ``o - y``, and ``r_o`` the unit vector along ``(o - y) x yd``: an
   acceleration perpendicular to the velocity, away from the obstacle, largest when
   heading nearly at it. This is movement_primitives'
-  ``obstacle_avoidance_acceleration_3d`` (and its 2-D form), summed over obstacles.
+  ``obstacle_avoidance_acceleration_3d`` (and its 2-D form), summed over obstacles;
+* balance feedback for legged gaits, SIMBICON-style (Yin et al. 2007), each a shift of
+  the hip joints' goals: :class:`Posture` (the stance hips servo the trunk's pitch),
+  :class:`FootPlacement` (the swing hips follow the trunk's offset from the stance feet
+  and its velocity) and :class:`SlopeLean` with :func:`slope_lean_target` (the pitch
+  target follows a low-passed estimate of the ground's slope, :func:`ground_slope`,
+  :func:`low_pass`);
+* :class:`Sum`: several couplings as one pytree, their terms added.
+
+A goal shift ``delta`` (rad) is the term ``terms.z = K delta``, with ``K = alpha_z
+beta_z`` the transformation system's stiffness: at rest the DMP then settles at ``g +
+delta`` instead of g (:func:`goal_shift`). The legged couplings act through a leg map
+``legs`` (n_legs, n_dofs): row l puts leg l's shift on the DoF of its fore-aft hip, with
+the sign that moves the foot forward (and divided among the legs that share one DoF), so
+a positive shift swings a leg's foot forward on every robot.
 """
 
 from __future__ import annotations
@@ -162,3 +176,168 @@ class ObstacleAvoidance(NamedTuple):
         obstacles = jnp.asarray(self.obstacles, state.y.dtype)
         return CouplingTerms(z=steering_angle(state.y, state.z / tau, obstacles,
                                               self.gamma, self.beta))
+
+
+def goal_shift(dmp, delta: Array) -> Array:
+    """``terms.z`` that moves the DMP's goal by ``delta`` (..., n_dofs) rad:
+    ``K delta`` with ``K = alpha_z beta_z``."""
+    return dmp.alpha_z * dmp.beta_z * delta
+
+
+def _on_hips(legs: Array, per_leg: Array) -> Array:
+    """(..., n_legs) shifts -> (..., n_dofs) through the leg map (n_legs, n_dofs)."""
+    return jnp.einsum("...l,ld->...d", per_leg, jnp.asarray(legs, per_leg.dtype))
+
+
+class Posture(NamedTuple):
+    """The stance hips servo the trunk's pitch (SIMBICON's torso control, as a target):
+    each stance leg's hip goal shifts by ``kp (target - pitch) - kd pitch_rate`` rad in
+    its foot-forward direction. Which signs of the gains right the trunk depends on the
+    robot's mechanics (the hip's torque tips the trunk one way and rolls or pushes the
+    legs the other), so a learner should search both.
+
+    Attributes
+    ----------
+    pitch : (...) rad, the trunk's pitch from the vertical (positive: leaning back)
+    pitch_rate : (...) rad/s
+    stance : (..., n_legs) weights in [0, 1], 1 for a leg in stance (foot contact)
+    legs : (n_legs, n_dofs) the leg map (module docstring)
+    kp : rad per rad; kd : rad per rad/s
+    target : (...) rad, the pitch it servos to (:func:`slope_lean_target`)
+    """
+
+    pitch: Array
+    pitch_rate: Array
+    stance: Array
+    legs: Array
+    kp: Array | float = 0.0
+    kd: Array | float = 0.0
+    target: Array | float = 0.0
+
+    def shift(self) -> Array:
+        """The per-leg hip shifts (..., n_legs), rad."""
+        error = (jnp.asarray(self.kp) * (self.target - self.pitch)
+                 - jnp.asarray(self.kd) * self.pitch_rate)
+        return jnp.asarray(self.stance) * jnp.asarray(error)[..., None]
+
+    def terms(self, dmp, params, state: DMPState) -> CouplingTerms:
+        return CouplingTerms(z=goal_shift(dmp, _on_hips(self.legs, self.shift())))
+
+
+class FootPlacement(NamedTuple):
+    """The swing hips place the feet (SIMBICON's ``theta_d = theta_0 + c_d d + c_v v``):
+    each swing leg's hip goal shifts by ``cd (offset - offset_ref) + cv (velocity -
+    velocity_ref)`` rad in its foot-forward direction, so a trunk ahead of its stance
+    feet, or faster than its gait, takes a longer step.
+
+    Attributes
+    ----------
+    offset : (...) m, the trunk's (its centre of mass's) horizontal position minus the
+        stance feet's
+    velocity : (...) m/s, the trunk's horizontal velocity
+    swing : (..., n_legs) weights in [0, 1], 1 for a leg in swing
+    legs : (n_legs, n_dofs) the leg map
+    cd : rad/m; cv : rad s/m
+    offset_ref : m; velocity_ref : m/s, what the gait itself has
+    """
+
+    offset: Array
+    velocity: Array
+    swing: Array
+    legs: Array
+    cd: Array | float = 0.0
+    cv: Array | float = 0.0
+    offset_ref: Array | float = 0.0
+    velocity_ref: Array | float = 0.0
+
+    def shift(self) -> Array:
+        """The per-leg hip shifts (..., n_legs), rad."""
+        place = (jnp.asarray(self.cd) * (self.offset - self.offset_ref)
+                 + jnp.asarray(self.cv) * (self.velocity - self.velocity_ref))
+        return jnp.asarray(self.swing) * jnp.asarray(place)[..., None]
+
+    def terms(self, dmp, params, state: DMPState) -> CouplingTerms:
+        return CouplingTerms(z=goal_shift(dmp, _on_hips(self.legs, self.shift())))
+
+
+def slope_lean_target(slope: Array, k: Array | float) -> Array:
+    """The trunk's pitch target (rad, positive leaning back) on a ground of ``slope``
+    rad (positive uphill): ``-k slope``, leaning into the slope for k > 0."""
+    return -jnp.asarray(k) * slope
+
+
+class SlopeLean(NamedTuple):
+    """A trunk lean into the slope without the posture servo: every hip's goal shifts
+    by ``k slope`` rad in its foot-forward direction, which, with the feet on the
+    ground, tips the trunk forward relative to the legs by about that much. With
+    :class:`Posture`, give its ``target`` :func:`slope_lean_target` instead.
+
+    Attributes
+    ----------
+    slope : (...) rad, the ground's estimated slope (positive uphill; :func:`low_pass`
+        of :func:`ground_slope`)
+    legs : (n_legs, n_dofs) the leg map
+    k : rad per rad
+    """
+
+    slope: Array
+    legs: Array
+    k: Array | float = 0.0
+
+    def terms(self, dmp, params, state: DMPState) -> CouplingTerms:
+        n_legs = jnp.shape(self.legs)[0]
+        per_leg = jnp.broadcast_to((jnp.asarray(self.k) * self.slope)[..., None],
+                                   jnp.shape(self.slope) + (n_legs,))
+        return CouplingTerms(z=goal_shift(dmp, _on_hips(self.legs, per_leg)))
+
+
+def ground_slope(points: Array, up: Array, forward: Array, weight: Array,
+                 landed: Array) -> tuple[Array, Array]:
+    """The slope (rad, positive uphill along ``forward``) of the ground under a foot
+    that just landed, from the feet's contact points.
+
+    ``points`` (..., n_feet, 3) m are the feet's lowest points; ``up`` (..., 3) the unit
+    vector against gravity (an IMU's low-passed accelerometer); ``forward`` (..., 3) a
+    unit vector perpendicular to ``up`` in the direction of travel; ``weight`` (...,
+    n_feet) the feet in contact before the landing, and ``landed`` (..., n_feet) the
+    foot that landed (one-hot, or all zero). The slope is ``atan2(h_l - h_s, s_l -
+    s_s)``: the landing point's height ``h`` and forward coordinate ``s`` minus the
+    other feet's (weighted) mean.
+
+    Returns ``(slope, valid)``: valid where a foot landed, another was in contact, and
+    the two are at least 5 cm apart along ``forward``.
+    """
+    h = jnp.einsum("...fi,...i->...f", points, up)
+    s = jnp.einsum("...fi,...i->...f", points, forward)
+    w = weight * (1.0 - landed)
+    n_w = jnp.sum(w, axis=-1)
+    n_l = jnp.sum(landed, axis=-1)
+    hs = jnp.sum(w * h, -1) / jnp.maximum(n_w, 1e-6)
+    ss = jnp.sum(w * s, -1) / jnp.maximum(n_w, 1e-6)
+    hl = jnp.sum(landed * h, -1) / jnp.maximum(n_l, 1e-6)
+    sl = jnp.sum(landed * s, -1) / jnp.maximum(n_l, 1e-6)
+    ds = sl - ss
+    valid = (n_w > 0) & (n_l > 0) & (jnp.abs(ds) >= 0.05)
+    slope = jnp.arctan2(hl - hs, jnp.where(valid, ds, 1.0))
+    slope = jnp.arctan(jnp.tan(slope))  # a step backwards measures the same slope
+    return jnp.where(valid, slope, 0.0), valid
+
+
+def low_pass(estimate: Array, measured: Array, valid: Array, rate: Array | float) -> Array:
+    """One update of a first-order filter, where ``valid``: ``estimate + rate (measured
+    - estimate)``, rate in [0, 1] (the share of each new measurement)."""
+    return jnp.where(valid, estimate + rate * (measured - estimate), estimate)
+
+
+class Sum(NamedTuple):
+    """Couplings added: ``Sum((a, b)).terms(...) = a.terms(...) + b.terms(...)``, one
+    pytree (it traces and batches like its parts)."""
+
+    parts: tuple
+
+    def terms(self, dmp, params, state: DMPState) -> CouplingTerms:
+        z, phase = 0.0, 0.0
+        for c in self.parts:
+            t = c.terms(dmp, params, state)
+            z, phase = z + t.z, phase + t.phase
+        return CouplingTerms(z=z, phase=phase)
