@@ -125,9 +125,12 @@ def test_closed_loop_outputs_show_the_gait_on_rough_ground(tmp_path):
     """A closed-loop task's outputs add the gait on the evaluation's first rough ground:
     its joint trajectories, plot and video, on a ground that changes the motion (the
     heightfield's contacts differ from the floor's even where it is flat, so the two
-    episodes part from the first steps on)."""
-    task = tasks.make("walker", t_max=3.0, feedback="phase_reset")
+    episodes part from the first steps on). The balance loop at its start gains runs the
+    start gait, which walks onto the rough part; the phase reset's touchdowns chatter on
+    the heightfield (docs/experiments/robustness.md), and its start gait falls there."""
+    task = tasks.make("walker", t_max=3.0, feedback="posture,placement")
     paths = task.save_outputs(task.x0, str(tmp_path), training.Jit())
+    assert "feedback_gains.json" in {p.rsplit("/", 1)[-1] for p in paths}
     names = {p.rsplit("/", 1)[-1] for p in paths}
     assert {"trajectories.npz", "rough_trajectories.npz", "rough_joint_trajectories.png"} <= names
     flat, rough = (np.load(tmp_path / f) for f in ("trajectories.npz", "rough_trajectories.npz"))
