@@ -200,19 +200,11 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
         cost, task_metrics = episodes.cost(), episodes.metrics
         if randomize:
             draw = robustness.randomized(env, robot.suite, t_max)
-
-            if pushed:
-                def drawn(w, key):  # the cost on the model and condition drawn from the key
-                    return p.score(*draw(
-                        jax.random.fold_in(key, 1),
-                        lambda sys, c, trunk: on(w, sys, c, trunk, push(key))))[0]
+            pushed_by = push if pushed else None
+            if conditions == 1 and fall_penalty == 0.0:  # the condition drawn from the key
+                drawn = condition_cost(p, 0.0, on, draw, pushed_by)
             else:
-                def drawn(w, key):
-                    return p.score(*draw(key, lambda sys, c, trunk: on(w, sys, c, trunk)))[0]
-
-            if conditions != 1 or fall_penalty != 0.0:
-                drawn = robust_cost(p, conditions, fall_penalty, on, draw,
-                                    push if pushed else None)
+                drawn = robust_cost(p, conditions, fall_penalty, on, draw, pushed_by)
             cost = es.stochastic(drawn, batch_size=EVAL_BATCH)
             episodes = None  # the criterion's episodes are not the cost's
         episode_out = es.Evaluator(run_episode)
@@ -272,6 +264,8 @@ def condition_cost(p: GaitPlan, fall_penalty: float, on, draw, push=None):
         else:
             run = lambda sys, c, trunk: on(w, sys, c, trunk, push(key))  # noqa: E731
             j, m = p.score(*draw(jax.random.fold_in(key, 1), run))
+        if isinstance(fall_penalty, (int, float)) and fall_penalty == 0:
+            return j  # the report's cost as it is
         return j + fall_penalty * m["fell"]
 
     return cost
