@@ -502,7 +502,7 @@ def plan(robot: Robot, *, gait: str | None = None, init: str = "start", t_max: f
         plot=lambda fig, t, qpos, q: plot_joints(env, g, fig, t, qpos, q),
         loop=lambda kind: gait_loop(env, g, kind, cfg),
         cache_key=(env.cache_key, g, cfg, thresholds),
-        speed=thresholds.speed_bl * robot.body_length)
+        speed=thresholds.speed_bl * robot.body_length, speed_credit=1.0 / robot.body_length)
 
 
 def plot_joints(env: LeggedEnv, g: LegGait, fig, t, qpos, q):

@@ -373,7 +373,7 @@ def plan(robot: Robot, *, gait: str = "trot", init: str = "sinusoid", t_max: flo
         ok_name="trots", reported=REPORTED,
         plot=lambda fig, t, qpos, q: plot_joints(fig, env, t, qpos, q),
         loop=lambda kind: gait_loop(env, g, kind, cfg), cache_key=(env.cache_key, g.mode, cfg),
-        speed=TROT_SPEED)
+        speed=TROT_SPEED, speed_credit=COST_WEIGHTS[2] * 1e3 * t_max)
 
 
 # the quadruped as the task builder reads it: the free root, the four point feet, the
@@ -390,20 +390,22 @@ ROBOT = Robot.prepared_file(
 
 def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
               tuned: bool = True, physics: str = "mjx", feedback: str = "none",
-              randomize: bool = False, conditions: int = 1, fall_penalty: float = 0.0) -> Task:
+              randomize: bool = False, conditions: int = 1, fall_penalty: float = 0.0,
+              speed_cap: float | None = None) -> Task:
     """The ``quadruped`` (trot, 32 weights) or ``quadruped_full`` (96) training task:
     :func:`jaxdmp_envs.task.gait_task` of :data:`ROBOT` (its :func:`plan`) with
-    ``physics``, ``feedback``, ``randomize``, ``conditions`` and ``fall_penalty`` as
-    there."""
+    ``physics``, ``feedback``, ``randomize``, ``conditions``, ``fall_penalty`` and
+    ``speed_cap`` as there."""
     return gait_task(ROBOT, gait=mode, init=init, physics=physics, t_max=t_max, tuned=tuned,
                      feedback=feedback, randomize=randomize, conditions=conditions,
-                     fall_penalty=fall_penalty)
+                     fall_penalty=fall_penalty, speed_cap=speed_cap)
 
 
 def make_full_task(init: str = "sinusoid", t_max: float = 10.0, tuned: bool = True,
                    physics: str = "mjx", feedback: str = "none", randomize: bool = False,
-                   conditions: int = 1, fall_penalty: float = 0.0) -> Task:
+                   conditions: int = 1, fall_penalty: float = 0.0,
+                   speed_cap: float | None = None) -> Task:
     """:func:`make_task` in ``full`` mode (96 weights)."""
     return make_task("full", init=init, t_max=t_max, tuned=tuned, physics=physics,
                      feedback=feedback, randomize=randomize, conditions=conditions,
-                     fall_penalty=fall_penalty)
+                     fall_penalty=fall_penalty, speed_cap=speed_cap)

@@ -335,6 +335,8 @@ class GaitPlan:
     loop : ``loop(kind) -> Loop``, the closed-loop gait (:mod:`jaxdmp_envs.feedback`)
     cache_key : what makes this task's programs differ from another's
     speed : m/s, the least forward speed that the criterion asks for
+    speed_credit : what one m/s of mean forward speed over a whole episode takes off
+        ``score``'s cost (its distance term), per m/s
     push : m/s; above 0 the criterion also asks for ``ok`` from four pushed starts,
         -push .. +push, and each generation's cost starts at one drawn speed
     """
@@ -355,6 +357,7 @@ class GaitPlan:
     loop: Callable
     cache_key: tuple
     speed: float
+    speed_credit: float
     push: float = 0.0
 
 

@@ -226,6 +226,20 @@ def suite(env: common.GaitEnv, s: RobotSuite) -> tuple[list[tuple[str, str]], Co
     return names, stack(flat), rough_names, stack(rough), tm
 
 
+def named(env: common.GaitEnv, s: RobotSuite, label: str
+          ) -> tuple[Condition, mujoco.MjModel | None]:
+    """The suite's condition labelled ``label`` (as :func:`suite` names it: "+6 deg",
+    "mu 0.5", "2 cm, ground 0") and the rough-ground model it runs on (None: the robot's
+    own model). ValueError, listing the suite's labels, for an unknown one."""
+    flat_names, flat, rough_names, rough, terrain = suite(env, s)
+    for names, batch, model in ((flat_names, flat, None), (rough_names, rough, terrain)):
+        found = [i for i, (_, name) in enumerate(names) if name == label]
+        if found:
+            return jax.tree.map(lambda a, i=found[0]: np.asarray(a[i]), batch), model
+    labels = [name for _, name in flat_names + rough_names]
+    raise ValueError(f"no condition {label!r}; the suite's: {', '.join(labels)}")
+
+
 def rough_ground(env: common.GaitEnv, s: RobotSuite, roughness: float | None = None,
                  seed: int | None = None) -> tuple[mujoco.MjModel, Condition, int]:
     """One of the evaluation's rough grounds (default: the suite's first, the suite ``s``'s

@@ -98,7 +98,8 @@ def plan_of(robot: Robot, **options) -> GaitPlan:
 def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
               physics: str = "mjx", t_max: float = 10.0, tuned: bool | None = None,
               feedback: str = "none", randomize: bool = False, conditions: int = 1,
-              fall_penalty: float = 0.0, name: str | None = None) -> Task:
+              fall_penalty: float = 0.0, speed_cap: float | None = None,
+              name: str | None = None) -> Task:
     """The training task of ``robot``'s gait.
 
     Parameters
@@ -120,6 +121,10 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
     conditions : with ``randomize``, the conditions drawn per generation; every candidate
         runs all of them and its cost is their mean
     fall_penalty : with ``randomize``, what an episode that falls adds to its cost
+    speed_cap : with ``randomize``, m/s: each m/s of an episode's mean forward speed
+        above it adds twice what the robot's cost credits per m/s
+        (:attr:`~jaxdmp_envs.robot.GaitPlan.speed_credit`), so that speed beyond it
+        costs as much as it earned: the gait gives speed for robustness
     name : the task's name (default the planner's)
     """
     closed_loop.check_options(physics, feedback, randomize)
@@ -127,9 +132,12 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
         raise ValueError(f"conditions must be a whole number >= 1; got {conditions}")
     if not fall_penalty >= 0.0:
         raise ValueError(f"fall_penalty must be >= 0; got {fall_penalty}")
-    if (conditions != 1 or fall_penalty != 0.0) and not randomize:
-        raise ValueError("--conditions and --fall-penalty shape the cost under random "
-                         "conditions: add --randomize")
+    if speed_cap is not None and not speed_cap > 0.0:
+        raise ValueError(f"speed_cap must be > 0 m/s; got {speed_cap}")
+    robust = conditions != 1 or fall_penalty != 0.0 or speed_cap is not None
+    if robust and not randomize:
+        raise ValueError("--conditions, --fall-penalty and --speed-cap shape the cost under "
+                         "random conditions: add --randomize")
     feedback = closed_loop.canonical(feedback)
     init_file = init if init is not None and is_params_file(init) else None
     options = {k: v for k, v in (("gait", gait), ("init", None if init_file else init),
@@ -175,6 +183,8 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
         cache_key += ("randomize",)
         if conditions != 1 or fall_penalty != 0.0:
             cache_key += (int(conditions), float(fall_penalty))
+        if speed_cap is not None:
+            cache_key += ("speed_cap", float(speed_cap))
     on = closed_loop.recorded(env, loop, p.targets, cfg.n_steps)
 
     def run_episode(w, root_vx=0.0):  # (EpisodeRecord, targets (n + 1, nu))
@@ -201,10 +211,10 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
         if randomize:
             draw = robustness.randomized(env, robot.suite, t_max)
             pushed_by = push if pushed else None
-            if conditions == 1 and fall_penalty == 0.0:  # the condition drawn from the key
+            if not robust:  # the condition drawn from the key
                 drawn = condition_cost(p, 0.0, on, draw, pushed_by)
             else:
-                drawn = robust_cost(p, conditions, fall_penalty, on, draw, pushed_by)
+                drawn = robust_cost(p, conditions, fall_penalty, on, draw, pushed_by, speed_cap)
             cost = es.stochastic(drawn, batch_size=EVAL_BATCH)
             episodes = None  # the criterion's episodes are not the cost's
         episode_out = es.Evaluator(run_episode)
@@ -246,16 +256,28 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
                 describe=p.describe.format(physics=physics)
                          + ("" if loop is None else f", closed loop ({feedback})")
                          + (", randomized conditions" if randomize else "")
-                         + (f" ({conditions} per generation, a fall costs {fall_penalty:g} more)"
-                            if conditions != 1 or fall_penalty != 0.0 else ""),
+                         + (f" ({robust_terms(conditions, fall_penalty, speed_cap)})"
+                            if robust else ""),
                 save_outputs=save_outputs, criterion=criterion, episodes=episodes,
                 cache_key=cache_key)
 
 
-def condition_cost(p: GaitPlan, fall_penalty: float, on, draw, push=None):
+def robust_terms(conditions: int, fall_penalty: float, speed_cap: float | None) -> str:
+    """The randomized cost's options in words, for the run's description."""
+    terms = []
+    if conditions != 1 or fall_penalty != 0.0:
+        terms.append(f"{conditions} per generation, a fall costs {fall_penalty:g} more")
+    if speed_cap is not None:
+        terms.append(f"speed above {speed_cap:g} m/s costs")
+    return ", ".join(terms)
+
+
+def condition_cost(p: GaitPlan, fall_penalty: float, on, draw, push=None,
+                   speed_cap: float | None = None):
     """``cost(w, key) -> scalar``: the plan's cost of one random condition
     (``draw(key, run)``, :func:`jaxdmp_envs.robustness.randomized`; with ``push``, from a
-    pushed start of ``push(key)`` m/s), plus ``fall_penalty`` if the episode falls."""
+    pushed start of ``push(key)`` m/s), plus ``fall_penalty`` if the episode falls, plus
+    ``2 speed_credit max(0, speed - speed_cap)`` with ``speed_cap`` (m/s)."""
 
     def cost(w, key):
         if push is None:
@@ -264,6 +286,8 @@ def condition_cost(p: GaitPlan, fall_penalty: float, on, draw, push=None):
         else:
             run = lambda sys, c, trunk: on(w, sys, c, trunk, push(key))  # noqa: E731
             j, m = p.score(*draw(jax.random.fold_in(key, 1), run))
+        if speed_cap is not None:  # speed beyond the cap costs what it was credited
+            j = j + 2.0 * p.speed_credit * jnp.maximum(m["speed_mps"] - speed_cap, 0.0)
         if isinstance(fall_penalty, (int, float)) and fall_penalty == 0:
             return j  # the report's cost as it is
         return j + fall_penalty * m["fell"]
@@ -271,11 +295,12 @@ def condition_cost(p: GaitPlan, fall_penalty: float, on, draw, push=None):
     return cost
 
 
-def robust_cost(p: GaitPlan, n: int, fall_penalty: float, on, draw, push=None):
+def robust_cost(p: GaitPlan, n: int, fall_penalty: float, on, draw, push=None,
+                speed_cap: float | None = None):
     """``cost(w, key)``: the mean of :func:`condition_cost` over ``n`` keys split from
     ``key``. The conditions run one after the other (``lax.map``), so that each one's
     rough or flat model stays a ``lax.cond`` that runs only the drawn one."""
-    one = condition_cost(p, fall_penalty, on, draw, push)
+    one = condition_cost(p, fall_penalty, on, draw, push, speed_cap)
 
     def cost(w, key):
         return jnp.mean(jax.lax.map(lambda k: one(w, k), jax.random.split(key, n)))
@@ -327,7 +352,8 @@ def read_csv(path: str | Path) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]
 def robot_task(robot: str = "", gait: str | None = None, feet: str | None = None,
                period: float | None = None, physics: str = "mjx", t_max: float = 10.0,
                tuned: bool = False, feedback: str = "none", randomize: bool = False,
-               init: str | None = None, conditions: int = 1, fall_penalty: float = 0.0) -> Task:
+               init: str | None = None, conditions: int = 1, fall_penalty: float = 0.0,
+               speed_cap: float | None = None) -> Task:
     """The task of the robot in the MJCF file ``robot`` (``jaxdmp-train --robot PATH``):
     :meth:`jaxdmp_envs.robot.Robot.from_mjcf` with ``feet`` (comma-separated geom names),
     ``gait`` and ``period``, then :func:`gait_task`."""
@@ -336,7 +362,7 @@ def robot_task(robot: str = "", gait: str | None = None, feet: str | None = None
     r = Robot.from_mjcf(robot, feet=feet, gait=gait, period=period)
     return gait_task(r, physics=physics, t_max=t_max, tuned=tuned, feedback=feedback,
                      randomize=randomize, init=init, conditions=conditions,
-                     fall_penalty=fall_penalty)
+                     fall_penalty=fall_penalty, speed_cap=speed_cap)
 
 
 DOG_XML = common.ASSETS / "dog.xml"
@@ -344,9 +370,9 @@ DOG_XML = common.ASSETS / "dog.xml"
 
 def dog_task(physics: str = "mjx", t_max: float = 10.0, feedback: str = "none",
              randomize: bool = False, init: str | None = None, conditions: int = 1,
-             fall_penalty: float = 0.0) -> Task:
+             fall_penalty: float = 0.0, speed_cap: float | None = None) -> Task:
     """``--env dog``: the project's 12-joint dog (``envs/assets/dog.xml``), loaded as a
     user's file would be, trotting, with the fast solver options."""
     return gait_task(Robot.from_mjcf(DOG_XML), physics=physics, t_max=t_max, tuned=True,
                      feedback=feedback, randomize=randomize, init=init, conditions=conditions,
-                     fall_penalty=fall_penalty, name="dog")
+                     fall_penalty=fall_penalty, speed_cap=speed_cap, name="dog")

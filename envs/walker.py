@@ -520,7 +520,7 @@ def plan(robot: Robot, *, gait: str = DEFAULT_GAIT.name, init: str = "hand",
         ok_name="walks", reported=REPORTED,
         plot=lambda fig, t, qpos, q: plot_joints(fig, env, t, qpos, q),
         loop=lambda kind: gait_loop(env, g, kind, cfg), cache_key=(env.cache_key, cfg, g),
-        speed=CRITERION.speed, push=robot.push)
+        speed=CRITERION.speed, speed_credit=COST_WEIGHTS[2] * t_max, push=robot.push)
 
 
 # the walker as the task builder reads it: the planar root, the arc feet, the torso
@@ -536,13 +536,13 @@ ROBOT = Robot.prepared_file(
 def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
               gait: str = DEFAULT_GAIT.name, physics: str = "mjx",
               feedback: str = "none", randomize: bool = False, conditions: int = 1,
-              fall_penalty: float = 0.0) -> Task:
+              fall_penalty: float = 0.0, speed_cap: float | None = None) -> Task:
     """The ``walker`` training task: :func:`jaxdmp_envs.task.gait_task` of :data:`ROBOT`
-    (its :func:`plan`) with ``physics``, ``feedback``, ``randomize``, ``conditions`` and
-    ``fall_penalty`` as there."""
+    (its :func:`plan`) with ``physics``, ``feedback``, ``randomize``, ``conditions``,
+    ``fall_penalty`` and ``speed_cap`` as there."""
     return gait_task(ROBOT, gait=gait, init=init, physics=physics, t_max=t_max, tuned=tuned,
                      feedback=feedback, randomize=randomize, conditions=conditions,
-                     fall_penalty=fall_penalty)
+                     fall_penalty=fall_penalty, speed_cap=speed_cap)
 
 
 # The ``walker_report`` task: :func:`make_task` with the report's gait (its options are

@@ -139,16 +139,13 @@ def render_condition(env_name: str, weights, condition: str, out: str, t_max: fl
 
     r, p, loop = robot(env_name, feedback, robot_file, t_max)
     env = p.env
-    flat_names, flat, rough_names, rough, terrain = robustness.suite(env, r.suite)
     trunk = robustness.body_id(env.mj_model, r.suite.trunk)
-    found = [(i, False) for i, (_, label) in enumerate(flat_names) if label == condition]
-    found += [(i, True) for i, (_, label) in enumerate(rough_names) if label == condition]
-    if not found:
-        labels = [label for _, label in flat_names + rough_names]
-        raise SystemExit(f"robustness.py: no condition {condition!r}; the suite's: "
-                         f"{', '.join(labels)}")
-    i, is_rough = found[0]
-    c = jax.tree.map(lambda a: jnp.asarray(a[i]), rough if is_rough else flat)
+    try:
+        c, terrain = robustness.named(env, r.suite, condition)
+    except ValueError as e:
+        raise SystemExit(f"robustness.py: {e}") from None
+    is_rough = terrain is not None
+    c = jax.tree.map(jnp.asarray, c)
     sys_ = mjx.put_model(terrain) if is_rough else env.sys
     n = p.cfg.n_steps
 

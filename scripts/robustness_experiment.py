@@ -105,12 +105,20 @@ def table(out: dict) -> str:
     return "\n".join(lines)
 
 
-def plot(out: dict, path: str) -> None:
+def plot(out: dict, path: str, only: list[str] | None = None) -> None:
+    """The survival-by-condition bars of every robot's variants (those labelled in
+    ``only``, if given), one panel per robot."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    if only is not None:
+        out = {name: {k: v for k, v in by_label.items() if k in only}
+               for name, by_label in out.items()}
+        out = {name: by_label for name, by_label in out.items() if by_label}
+        if not out:
+            raise SystemExit("robustness_experiment.py: --plot-only names no --result label")
     rows = [int(np.ceil(len(by_label) / 2)) for by_label in out.values()]  # legend rows
     fig, axes = plt.subplots(len(out), 1, figsize=(12, sum(3.4 + 0.2 * r for r in rows)),
                              squeeze=False, height_ratios=[3.4 + 0.2 * r for r in rows])
@@ -150,13 +158,15 @@ def main(argv=None) -> int:
                     help="LABEL=DIR[,DIR...]: the train_seeds.py folders of that label's gaits")
     ap.add_argument("--out", default="robustness_experiment.json")
     ap.add_argument("--plot", default=None, help="write the survival-by-condition plot here")
+    ap.add_argument("--plot-only", nargs="+", default=None, metavar="LABEL",
+                    help="plot only these variants (default: all)")
     args = ap.parse_args(argv)
     out = collect(labelled(args.result), labelled(args.runs))
     print(table(out))
     with open(args.out, "w") as f:
         json.dump(out, f, indent=1)
     if args.plot:
-        plot(out, args.plot)
+        plot(out, args.plot, args.plot_only)
         print(f"wrote {args.plot}")
     print(f"wrote {args.out}")
     return 0

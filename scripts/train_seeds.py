@@ -48,6 +48,7 @@ def main(argv=None) -> int:
     ap.add_argument("--conditions", type=int, default=1, help="as jaxdmp-train --conditions")
     ap.add_argument("--fall-penalty", type=float, default=0.0,
                     help="as jaxdmp-train --fall-penalty")
+    ap.add_argument("--speed-cap", type=float, default=None, help="as jaxdmp-train --speed-cap")
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
@@ -72,6 +73,8 @@ def main(argv=None) -> int:
             flags += ["--conditions", str(args.conditions)]
         if args.fall_penalty != 0.0:
             flags += ["--fall-penalty", str(args.fall_penalty)]
+        if args.speed_cap is not None:
+            flags += ["--speed-cap", str(args.speed_cap)]
         if cli.main(flags) != 0:
             return 1
         with open(os.path.join(run_dir, "result.json")) as f:
@@ -127,7 +130,8 @@ def saved_check(args):
     kwargs = {k: v for k, v in dict(init=args.init, physics=args.physics,
                                     feedback=args.feedback, randomize=args.randomize,
                                     conditions=args.conditions,
-                                    fall_penalty=args.fall_penalty).items()
+                                    fall_penalty=args.fall_penalty,
+                                    speed_cap=args.speed_cap).items()
               if v not in (None, "mjx", "none", False) and not (k == "conditions" and v == 1)
               and not (k == "fall_penalty" and v == 0.0)}
     task = tasks.make(args.env, **kwargs)

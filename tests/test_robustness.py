@@ -187,6 +187,15 @@ def test_script_reports_survival_per_condition(tmp_path, script):
     assert e["b"]["survival_by_condition"] == [c["survival"] for c in r["conditions"]]
     assert e["a"]["overall_survival"] == r["overall_survival"]
     assert (tmp_path / "plot.png").stat().st_size > 0
+    # the plot may show some of the variants; one that names none is an error
+    assert script("robustness_experiment").main([
+        "--result", f"a={out}", f"b={out}", "--out", str(both),
+        "--plot", str(tmp_path / "b.png"), "--plot-only", "b"]) == 0
+    assert (tmp_path / "b.png").stat().st_size > 0
+    with pytest.raises(SystemExit, match="names no --result"):
+        script("robustness_experiment").main(["--result", f"a={out}", "--out", str(both),
+                                              "--plot", str(tmp_path / "c.png"),
+                                              "--plot-only", "c"])
 
 
 def test_script_runs_balance_gaits_and_renders_a_condition(tmp_path, script):
@@ -210,6 +219,32 @@ def test_script_runs_balance_gaits_and_renders_a_condition(tmp_path, script):
         assert script("robustness").main(flags + ["--video", "+6 deg",
                                                   str(tmp_path / "v.gif")]) == 0
         assert (tmp_path / "v.gif").stat().st_size > 0
+
+
+def test_a_specialist_trains_on_one_named_condition(tmp_path, script, env):
+    """``robustness.named`` finds a suite condition by its label, with the model it runs
+    on; ``scripts/train_condition.py`` trains a gait on it alone and writes a run that
+    ``scripts/robustness.py`` reads."""
+    s = walker.ROBOT.suite
+    c, model = robustness.named(env, s, "+6 deg")
+    assert model is None
+    np.testing.assert_allclose(c.gravity, robustness.slope_gravity(9.81, 6.0), rtol=1e-5)
+    c, model = robustness.named(env, s, "2 cm, ground 1")
+    assert model is not None and c.hfield.shape == (model.nhfielddata,)
+    with pytest.raises(ValueError, match="no condition 'mu 9'.*mu 0.5"):
+        robustness.named(env, s, "mu 9")
+    out = tmp_path / "up"
+    flags = ["--env", "walker", "--condition", "+6 deg", "--t-max", "0.3", "--popsize", "4",
+             "--generations", "2", "--out", str(out)]
+    assert script("train_condition").main(flags) == 0
+    r = json.loads((out / "result.json").read_text())
+    assert r["condition"] == "+6 deg" and r["rollouts"] == 8 and np.isfinite(r["cost"])
+    assert r["metrics"]["stable_time_s"] <= 0.3 + 1e-6
+    w = script("robustness").load_params(str(out), "walker")
+    assert w.shape == np.shape(walker.hand_tuned_weights())
+    with pytest.raises(SystemExit, match="no condition"):
+        script("train_condition").main(flags[:2] + ["--condition", "+7 deg", "--out",
+                                                     str(tmp_path / "x")])
 
 
 def test_random_conditions_stay_in_the_suites_ranges(env):
@@ -263,7 +298,8 @@ def test_randomized_training_cost(env):
 def test_several_conditions_average_and_a_fall_costs_its_penalty():
     """``conditions=K``: every candidate's cost is the mean of its K single-condition
     costs (:func:`jaxdmp_envs.task.condition_cost`), each from one of K keys split from
-    the generation's; ``fall_penalty`` adds to each episode that falls."""
+    the generation's; ``fall_penalty`` adds to each episode that falls; ``speed_cap``
+    adds twice the plan's speed credit per m/s of mean speed above the cap."""
     from jaxdmp_envs import feedback as closed_loop
     from jaxdmp_envs import task as gait_tasks
 
@@ -290,6 +326,36 @@ def test_several_conditions_average_and_a_fall_costs_its_penalty():
     falls = (each - np.stack([np.asarray(single(x, k, 0.0)) for k in keys])) / 5.0
     np.testing.assert_allclose(falls[:, 1], 1.0, atol=1e-5)  # the stand falls in both
     assert np.all(np.isin(np.round(falls, 4), [0.0, 1.0]))
+
+    # the speed cap: the same episodes, each condition's cost plus 2 credit (v - cap)+
+    cap = 0.2
+    push = lambda k: walker.PUSH * jax.random.uniform(k, (), minval=-1.0, maxval=1.0)  # noqa: E731
+
+    capped = gait_tasks.condition_cost(p, 0.0, on, draw, push, speed_cap=cap)
+
+    @jax.jit
+    def scored(x, k):  # each candidate's capped cost, cost and mean speed in condition k
+        def one(w):
+            run = lambda sys, c, trunk: on(w, sys, c, trunk, push(k))  # noqa: E731
+            j, m = p.score(*draw(jax.random.fold_in(k, 1), run))
+            return capped(w, k), j, m["speed_mps"]
+        return jax.vmap(one)(x)
+
+    assert p.speed_credit == pytest.approx(0.1 * t_max)  # the walker's 0.1 per m forward
+    speeds = []
+    for k in (keys[0], jax.random.key(4)):  # both episodes below the cap; the walk above
+        jc, j, v = map(np.asarray, scored(x, k))
+        np.testing.assert_allclose(jc, j + 2.0 * p.speed_credit * np.maximum(v - cap, 0.0),
+                                   rtol=1e-5, atol=1e-5)
+        speeds.append(v)
+    assert np.all(speeds[0] < cap) and speeds[1][0] > cap
+    capped_task = tasks.make("walker", t_max=t_max, randomize=True, speed_cap=cap)
+    assert "speed above 0.2 m/s costs" in capped_task.describe
+    assert capped_task.cache_key != tasks.make("walker", t_max=t_max, randomize=True).cache_key
+    with pytest.raises(ValueError, match="add --randomize"):
+        tasks.make("walker", speed_cap=0.5)
+    with pytest.raises(ValueError, match="> 0"):
+        tasks.make("walker", randomize=True, speed_cap=0.0)
     with pytest.raises(ValueError, match="add --randomize"):
         tasks.make("walker", conditions=2)
     with pytest.raises(ValueError, match="whole number"):

@@ -61,6 +61,7 @@ LOCK = ".jaxdmp-train.lock"  # held by the run that writes to an output folder
 OPTIONS = dict(init=(None, "initial parameters"), physics=("mjx", "physics backends"),
                feedback=("none", "closed-loop gaits"), randomize=(False, "random conditions"),
                conditions=(1, "random conditions"), fall_penalty=(0.0, "random conditions"),
+               speed_cap=(None, "random conditions"),
                robot=(None, "robot file"), gait=(None, "gait choice"),
                feet=(None, "feet to name"), period=(None, "gait period"))
 ROBOT_ENV = "robot"  # the task that --robot PATH runs
@@ -117,6 +118,10 @@ def parse_args(argv=None) -> argparse.Namespace:
                          "runs all K and its cost is their mean (default 1)")
     ap.add_argument("--fall-penalty", type=float, default=0.0, metavar="P",
                     help="with --randomize: what a fall adds to an episode's cost (default 0)")
+    ap.add_argument("--speed-cap", type=float, default=None, metavar="V",
+                    help="with --randomize: m/s; speed above V costs as much as the task's "
+                         "cost credits it, so the gait gives speed for robustness (default: "
+                         "no cap)")
     ap.add_argument("--video", default="mp4", choices=("mp4", "gif", "none"),
                     help="the robots' video of the reported gait: mp4 (H.264; a GIF where "
                          "imageio-ffmpeg is missing), gif, or none")
@@ -277,6 +282,8 @@ def _run(args, t_start: float) -> int:
                   feedback=args.feedback, randomize=args.randomize)
     if args.conditions != 1 or args.fall_penalty != 0.0:  # (older records have neither)
         config.update(conditions=args.conditions, fall_penalty=args.fall_penalty)
+    if args.speed_cap is not None:
+        config.update(speed_cap=args.speed_cap)
     if args.robot is not None:  # the file the run learned on, and its exact bytes
         config.update(robot=os.path.abspath(args.robot), robot_sha256=_sha256(args.robot),
                       gait=args.gait, feet=args.feet, period=args.period)
