@@ -132,7 +132,7 @@ def plot(out: dict, path: str, only: list[str] | None = None) -> None:
             if e["conditions"] != conditions:
                 raise SystemExit(f"robustness_experiment.py: {e['file']} ran other conditions")
             ax.bar(x + (k - (len(labels) - 1) / 2) * width, e["survival_by_condition"], width,
-                   label=f"{label} (overall {e['overall_survival']:.2f})")
+                   label=f"{label} (overall {e['overall_survival']:.3f})")
         ax.set_xticks(x, [c.split(": ", 1)[1] for c in conditions], rotation=70, fontsize=7,
                       ha="right")
         ax.set_ylim(0, 1.05)

@@ -119,9 +119,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--fall-penalty", type=float, default=0.0, metavar="P",
                     help="with --randomize: what a fall adds to an episode's cost (default 0)")
     ap.add_argument("--speed-cap", type=float, default=None, metavar="V",
-                    help="with --randomize: m/s; speed above V costs as much as the task's "
-                         "cost credits it, so the gait gives speed for robustness (default: "
-                         "no cap)")
+                    help="with --randomize: m/s; each m/s of mean speed above V adds twice "
+                         "what the task's cost credits for it, so speed beyond V is a loss "
+                         "(default: no cap)")
     ap.add_argument("--video", default="mp4", choices=("mp4", "gif", "none"),
                     help="the robots' video of the reported gait: mp4 (H.264; a GIF where "
                          "imageio-ffmpeg is missing), gif, or none")
