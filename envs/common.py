@@ -14,6 +14,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import NamedTuple
 
@@ -412,6 +413,13 @@ def render_frames(mj_model: mujoco.MjModel, qpos: np.ndarray, size=(360, 480),
     :func:`jaxdmp_envs.opengl.context_class`'s). Shadows, reflections and the skybox
     are off: with Mesa's software renderer they took three quarters of each frame's
     time."""
+    return list(iter_frames(mj_model, qpos, size, camera, context))
+
+
+def iter_frames(mj_model: mujoco.MjModel, qpos: np.ndarray, size=(360, 480),
+                camera: str = "side", context=None):
+    """:func:`render_frames` one frame at a time, as each is rendered (a generator: its
+    OpenGL context lives in the thread that iterates it, until the last frame)."""
     if context is None:
         context, why = opengl.context_class()
         if context is None:
@@ -431,7 +439,6 @@ def render_frames(mj_model: mujoco.MjModel, qpos: np.ndarray, size=(360, 480),
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, con)
         rect = mujoco.MjrRect(0, 0, width, height)
         data = mujoco.MjData(mj_model)
-        frames = []
         for q in np.asarray(qpos):
             data.qpos[:] = q
             mujoco.mj_forward(mj_model, data)
@@ -443,8 +450,7 @@ def render_frames(mj_model: mujoco.MjModel, qpos: np.ndarray, size=(360, 480),
             mujoco.mjr_render(rect, scene, con)
             rgb = np.empty((height, width, 3), np.uint8)
             mujoco.mjr_readPixels(rgb, None, rect, con)
-            frames.append(np.flipud(rgb))
-        return frames
+            yield np.flipud(rgb)
     finally:
         if con is not None:
             con.free()
@@ -470,19 +476,20 @@ def mp4_encoder() -> str | None:
 def render_video(mj_model: mujoco.MjModel, qpos: np.ndarray, dt: float, path: str | Path,
                  fps: int = 20, size=(360, 480), camera: str = "side") -> str:
     """Render ``qpos`` (n, nq), sampled every ``dt`` s, at ``fps`` frames per second
-    (:func:`render_frames`, without multisampling: the software rasterizer spends half
+    (:func:`iter_frames`, without multisampling: the software rasterizer spends half
     of each frame on it) to an MP4 (H.264 at :data:`MP4_CRF`, yuv420p, which browsers
-    and players show) or a GIF, by ``path``'s suffix. Returns the path written."""
+    and players show; ffmpeg encodes each frame while the next renders) or a GIF, by
+    ``path``'s suffix. Returns the path written."""
     import imageio.v2 as imageio
 
     stride = max(1, round(1.0 / (fps * dt)))
     plain = copy.deepcopy(mj_model)
     plain.vis.quality.offsamples = 0
-    frames = render_frames(plain, np.asarray(qpos)[::stride], size, camera)
+    frames = iter_frames(plain, np.asarray(qpos)[::stride], size, camera)
     path = str(path)
     if path.endswith(".gif"):
-        imageio.mimsave(path, frames, duration=1000.0 / fps, loop=0)
-    else:
+        imageio.mimsave(path, list(frames), duration=1000.0 / fps, loop=0)
+    else:  # each frame goes to the encoder (its own process) as soon as it is rendered
         with warnings.catch_warnings():  # the encoder's fork is followed by exec
             warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called",
                                     category=RuntimeWarning)
@@ -513,16 +520,19 @@ def save_episode_outputs(env: GaitEnv, run_episode, weights, dt: float, out_dir,
 
     out = Path(out_dir)
     rec, q = jax.device_get(run_episode(jax.tree.map(jnp.asarray, weights)))
-    t = np.arange(q.shape[0]) * dt
-    paths = [str(out / f"{prefix}trajectories.npz")]
-    np.savez(paths[0], t=t, qpos=rec.qpos, targets=q, joints=np.array(joints))
-    fig = Figure(figsize=(8, 5))
-    plot(fig, t, rec.qpos, q)
-    fig.tight_layout()
-    paths.append(str(out / f"{prefix}joint_trajectories.png"))
-    fig.savefig(paths[-1], dpi=120)
-    return paths + try_render_video(env.mj_model if mj_model is None else mj_model, rec.qpos,
-                                    dt, out / f"{prefix}gait", video)
+    # the video (rendering releases the GIL) renders while the files and the plot are made
+    with ThreadPoolExecutor(1, thread_name_prefix="jaxdmp-video") as pool:
+        rendered = pool.submit(try_render_video, env.mj_model if mj_model is None else mj_model,
+                               rec.qpos, dt, out / f"{prefix}gait", video)
+        t = np.arange(q.shape[0]) * dt
+        paths = [str(out / f"{prefix}trajectories.npz")]
+        np.savez(paths[0], t=t, qpos=rec.qpos, targets=q, joints=np.array(joints))
+        fig = Figure(figsize=(8, 5))
+        plot(fig, t, rec.qpos, q)
+        fig.tight_layout()
+        paths.append(str(out / f"{prefix}joint_trajectories.png"))
+        fig.savefig(paths[-1], dpi=120)
+        return paths + rendered.result()
 
 
 def try_render_video(mj_model: mujoco.MjModel, qpos: np.ndarray, dt: float,

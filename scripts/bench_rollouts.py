@@ -39,8 +39,11 @@ It prints a table and writes JSON with the rows, ``ratio_vs_native`` (MJX over r
 rollout, steps/s, walker (or the ``--robot``), population 256) and
 ``native_backend_ratio`` (native_full over raw rollout, the same). Steps/s count every
 episode's full length, so a native row that stops at falls shows what stopping saves on
-this population. ``--startup`` also times ``jaxdmp-train`` from its launch to the end of
-its first generation, with a cold and then a warm compilation cache.
+this population. ``--startup`` also times the README's main command (``jaxdmp-train
+--env walker --popsize 16 --generations 5``) from its launch to the end of its first
+generation, from the end of its last generation to its exit, and in all, with cold and
+then warm caches (``startup_cold_s``, ``startup_warm_s``, ``warm_end_s``,
+``warm_total_s``).
 
 It runs with the CPU speed-ups on, as ``jaxdmp-train`` does (:func:`jaxdmp.accelerate_cpu`:
 small loops, MJX's line search among them, as one kernel each, and the physics step's
@@ -226,17 +229,18 @@ def bench_env(name, make_task, env, pops, repeats, threads, mesh, seconds, with_
     return rows
 
 
-def startup_times(env="walker", popsize=16, warm_runs=5) -> dict:
-    """Seconds from launching ``jaxdmp-train`` to the end of its first (and only)
-    generation, with fresh (cold) caches, then ``warm_runs`` times with the same caches
-    (warm); and from there to the command's exit (the end of a run: its outputs, the
-    video included), and in all."""
+def startup_times(env="walker", popsize=16, warm_runs=5, generations=5) -> dict:
+    """Seconds from launching ``jaxdmp-train --env ENV --popsize POPSIZE --generations
+    GENERATIONS`` (the README's main command) to the end of its first generation, with
+    fresh (cold) caches, then ``warm_runs`` times with the same caches (warm); from the
+    end of its last generation to the command's exit (the end of a run: its outputs,
+    the video included); and in all."""
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         for i, label in enumerate(["cold"] + ["warm"] * warm_runs):
             run = os.path.join(tmp, f"run{i}")
             cmd = [sys.executable, "-m", "jaxdmp.cli", "--env", env, "--popsize", str(popsize),
-                   "--generations", "1", "--no-progress", "--out", run]
+                   "--generations", str(generations), "--no-progress", "--out", run]
             launch = time.time()
             subprocess.run(cmd, check=True, capture_output=True,
                            env=dict(os.environ, JAXDMP_CACHE_DIR=os.path.join(tmp, "cache")))
@@ -244,15 +248,16 @@ def startup_times(env="walker", popsize=16, warm_runs=5) -> dict:
             with open(os.path.join(run, "result.json")) as f:
                 s = json.load(f)["startup"]
             out.setdefault(f"{label}_runs_s", []).append(s["first_generation_end_unix"] - launch)
-            out.setdefault(f"{label}_end_runs_s", []).append(done - s["first_generation_end_unix"])
+            out.setdefault(f"{label}_end_runs_s", []).append(done - s["last_generation_end_unix"])
             out.setdefault(f"{label}_total_runs_s", []).append(done - launch)
             out.setdefault(f"{label}_in_main_s", []).append(s["first_generation_s"])
             out[f"{label}_programs"] = s.get("programs")
             print(f"start-up ({env}, {label} caches): "
                   f"{out[f'{label}_runs_s'][-1]:.1f} s from launch to the end of generation 1 "
                   f"({s['first_generation_s']:.1f} s of it in main(); programs "
-                  f"{s.get('programs')}), then {out[f'{label}_end_runs_s'][-1]:.1f} s to the "
-                  "exit", flush=True)
+                  f"{s.get('programs')}), {out[f'{label}_end_runs_s'][-1]:.1f} s from the end "
+                  f"of generation {generations} to the exit, "
+                  f"{out[f'{label}_total_runs_s'][-1]:.1f} s in all", flush=True)
     out["cold_s"] = out["startup_cold_s"] = out["cold_runs_s"][0]
     out["warm_s"] = out["startup_warm_s"] = float(np.median(out["warm_runs_s"]))
     out["warm_end_s"] = float(np.median(out["warm_end_runs_s"]))

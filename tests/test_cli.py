@@ -71,6 +71,32 @@ def test_bad_flags_exit_with_a_message(capsys, flags, message):
     assert message in capsys.readouterr().err
 
 
+ENTRY = """
+import atexit, sys
+from jaxdmp.cli import entry
+atexit.register(lambda: print("torn down", flush=True))
+sys.argv = ["jaxdmp-train", *sys.argv[1:]]
+entry()
+"""
+
+
+@pytest.mark.parametrize("flags, code, line", [
+    (["--env", "toy", "--popsize", "6", "--generations", "2", "--no-progress"], 0, "wrote"),
+    (["--env", "toy", "--popsize", "6", "--report", "champion"], 2, "--report champion"),
+])
+def test_the_console_script_ends_with_mains_code_and_skips_the_teardown(tmp_path, flags, code,
+                                                                         line):
+    # one process: its last lines arrive, and the interpreter's teardown (atexit) is skipped
+    proc = subprocess.run([sys.executable, "-c", ENTRY, *flags, "--out", str(tmp_path / "run")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == code, proc.stderr
+    assert line in proc.stdout + proc.stderr
+    assert "torn down" not in proc.stdout
+    if code == 0:
+        assert json.loads((tmp_path / "run" / "result.json").read_text())["generations"] == 2
+        assert (tmp_path / "run" / "best_params.npz").exists()
+
+
 def test_unknown_task_in_the_library():
     with pytest.raises(ValueError, match="unknown env 'moon'; known: dog, quadruped, "
                                          "quadruped_full, robot, toy"):

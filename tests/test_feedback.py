@@ -3,6 +3,7 @@ lands on its phase, phase coupling pulls the phase to the stepping's at the Kura
 rate, and the training tasks and the command take the choice."""
 
 import dataclasses
+import json
 import math
 
 import jax
@@ -144,6 +145,26 @@ def test_closed_loop_outputs_show_the_gait_on_rough_ground(tmp_path):
         assert "rough_gait.mp4" in names
         a, b = (imageio.mimread(tmp_path / f) for f in ("gait.mp4", "rough_gait.mp4"))
         assert np.mean(np.abs(a[-1].astype(float) - b[-1].astype(float))) > 1.0
+
+
+def test_over_the_heightfield_a_hovering_foot_reads_no_contact(tmp_path, script):
+    """scripts/touchdowns.py: on the floor plane a foot a few millimetres up reads its
+    height, which the contact hysteresis holds as down; over the heightfield (its flat
+    start here) MuJoCo reports no contact for it, so the feedback sees it lift off and
+    touch down again, more often than once per cycle."""
+    out = tmp_path / "t.json"
+    assert script("touchdowns").main(["--env", "walker", "--feedback", "phase_reset",
+                                      "--conditions", "nominal", "1 cm, ground 0",
+                                      "--t-max", "1.5", "--out", str(out)]) == 0
+    plane, rough = json.loads(out.read_text())["rows"]
+    assert not plane["rough"] and rough["rough"]
+    assert min(plane["hover_reads"]) > 0 and max(plane["no_contact_reads"]) == 0
+    assert max(rough["hover_reads"]) == 0 and min(rough["no_contact_reads"]) > 0
+    assert sum(plane["within_half_cycle"]) == 0 < sum(rough["within_half_cycle"])
+    assert sum(rough["touchdowns"]) > sum(plane["touchdowns"])
+    with pytest.raises(SystemExit, match="no condition"):
+        script("touchdowns").main(["--env", "walker", "--conditions", "2 mm", "--out",
+                                   str(out), "--feedback", "phase_reset"])
 
 
 # --- balance feedback: posture, foot placement, slope lean ------------------------------

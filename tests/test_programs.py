@@ -13,6 +13,7 @@ import pytest
 
 from jaxdmp import es
 from jaxdmp.cli import programs
+from jaxdmp.es import host
 
 
 def cost(x):
@@ -87,6 +88,28 @@ def test_keys_and_switches(cache, monkeypatch):
     np.testing.assert_array_equal(off(*args)[0].mean, a(*args)[0].mean)
 
 
+def test_a_runs_end_programs_are_prefetched_and_equal_the_first_runs(cache):
+    # a plain function and one with a host stage (as the native backend's metrics):
+    # the first run traces and saves them at their first call; a later run's prefetch
+    # finds them (both halves of the staged one), and they give the same values
+    stage = host.Staged(plan=lambda x: 2.0 * x, simulate=lambda p: np.sin(p),
+                        result_shape=lambda s: s, finish=lambda x, p, r: jnp.sum(r * x))
+    plain, staged = es.Evaluator(cost), es.staged(stage)
+    x = jnp.linspace(0.0, 1.0, 5)
+    keys = {"generation": "g", "check": {"task": "prefetch-test"}}
+    first = programs.ProgramCache("t", keys)
+    assert first.prefetch(("metrics", "episode")) == []
+    values = [first.function(plain, "metrics")(x), first.function(staged, "episode")(x)]
+    later = programs.ProgramCache("t", keys)
+    assert later.prefetch(("metrics", "episode")) == ["metrics", "episode-plan",
+                                                      "episode-finish"]
+    assert later.loaded["metrics"].source == "loaded"
+    again = [later.function(plain, "metrics")(x), later.function(staged, "episode")(x)]
+    np.testing.assert_array_equal(np.asarray(again), np.asarray(values))
+    np.testing.assert_allclose(np.asarray(values[1]), np.sum(np.sin(2.0 * np.asarray(x)) * x),
+                               rtol=1e-6)
+
+
 def test_the_digest_covers_the_sources_and_versions():
     d = programs.source_digest()
     assert len(d) == 64 and d == programs.source_digest()
@@ -106,6 +129,11 @@ def test_second_training_start_loads_its_programs(tmp_path):
         results.append(json.loads((out / "result.json").read_text()))
     assert results[0]["startup"]["programs"]["generation"] == "exported"
     assert results[1]["startup"]["programs"]["generation"] == "loaded"
+    # the end's metrics program: traced at the end of the first run, loaded (and
+    # compiling in the background) from the end of the second run's first generation
+    assert results[0]["startup"]["prefetched"] == []
+    assert results[1]["startup"]["prefetched"] == ["metrics"]
     assert results[1]["best_cost"] == results[0]["best_cost"]
+    assert results[1]["final_mean_metrics"] == results[0]["final_mean_metrics"]
     assert (tmp_path / "run0" / "history.csv").read_text().splitlines()[1].split(",")[:8] == \
         (tmp_path / "run1" / "history.csv").read_text().splitlines()[1].split(",")[:8]

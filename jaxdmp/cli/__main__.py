@@ -1,7 +1,5 @@
 """``python -m jaxdmp.cli``: the training command."""
 
-import sys
+from jaxdmp.cli.command import entry
 
-from jaxdmp.cli.command import main
-
-sys.exit(main())
+entry()

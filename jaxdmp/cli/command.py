@@ -30,6 +30,7 @@ import hashlib
 import os
 import sys
 import time
+from typing import NoReturn
 
 import jax
 import jax.numpy as jnp
@@ -218,6 +219,28 @@ def main(argv=None) -> int:
         return EXIT_TERMINATED
 
 
+# a run's task, programs and result, kept by entry() until the process ends: freeing
+# them (their compiled programs' native destructors) takes a noticeable part of a second
+_kept_until_exit: list | None = None
+
+
+def entry() -> NoReturn:
+    """The console script ``jaxdmp-train`` (and ``python -m jaxdmp.cli``): :func:`main`,
+    then the process ends at once with its exit code. Every file is written and closed
+    by then, so a run of one process skips freeing what it built and the interpreter's
+    teardown (JAX's compiled programs and MuJoCo's and OpenGL's objects, one by one:
+    about a second in all); a process of a multi-process run exits normally, so that
+    JAX's distributed service shuts down."""
+    global _kept_until_exit
+    if distributed.num_processes(sys.argv[1:]) > 1:
+        sys.exit(main())
+    _kept_until_exit = []
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 def _main(argv) -> int:
     t_start = time.perf_counter()
     on_sigterm()
@@ -318,6 +341,9 @@ def _run(args, t_start: float) -> int:
         now = time.perf_counter()
         if not startup:  # start-up: from main() to the end of the first generation
             startup.update(first_generation_s=now - t_start, first_generation_end_unix=time.time())
+            if isinstance(compiler, ProgramCache):  # the end's programs compile meanwhile
+                startup["prefetched"] = compiler.prefetch()
+        startup["last_generation_end_unix"] = time.time()
         bar.update(1)
         bar.set_postfix(best=f"{float(m.best_so_far):.4g}", sigma=f"{float(m.sigma):.3g}",
                         rollouts_s=f"{popsize / (now - t_gen[0]):.0f}")
@@ -376,6 +402,8 @@ def _run(args, t_start: float) -> int:
     print(f"best cost {r['best_cost']:.6g} after {r['rollouts']} rollouts, "
           f"{r['wall_s']:.1f} s; {stopped}{outputs.summary_line(r)}; "
           f"wrote {args.out}/result.json")
+    if _kept_until_exit is not None:  # entry() ends the process next: nothing to free
+        _kept_until_exit.append((task, compiler, result, opt))
     return 0
 
 

@@ -246,13 +246,8 @@ def cached_jit(fn: Callable, *, name: str, key, mesh=None) -> Callable:
     return call
 
 
-def cached_staged(stage, *, name: str, key) -> Callable:
-    """:func:`jaxdmp.es.host.split` of ``stage`` with its plan and finish programs
-    through :func:`cached_jit` (as ``{name}-plan`` and ``{name}-finish``)."""
-    return host.split(stage, lambda fn, part: cached_jit(fn, name=f"{name}-{part}", key=key))
-
-
 PROGRAMS = ("generation", "generation-checked", "check")  # what a warm start loads, in order
+OUTPUTS = ("metrics", "episode")  # what a run's end runs: result.json's metrics, the outputs' episode
 
 
 class ProgramCache:
@@ -289,6 +284,33 @@ class ProgramCache:
                                      eager)
         return self
 
+    def prefetch(self, parts: tuple[str, ...] = OUTPUTS) -> list[str]:
+        """Start loading the cached programs ``parts`` (default :data:`OUTPUTS`; with
+        their halves around a host stage, ``part-plan`` and ``part-finish``), so that
+        they compile in the background while the run goes on and its end finds them
+        ready. Parts without a cache entry are traced at their first call. Returns the
+        programs found."""
+        for part in parts:
+            for sub in (part, f"{part}-plan", f"{part}-finish"):
+                if sub not in self.loaded:
+                    self.loaded[sub] = load(self._file(sub), self.key(part))
+        return [sub for part in parts for sub in (part, f"{part}-plan", f"{part}-finish")
+                if self.loaded.get(sub) is not None]
+
+    def _file(self, part: str) -> str:
+        """Program ``part``'s file name: ``part-name``, a host stage's halves
+        ``part-name-plan`` and ``part-name-finish``."""
+        for half in ("-plan", "-finish"):
+            if part.endswith(half):
+                return f"{part[:-len(half)]}-{self.name}{half}"
+        return f"{part}-{self.name}"
+
+    def _jit(self, fn: Callable, part: str) -> Callable:
+        """``jax.jit(fn)`` as program ``part``: the one :meth:`prefetch` loaded, else
+        through the cache at its first call (:func:`cached_jit`)."""
+        return self.loaded.get(part) or cached_jit(fn, name=self._file(part),
+                                                   key=self.key(part))
+
     def program(self, fn: Callable, args: tuple, part: str, mesh=None) -> Callable:
         """``jax.jit(fn)`` through the cache (:func:`load_or_export`), or the program
         :meth:`load` started loading."""
@@ -297,15 +319,14 @@ class ProgramCache:
 
     def staged(self, stage, part: str) -> Callable:
         """A function with a host stage, its two programs through the cache."""
-        return tagged(cached_staged(stage, name=f"{part}-{self.name}", key=self.key(part)),
+        return tagged(host.split(stage, lambda fn, half: self._jit(fn, f"{part}-{half}")),
                       "staged")
 
     def function(self, evaluator: Evaluator, part: str) -> Callable:
         """An Evaluator's function through the cache (split around a host stage)."""
         if evaluator.host is not None:
             return self.staged(evaluator.host, part)
-        return tagged(cached_jit(evaluator.fn, name=f"{part}-{self.name}", key=self.key(part)),
-                      "cached")
+        return tagged(self._jit(evaluator.fn, part), "cached")
 
     def value(self, fn: Callable, part: str, key=None):
         """``fn()`` through :func:`cached_value`, under the check's key and ``key``."""
