@@ -290,26 +290,26 @@ class ProgramCache:
         they compile in the background while the run goes on and its end finds them
         ready. Parts without a cache entry are traced at their first call. Returns the
         programs found."""
+        found = []
         for part in parts:
-            for sub in (part, f"{part}-plan", f"{part}-finish"):
+            for half in (None, "plan", "finish"):
+                sub = part if half is None else f"{part}-{half}"
                 if sub not in self.loaded:
-                    self.loaded[sub] = load(self._file(sub), self.key(part))
-        return [sub for part in parts for sub in (part, f"{part}-plan", f"{part}-finish")
-                if self.loaded.get(sub) is not None]
+                    self.loaded[sub] = load(self._file(part, half), self.key(part))
+                if self.loaded[sub] is not None:
+                    found.append(sub)
+        return found
 
-    def _file(self, part: str) -> str:
-        """Program ``part``'s file name: ``part-name``, a host stage's halves
+    def _file(self, part: str, half: str | None = None) -> str:
+        """Program ``part``'s file name, ``part-name``; a host stage's halves
         ``part-name-plan`` and ``part-name-finish``."""
-        for half in ("-plan", "-finish"):
-            if part.endswith(half):
-                return f"{part[:-len(half)]}-{self.name}{half}"
-        return f"{part}-{self.name}"
+        return f"{part}-{self.name}" + ("" if half is None else f"-{half}")
 
-    def _jit(self, fn: Callable, part: str) -> Callable:
-        """``jax.jit(fn)`` as program ``part``: the one :meth:`prefetch` loaded, else
-        through the cache at its first call (:func:`cached_jit`)."""
-        return self.loaded.get(part) or cached_jit(fn, name=self._file(part),
-                                                   key=self.key(part))
+    def _jit(self, fn: Callable, part: str, half: str | None = None) -> Callable:
+        """``jax.jit(fn)`` as program ``part`` (or its ``half``): the one :meth:`prefetch`
+        loaded, else through the cache at its first call (:func:`cached_jit`)."""
+        loaded = self.loaded.get(part if half is None else f"{part}-{half}")
+        return loaded or cached_jit(fn, name=self._file(part, half), key=self.key(part))
 
     def program(self, fn: Callable, args: tuple, part: str, mesh=None) -> Callable:
         """``jax.jit(fn)`` through the cache (:func:`load_or_export`), or the program
@@ -319,8 +319,7 @@ class ProgramCache:
 
     def staged(self, stage, part: str) -> Callable:
         """A function with a host stage, its two programs through the cache."""
-        return tagged(host.split(stage, lambda fn, half: self._jit(fn, f"{part}-{half}")),
-                      "staged")
+        return tagged(host.split(stage, lambda fn, half: self._jit(fn, part, half)), "staged")
 
     def function(self, evaluator: Evaluator, part: str) -> Callable:
         """An Evaluator's function through the cache (split around a host stage)."""
