@@ -122,11 +122,12 @@ def raw_inputs(mj: mujoco.MjModel, p, n_frames: int) -> tuple[np.ndarray, np.nda
     return s0, ctrl
 
 
-def _setups(seconds, robot_file=None):
+def _setups(seconds, names, robot_file=None):
     """(name, make_task(physics) -> Task, env): each robot's task from its description
-    (:func:`jaxdmp_envs.task.gait_task`)."""
-    robots = [Robot.from_mjcf(robot_file)] if robot_file is not None else [walker.ROBOT,
-                                                                            quadruped.ROBOT]
+    (:func:`jaxdmp_envs.task.gait_task`), for the robots ``names`` (or the one in
+    ``robot_file``); only those are built."""
+    robots = ([Robot.from_mjcf(robot_file)] if robot_file is not None else
+              [r for r in (walker.ROBOT, quadruped.ROBOT) if r.name in names])
     return [(r.name, functools.partial(lambda r, physics: gait_tasks.gait_task(
         r, t_max=seconds, physics=physics), r), gait_tasks.plan_of(r, t_max=seconds).env)
         for r in robots]
@@ -299,10 +300,9 @@ def main(argv=None) -> int:
     print(f"{jax.devices()[0].platform}: population over {devices} device(s), {threads} native "
           f"threads, {args.seconds} s episodes (5 ms physics steps)")
     rows = []
-    for name, make_task, env in _setups(args.seconds, args.robot):
-        if name in args.envs or args.robot:
-            rows += bench_env(name, make_task, env, args.pops, args.repeats, threads, mesh,
-                              args.seconds, args.lapack, args.mjx_chunks, args.library_ops)
+    for name, make_task, env in _setups(args.seconds, args.envs, args.robot):
+        rows += bench_env(name, make_task, env, args.pops, args.repeats, threads, mesh,
+                          args.seconds, args.lapack, args.mjx_chunks, args.library_ops)
 
     def at256(backend):
         robot = "walker" if args.robot is None else rows[0]["env"]

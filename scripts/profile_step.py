@@ -38,7 +38,11 @@ lowerings, its small dots and sums lower as XLA loop code instead of YNNPACK cal
 its small Cholesky factorizations and triangular solves as unrolled XLA ops
 (:mod:`jaxdmp.cpu.lapack`), so that the solver's loops run as single kernels; its
 states agree with ``full`` to float rounding. ``full`` is ``mjx.step`` as MJX lowers
-it.
+it. Beside it, each lowering's share: ``fused_dots`` with the dots' rule alone (the sums
+as XLA lowers them), ``fused_sums`` with the sums' rule alone, and ``small_kernels``
+with neither (only the small Cholesky and triangular-solve kernels). ``--dot-macs 12000``
+adds the fused step with dots of up to 12,000 multiply-adds per member as loop code
+(row ``fused_macs_12000``; the default bound is ``jaxdmp.cpu.fused.SMALL_DOT_MACS``).
 
 ``--lapack``: the ``fused`` step with jaxlib's LAPACK calls for its Cholesky
 factorizations and triangular solves (row ``lapack``), instead of the small-matrix
@@ -72,9 +76,10 @@ from jaxdmp_envs import task as gait_tasks
 from mujoco import mjx
 from mujoco.mjx._src import solver
 
-from jaxdmp.cpu import lapack, scope
+from jaxdmp.cpu import fused, lapack, scope
 
 LOOP_FORMS = ("ls_while", "newton_scan", "ls_unrolled")
+FUSED_PARTS = {"fused_dots": "dots", "fused_sums": "sums", "small_kernels": None}
 
 
 def _model(env_name: str, variant: str) -> mujoco.MjModel:
@@ -126,6 +131,21 @@ def loop_form(form: str | None):
         return
     if form == "fused":
         with scope():
+            yield
+        return
+    if form is not None and form.startswith("fused_macs_"):  # dots up to N as loop code
+        saved_macs, fused.SMALL_DOT_MACS = fused.SMALL_DOT_MACS, int(form.split("_")[-1])
+        jax.clear_caches()  # nothing lowered with another bound is reused
+        try:
+            with scope():
+                yield
+        finally:
+            fused.SMALL_DOT_MACS = saved_macs
+            jax.clear_caches()
+        return
+    if form in FUSED_PARTS:
+        choice = fused.library_ops() if form == "small_kernels" else fused.only(FUSED_PARTS[form])
+        with scope(), choice:
             yield
         return
     saved = solver.solve, solver._while_loop_scan
@@ -198,13 +218,14 @@ def _steps_fn(m: mujoco.MjModel, kinematics: bool, chunk: int, form=None):
 
 def profile(env_name: str, popsize: int, steps: int, repeats: int,
             loop_forms: bool = False, chunks=(), with_lapack: bool = False,
-            with_fused: bool = False) -> list[dict]:
+            with_fused: bool = False, dot_macs=()) -> list[dict]:
     rows = []
     chunk = gait_tasks.EVAL_BATCH
     cases = [(v, None, chunk) for v in ("full", "solver_1_1", "no_constraints", "kinematics")]
     cases += [("full", form, chunk) for form in (LOOP_FORMS if loop_forms else ())]
     cases += [("full", "lapack", chunk)] if with_lapack else []
-    cases += [("full", "fused", chunk)] if with_fused else []
+    cases += [("full", form, chunk) for form in ("fused", *FUSED_PARTS)] if with_fused else []
+    cases += [("full", f"fused_macs_{n}", chunk) for n in dot_macs]
     cases += [("full", None, c) for c in chunks if c != chunk]
     inputs, (s0, ctrl64) = _population(env_name, popsize, steps)
     args = tuple(jnp.asarray(a) for a in inputs)
@@ -249,11 +270,15 @@ def main(argv=None) -> int:
     ap.add_argument("--lapack", action="store_true",
                     help="also time the full step with jaxlib's LAPACK kernels")
     ap.add_argument("--fused", action="store_true",
-                    help="also time the full step as the episodes lower it (jaxdmp.cpu.fused)")
+                    help="also time the full step as the episodes lower it (jaxdmp.cpu.fused), "
+                         "and with each of its rules alone")
+    ap.add_argument("--dot-macs", type=int, nargs="*", default=[],
+                    help="also time the fused step with dots of up to each of these many "
+                         "multiply-adds per member as loop code (rows fused_macs_N)")
     ap.add_argument("--out", default="profile_step.json")
     args = ap.parse_args(argv)
     rows = profile(args.env, args.popsize, args.steps, args.repeats, args.loop_forms,
-                   args.chunks, args.lapack, args.fused)
+                   args.chunks, args.lapack, args.fused, args.dot_macs)
     full = rows[0]["us_per_step"]
     print(f"{args.env}, population {args.popsize}, {args.steps} steps, one CPU device")
     print("variant          steps/s   us/step   share of full   same states")

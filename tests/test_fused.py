@@ -83,6 +83,14 @@ def test_inside_the_scope_no_library_call_outside_xla_unchanged():
     assert _ynn_calls(_physics_like, *args) == outside  # the lowering cache keeps both
     with fused.library_ops():
         assert _ynn_calls(scoped, *args) == outside
+    # each rule alone: the other operation stays the library call it was
+    dot_only, sum_only = (lambda a, b, c: _physics_like(a, b, c)[0],
+                          lambda a, b, c: _physics_like(a, b, c)[1])
+    for part, kept in (("dots", sum_only), ("sums", dot_only)):
+        with fused.only(part):
+            assert _ynn_calls(scoped, *args) == _ynn_calls(kept, *args) > 0
+    with pytest.raises(ValueError, match="part must be one of"):
+        fused.only("cholesky")
     for got, want in zip(jax.jit(scoped)(*args), jax.jit(_physics_like)(*args), strict=True):
         np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
 

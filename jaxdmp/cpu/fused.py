@@ -26,7 +26,8 @@ IEEE arithmetic, signed zeros and infinities included) but is not the plain ``ad
 that XLA's YNNPACK rewrite looks for, so both stay in XLA's fused loop code. The
 results agree with the library's to float rounding (the same products and sums, in
 another order); the tests compare both. Outside the scope (the DMP, the metrics, the
-optimizer) nothing changes. ``with library_ops():`` lowers as XLA does, to compare.
+optimizer) nothing changes. ``with library_ops():`` lowers as XLA does, to compare;
+``with only("dots"):`` (or ``"sums"``) keeps one of the two rules, to measure each.
 """
 
 from __future__ import annotations
@@ -42,13 +43,22 @@ from jax import lax
 from jaxdmp.cpu.scoped import in_scope, lowering_choice
 
 SMALL_DOT_MACS = 4096  # dots with at most this many multiply-adds per batch element
-_ON = contextvars.ContextVar("jaxdmp_cpu_fused", default=True)
+PARTS = ("dots", "sums")  # what the rules lower: the small dots, the sums
+_ON = contextvars.ContextVar("jaxdmp_cpu_fused", default=PARTS)
 
 
 def library_ops():
     """Lower (trace and compile) inside this block as XLA does, the scope ignored: for
     comparisons (:func:`jaxdmp.cpu.scope.lowering_choice`)."""
-    return lowering_choice(_ON, False)
+    return lowering_choice(_ON, ())
+
+
+def only(part: str):
+    """Lower inside this block with one of the rules, ``part`` in :data:`PARTS`, and the
+    other as XLA does: to measure each one's share (``scripts/profile_step.py``)."""
+    if part not in PARTS:
+        raise ValueError(f"part must be one of {PARTS}, not {part!r}")
+    return lowering_choice(_ON, (part,))
 
 
 def _sum(x: jnp.ndarray, axes: tuple[int, ...]) -> jnp.ndarray:
@@ -82,8 +92,8 @@ def dot(lhs: jnp.ndarray, rhs: jnp.ndarray, dimension_numbers) -> jnp.ndarray:
     return _sum(prod, tuple(range(prod.ndim - nc, prod.ndim))) if nc else prod
 
 
-def _in_scope(ctx) -> bool:
-    return _ON.get() and in_scope(ctx)
+def _in_scope(ctx, part: str) -> bool:
+    return part in _ON.get() and in_scope(ctx)
 
 
 def _floats(*avals) -> bool:
@@ -98,7 +108,7 @@ def _lower(f, ctx, *operands):
 
 def _dot_lowering(xla_rule, ctx, lhs, rhs, *, dimension_numbers, **params):
     (la, ra), (out,) = ctx.avals_in, ctx.avals_out
-    if (_in_scope(ctx) and _floats(la, ra, out) and la.dtype == ra.dtype == out.dtype
+    if (_in_scope(ctx, "dots") and _floats(la, ra, out) and la.dtype == ra.dtype == out.dtype
             and dot_macs(la.shape, ra.shape, dimension_numbers) <= SMALL_DOT_MACS):
         return _lower(functools.partial(dot, dimension_numbers=dimension_numbers), ctx, lhs, rhs)
     return xla_rule(ctx, lhs, rhs, dimension_numbers=dimension_numbers, **params)
@@ -106,7 +116,7 @@ def _dot_lowering(xla_rule, ctx, lhs, rhs, *, dimension_numbers, **params):
 
 def _sum_lowering(xla_rule, ctx, x, *, axes, **params):
     (aval,) = ctx.avals_in
-    if _in_scope(ctx) and _floats(aval) and axes:
+    if _in_scope(ctx, "sums") and _floats(aval) and axes:
         return _lower(functools.partial(_sum, axes=tuple(axes)), ctx, x)
     return xla_rule(ctx, x, axes=axes, **params)
 
