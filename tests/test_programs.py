@@ -137,3 +137,27 @@ def test_second_training_start_loads_its_programs(tmp_path):
     assert results[1]["final_mean_metrics"] == results[0]["final_mean_metrics"]
     assert (tmp_path / "run0" / "history.csv").read_text().splitlines()[1].split(",")[:8] == \
         (tmp_path / "run1" / "history.csv").read_text().splitlines()[1].split(",")[:8]
+
+
+def test_a_task_from_python_c_code_is_traced_not_cached():
+    """Code given to ``python -c`` has no file to hash, so a program closing over it is
+    never cached (an edit could not miss the cache): its digest is None, not an error."""
+    code = ("from jaxdmp.cli import programs; import jaxdmp.tasks as t; "
+            "t.register('c_task', lambda **kw: t.make('toy', **kw)); "
+            "print(programs.package_digest('__main__'), programs.source_digest(), "
+            "programs._path('x', 1))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["None", "None", "None"]
+
+
+def test_a_single_module_tasks_file_is_in_the_digest(tmp_path, monkeypatch):
+    """A task defined in a module of one file (not a package) keys its programs on that
+    file's bytes: an edit misses the cache."""
+    (tmp_path / "one_file_task.py").write_text("X = 1\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    first = programs.package_digest("one_file_task")
+    (tmp_path / "one_file_task.py").write_text("X = 2\n")
+    programs.package_digest.cache_clear()
+    assert programs.package_digest("one_file_task") != first

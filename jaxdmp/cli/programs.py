@@ -16,7 +16,11 @@ speed-ups enabled (:func:`jaxdmp.accelerate_cpu`), and a digest of this project'
 source files: editing the code, upgrading JAX or MuJoCo, or changing the device count
 misses the cache, never reuses a stale program. Entries live in
 ``<cache_dir>/programs``; set ``JAXDMP_PROGRAM_CACHE=off`` to trace every time.
-Multi-process runs always trace.
+A multi-process run traces the programs that span its processes (the generation, the
+criterion check); a program that :func:`cached_jit` first calls with process-local
+arrays only (the outputs' metrics and episode, which process 0 runs alone) is kept and
+loaded as in a one-process run, under entries of its own (the key holds the process
+count).
 
 :class:`ProgramCache` is a run's view of it, with the methods of the training loop's
 compiler (:class:`jaxdmp.training.Jit`).
@@ -30,6 +34,7 @@ import importlib.metadata
 import importlib.util
 import os
 import pickle
+import sys
 import tempfile
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -59,17 +64,35 @@ def program_dir() -> Path | None:
     return None if base is None else Path(base) / "programs"
 
 
-def source_digest() -> str:
+def source_digest() -> str | None:
     """SHA-256 over the source and model files (.py, .xml) of jaxdmp and of every
-    package that defines a known task (:func:`jaxdmp.tasks.source_packages`)."""
-    return hashlib.sha256("".join(map(package_digest, source_packages())).encode()).hexdigest()
+    package that defines a known task (:func:`jaxdmp.tasks.source_packages`); None
+    where one of them has no files to read (a task defined in ``python -c`` code), so
+    that nothing is cached that an edit could make stale."""
+    parts = [package_digest(name) for name in source_packages()]
+    if None in parts:
+        return None
+    return hashlib.sha256("".join(parts).encode()).hexdigest()
 
 
 @functools.cache
-def package_digest(name: str) -> str:
-    """SHA-256 over one installed package's .py and .xml files ("" if not found)."""
+def package_digest(name: str) -> str | None:
+    """SHA-256 over one installed package's .py and .xml files, or a single module's
+    file (that of nothing if not found); None for a ``__main__`` without a file, as
+    under ``python -c``."""
     h = hashlib.sha256()
-    spec = importlib.util.find_spec(name)
+    try:
+        spec = importlib.util.find_spec(name)
+    except ValueError:  # a module without a spec: a script's __main__, or python -c's
+        main = getattr(sys.modules.get(name), "__file__", None)
+        if main is None or not os.path.isfile(main):
+            return None
+        h.update(Path(main).read_bytes())
+        return h.hexdigest()
+    if spec is not None and spec.submodule_search_locations is None:  # one module
+        if spec.origin and os.path.isfile(spec.origin):
+            h.update(Path(spec.origin).read_bytes())
+        return h.hexdigest()
     for root in (spec.submodule_search_locations or []) if spec else []:
         for path in sorted(Path(root).rglob("*")):
             if path.suffix in (".py", ".xml") and "__pycache__" not in path.parts:
@@ -90,7 +113,11 @@ def _versions() -> tuple:
     return tuple(out)
 
 
-def entry_digest(name: str, key) -> str:
+def entry_digest(name: str, key) -> str | None:
+    """The entry's digest (24 hex digits); None where the sources can't be read
+    (:func:`source_digest`): then nothing is cached."""
+    if source_digest() is None:
+        return None
     devices = tuple((d.platform, d.device_kind) for d in jax.devices())
     parts = (name, repr(key), devices, jax.process_count(), bool(jax.config.jax_enable_x64),
              _versions(), source_digest(), speedups.enabled())
@@ -145,21 +172,25 @@ class Program:
         return jax.tree.unflatten(self._out_tree, self._compiled.result()(*flat))
 
 
-def _path(name: str, key) -> Path | None:
+def _path(name: str, key, local: bool = False) -> Path | None:
+    """The entry's files' stem; None where nothing is kept: no cache folder, or a
+    multi-process run's program that is not ``local`` (called with arrays of this
+    process alone)."""
     folder = program_dir()
-    if folder is None or jax.process_count() > 1:
+    digest = None if folder is None else entry_digest(name, key)
+    if digest is None or (jax.process_count() > 1 and not local):
         return None
-    return folder / f"{name}-{entry_digest(name, key)}"
+    return folder / f"{name}-{digest}"
 
 
-def load(name: str, key, mesh=None, eager: bool = True) -> Program | None:
+def load(name: str, key, mesh=None, eager: bool = True, local: bool = False) -> Program | None:
     """The cached program for (``name``, ``key``), or None when there is none; its
     compile starts now (or, with ``eager=False``, at its first call).
 
     Needs neither the function nor example arguments, so a caller can start loading
-    before it has built what the function closes over.
+    before it has built what the function closes over. ``local``: see :func:`_path`.
     """
-    path = _path(name, key)
+    path = _path(name, key, local)
     if path is None:
         return None
     try:
@@ -170,10 +201,10 @@ def load(name: str, key, mesh=None, eager: bool = True) -> Program | None:
     return Program(name, exported, in_tree, out_tree, mesh, "loaded", eager)
 
 
-def export(fn: Callable, args: tuple, *, name: str, key, mesh=None):
+def export(fn: Callable, args: tuple, *, name: str, key, mesh=None, local: bool = False):
     """Trace ``fn`` at ``args``, save it under (``name``, ``key``) and return it as a
     :class:`Program`; where it can't be saved, ``jax.jit(fn)`` (source "traced")."""
-    path = _path(name, key)
+    path = _path(name, key, local)
     if path is None:
         return tagged(jax.jit(fn), "traced")
     in_tree = jax.tree.structure(args)
@@ -193,7 +224,8 @@ def export(fn: Callable, args: tuple, *, name: str, key, mesh=None):
     return Program(name, exported, in_tree, trees[0], mesh, "exported")
 
 
-def load_or_export(fn: Callable, args: tuple, *, name: str, key, mesh=None):
+def load_or_export(fn: Callable, args: tuple, *, name: str, key, mesh=None,
+                   local: bool = False):
     """A callable equal to ``jax.jit(fn)`` for arguments shaped like ``args``: the
     cached program when there is one (:func:`load`), else :func:`export`.
 
@@ -205,8 +237,10 @@ def load_or_export(fn: Callable, args: tuple, *, name: str, key, mesh=None):
     key : a description of everything ``fn`` closes over (its repr is hashed)
     mesh : the mesh ``fn`` runs on (``shard_map`` inside); arguments and results are
         replicated over it
+    local : in a multi-process run, ``fn`` runs in this process alone (see :func:`_path`)
     """
-    return load(name, key, mesh) or export(fn, args, name=name, key=key, mesh=mesh)
+    return (load(name, key, mesh, local=local)
+            or export(fn, args, name=name, key=key, mesh=mesh, local=local))
 
 
 def cached_value(fn: Callable, *, name: str, key):
@@ -214,9 +248,10 @@ def cached_value(fn: Callable, *, name: str, key):
     for set-up values that take many eager ops (evosax's CMA-ES constants). Bitwise
     the value ``fn()`` returned the first time."""
     folder = program_dir()
-    if folder is None or jax.process_count() > 1:
+    digest = None if folder is None else entry_digest(name, key)
+    if digest is None or jax.process_count() > 1:
         return fn()
-    path = folder / f"{name}-{entry_digest(name, key)}.value"
+    path = folder / f"{name}-{digest}.value"
     try:
         leaves, tree = pickle.loads(path.read_bytes())
         return jax.tree.unflatten(tree, [jnp.asarray(x) for x in leaves])
@@ -233,14 +268,17 @@ def cached_value(fn: Callable, *, name: str, key):
 def cached_jit(fn: Callable, *, name: str, key, mesh=None) -> Callable:
     """``jax.jit(fn)`` through the program cache, exported or loaded at the first call
     (whose arguments fix the structure, shapes and dtypes of every later call). With
-    ``key=None`` it is plain ``jax.jit(fn)``."""
+    ``key=None`` it is plain ``jax.jit(fn)``. Without a mesh, and called with arrays of
+    this process alone, it is kept in a multi-process run too (``local``)."""
     if key is None:
         return jax.jit(fn)
     loaded = []
 
     def call(*args):
         if not loaded:
-            loaded.append(load_or_export(fn, args, name=name, key=key, mesh=mesh))
+            local = mesh is None and all(getattr(a, "is_fully_addressable", True)
+                                         for a in jax.tree.leaves(args))
+            loaded.append(load_or_export(fn, args, name=name, key=key, mesh=mesh, local=local))
         return loaded[0](*args)
 
     return call
