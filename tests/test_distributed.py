@@ -91,12 +91,11 @@ def test_closed_loop_randomized_training_over_two_processes(tmp_path):
     for each process to compile."""
     # 1 s episodes (a task registered in the process itself, so each process runs the
     # command's worker directly rather than under its supervisor, which starts a fresh
-    # interpreter; the robot is imported when the task is made, after
-    # jax.distributed.initialize)
-    code = ("import dataclasses, importlib, os, sys; from jaxdmp import cli, tasks; "
+    # interpreter; tests/distributed_task.py)
+    code = ("import os, sys; from jaxdmp import cli, tasks; "
+            f"sys.path.insert(0, {os.path.dirname(__file__)!r}); import distributed_task; "
             "os.environ[cli.WORKER] = '1'; "
-            "tasks.register('walker_1s', lambda **kw: dataclasses.replace(importlib."
-            "import_module('jaxdmp_envs.walker').make_task(t_max=1.0, **kw), criterion=None)); "
+            "tasks.register('walker_1s', distributed_task.walker_1s); "
             "sys.exit(cli.main(sys.argv[1:]))")
     cmd = [sys.executable, "-c", code, "--env", "walker_1s", "--feedback", "phase_reset",
            "--randomize", "--popsize", "4", "--generations", "2", "--seed", "2",
