@@ -84,14 +84,14 @@ def package_digest(name: str) -> str | None:
     try:
         spec = importlib.util.find_spec(name)
     except ValueError:  # a module without a spec: a script's __main__, or python -c's
-        main = getattr(sys.modules.get(name), "__file__", None)
-        if main is None or not os.path.isfile(main):
+        spec, file = None, getattr(sys.modules.get(name), "__file__", None)
+        if file is None:
             return None
-        h.update(Path(main).read_bytes())
-        return h.hexdigest()
-    if spec is not None and spec.submodule_search_locations is None:  # one module
-        if spec.origin and os.path.isfile(spec.origin):
-            h.update(Path(spec.origin).read_bytes())
+    else:  # a single module (not a package): its file
+        file = spec.origin if spec is not None and not spec.submodule_search_locations else None
+    if file is not None:
+        if os.path.isfile(file):
+            h.update(Path(file).read_bytes())
         return h.hexdigest()
     for root in (spec.submodule_search_locations or []) if spec else []:
         for path in sorted(Path(root).rglob("*")):
@@ -116,11 +116,12 @@ def _versions() -> tuple:
 def entry_digest(name: str, key) -> str | None:
     """The entry's digest (24 hex digits); None where the sources can't be read
     (:func:`source_digest`): then nothing is cached."""
-    if source_digest() is None:
+    sources = source_digest()
+    if sources is None:
         return None
     devices = tuple((d.platform, d.device_kind) for d in jax.devices())
     parts = (name, repr(key), devices, jax.process_count(), bool(jax.config.jax_enable_x64),
-             _versions(), source_digest(), speedups.enabled())
+             _versions(), sources, speedups.enabled())
     return hashlib.sha256(repr(parts).encode()).hexdigest()[:24]
 
 
@@ -177,10 +178,10 @@ def _path(name: str, key, local: bool = False) -> Path | None:
     multi-process run's program that is not ``local`` (called with arrays of this
     process alone)."""
     folder = program_dir()
-    digest = None if folder is None else entry_digest(name, key)
-    if digest is None or (jax.process_count() > 1 and not local):
+    if folder is None or (jax.process_count() > 1 and not local):
         return None
-    return folder / f"{name}-{digest}"
+    digest = entry_digest(name, key)
+    return None if digest is None else folder / f"{name}-{digest}"
 
 
 def load(name: str, key, mesh=None, eager: bool = True, local: bool = False) -> Program | None:
@@ -248,8 +249,8 @@ def cached_value(fn: Callable, *, name: str, key):
     for set-up values that take many eager ops (evosax's CMA-ES constants). Bitwise
     the value ``fn()`` returned the first time."""
     folder = program_dir()
-    digest = None if folder is None else entry_digest(name, key)
-    if digest is None or jax.process_count() > 1:
+    digest = None if folder is None or jax.process_count() > 1 else entry_digest(name, key)
+    if digest is None:
         return fn()
     path = folder / f"{name}-{digest}.value"
     try:
