@@ -34,9 +34,11 @@ slope are measured against gravity, as an IMU's accelerometer would give them; t
 trunk's offset and velocity are its centre of mass's, along the ground's forward
 direction perpendicular to gravity; "stance" is foot contact.
 
-A foot is in contact when its nearest contact with the ground is closer than
-``DOWN`` m; it lifts off above ``UP`` m (the gait metrics' hysteresis). The contacts are
-MuJoCo's, so they hold on rough ground and slopes. A foot's set phase is the phase at
+A foot is in contact when its distance to the ground is below ``DOWN`` m; it lifts off
+above ``UP`` m (the gait metrics' hysteresis). The distance is its nearest contact's
+(MuJoCo's, so it holds on slopes) and, over a heightfield, where MJX reports contacts
+only in penetration, at most the height of the foot's lowest point over the surface
+below it (:func:`foot_distances`). A foot's set phase is the phase at
 which it touches down in the gait's start (:func:`touchdown_phase`, measured once in C
 MuJoCo when the task is made): the walker's left foot and the quadruped's LF and RH
 feet set it, the other feet set it plus pi.
@@ -217,13 +219,67 @@ def open_loop_targets(loop: Loop, weights: jax.Array, n_steps: int) -> tuple[jax
     return common.stack_instants((loop.to_targets(s0.y), s0.phase), out)
 
 
-def foot_distances(env: common.GaitEnv, d: mjx.Data) -> jax.Array:
+def contact_distances(env: common.GaitEnv, d: mjx.Data) -> jax.Array:
     """Each foot's nearest contact distance to the ground (n_feet,) m: the contact pairs'
     signed distances (negative in penetration), a large value for a foot without one."""
     con = d._impl.contact  # MJX's contact list: one entry (or a heightfield's few) per pair
     feet = jnp.asarray(env.feet)
     mine = jnp.any(con.geom[None, :, :] == feet[:, None, None], axis=-1)  # (n_feet, ncon)
     return jnp.min(jnp.where(mine, con.dist[None, :], 1.0), axis=-1)
+
+
+def heightfield_geoms(m: mjx.Model | mujoco.MjModel) -> tuple[int, ...]:
+    """The ids of the model's heightfield geoms (static)."""
+    return tuple(int(g) for g in np.flatnonzero(np.asarray(m.geom_type)
+                                                == int(mujoco.mjtGeom.mjGEOM_HFIELD)))
+
+
+def ground_height(m: mjx.Model, d: mjx.Data, geom: int, xy: jax.Array) -> jax.Array:
+    """The height (..., ) m of heightfield geom ``geom``'s surface at the world points
+    ``xy`` (..., 2) m, as MuJoCo triangulates it: each grid cell split into two triangles
+    along its diagonal from (row, col) to (row + 1, col + 1), with the heights of
+    ``m.hfield_data`` (``nrow x ncol``, row-major, rows along y). The geom's frame is
+    taken as axis-aligned (as :func:`jaxdmp_envs.robustness.terrain_model` builds it).
+    Outside the heightfield's footprint: -inf (no ground there)."""
+    h = int(m.geom_dataid[geom])
+    nrow, ncol = int(m.hfield_nrow[h]), int(m.hfield_ncol[h])
+    adr = int(m.hfield_adr[h])
+    sx, sy, sz, _ = (float(v) for v in np.asarray(m.hfield_size[h]))
+    z = m.hfield_data[adr:adr + nrow * ncol].reshape(nrow, ncol)
+    local = xy - d.geom_xpos[geom, :2]
+    u = (local[..., 0] + sx) / (2 * sx) * (ncol - 1)
+    v = (local[..., 1] + sy) / (2 * sy) * (nrow - 1)
+    inside = (u >= 0) & (u <= ncol - 1) & (v >= 0) & (v <= nrow - 1)
+    c = jnp.clip(jnp.floor(u), 0, ncol - 2).astype(jnp.int32)
+    r = jnp.clip(jnp.floor(v), 0, nrow - 2).astype(jnp.int32)
+    fx, fy = jnp.clip(u - c, 0.0, 1.0), jnp.clip(v - r, 0.0, 1.0)
+    z00, z10 = z[r, c], z[r, c + 1]
+    z01, z11 = z[r + 1, c], z[r + 1, c + 1]
+    lower = z00 + fx * (z10 - z00) + fy * (z11 - z10)  # fx >= fy: (0,0), (1,0), (1,1)
+    upper = z00 + fy * (z01 - z00) + fx * (z11 - z01)  # fx < fy: (0,0), (0,1), (1,1)
+    top = d.geom_xpos[geom, 2] + sz * jnp.where(fx >= fy, lower, upper)
+    return jnp.where(inside, top, -jnp.inf)
+
+
+def foot_distances(env: common.GaitEnv, d: mjx.Data, m: mjx.Model | None = None
+                   ) -> jax.Array:
+    """Each foot's distance to the ground (n_feet,) m, negative in penetration: its
+    nearest contact's (:func:`contact_distances`), and, on a model ``m`` with a
+    heightfield, at most the height of the foot's lowest point over the heightfield's
+    surface below the foot's centre (:func:`ground_height`).
+
+    On a plane MuJoCo reports the distance of a foot that hovers above it, so the contacts
+    alone give it. Over a heightfield MJX reports a contact only where the foot
+    penetrates, so a foot that hovers a few millimetres up would read as no contact at all
+    (a lift-off, and its next contact a touchdown); its height over the surface gives the
+    hover. ``m`` None, or a model without a heightfield: the contacts alone."""
+    dist = contact_distances(env, d)
+    if m is None or not heightfield_geoms(m):
+        return dist
+    feet = jnp.asarray(env.feet)
+    ground = jnp.max(jnp.stack([ground_height(m, d, g, d.geom_xpos[feet, :2])
+                                for g in heightfield_geoms(m)]), axis=0)
+    return jnp.minimum(dist, (env.foot_bottoms(d) - ground).astype(dist.dtype))
 
 
 def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
@@ -249,7 +305,7 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
     q0 = loop.to_targets(s0.y).astype(env.dtype)
     d0 = robustness.start(env, m, q0, root_vx)
     foot_phase = jnp.asarray(loop.foot_phase, weights.dtype)
-    contact0 = foot_distances(env, d0) < DOWN
+    contact0 = foot_distances(env, d0, m) < DOWN
     couple = "phase_coupling" in terms
     balance = loop.balance is not None and any(t in BALANCE for t in terms)
     if balance:
@@ -270,7 +326,7 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
         s = step_unchecked(loop.dmp, params, s, dt, coupling=coupling)
         q = loop.to_targets(s.y).astype(env.dtype)
         d = robustness.advance(env, m, d, q, c, i, trunk)
-        h = foot_distances(env, d)
+        h = foot_distances(env, d, m)
         now = jnp.where(contact, h < UP, h < DOWN)
         td = now & ~contact
         landed = jnp.any(td)
@@ -308,7 +364,7 @@ class _Sensing:
     """The balance terms' measurements on model ``m`` (its gravity gives the vertical)."""
 
     def __init__(self, env: common.GaitEnv, m: mjx.Model, b: Balance, dt, dtype):
-        self.env, self.b, self.dt = env, b, jnp.asarray(dt, dtype)
+        self.env, self.m, self.b, self.dt = env, m, b, jnp.asarray(dt, dtype)
         g = jnp.asarray(m.opt.gravity, dtype)
         self.up = -g / jnp.linalg.norm(g)
         x = jnp.asarray([1.0, 0.0, 0.0], dtype)
@@ -337,7 +393,7 @@ class _Sensing:
 
     def start(self, d0: mjx.Data) -> Felt:
         z = jnp.zeros((), self.dtype)
-        contact = foot_distances(self.env, d0) < DOWN
+        contact = foot_distances(self.env, d0, self.m) < DOWN
         return Felt(self.pitch(d0), z, self.com(d0), z, self.offset(d0, contact, z), z)
 
     def update(self, felt: Felt, d: mjx.Data, before, now, td) -> Felt:

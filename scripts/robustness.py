@@ -26,7 +26,6 @@ if __name__ == "__main__":  # before anything starts JAX's backends, as jaxdmp-t
 
 import argparse
 import json
-import os
 import sys
 import time
 
@@ -34,55 +33,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxdmp_envs import feedback as feedback_module
-from jaxdmp_envs import quadruped, robustness, walker
-from jaxdmp_envs import task as gait_tasks
-from jaxdmp_envs.robot import Robot
+from jaxdmp_envs import robustness, trained
 from mujoco import mjx
 
-ENVS = ("walker", "walker_report", "quadruped", "quadruped_full", "dog")
-
-
-def robot(env_name: str, feedback: str = "none", robot_file: str | None = None,
-          t_max: float = 10.0):
-    """``(robot, plan, loop or None)``: the robot's description (its suite), its gait's
-    plan (:func:`jaxdmp_envs.task.plan_of`, episodes of ``t_max`` s) and, for a
-    ``feedback`` other than "none", the closed-loop gait. ``robot_file``: a robot from its
-    MJCF (the file's solver options, as ``jaxdmp-train --robot`` trains it); ``env_name``
-    "dog": the project's dog (tuned)."""
-    if robot_file is not None:
-        r, options = Robot.from_mjcf(robot_file), {}
-    elif env_name == "dog":
-        r, options = Robot.from_mjcf(gait_tasks.DOG_XML), {"tuned": True}
-    elif env_name.startswith("walker"):
-        r = walker.ROBOT
-        options = {"gait": "report" if env_name == "walker_report" else "symmetric"}
-    else:
-        r = quadruped.ROBOT
-        options = {"gait": "full" if env_name == "quadruped_full" else "trot"}
-    p = gait_tasks.plan_of(r, t_max=t_max, **options)
-    if feedback == "none":
-        return r, p, None
-    return r, p, feedback_module.with_balance(p.loop(feedback_module.canonical(feedback)),
-                                              p.env, r, p.x0)
-
-
-def load_params(path: str, env_name: str):
-    """The parameters in ``path``: a run directory (its ``best_params.npz``, whose
-    ``result.json`` must be of ``env_name``), an ``.npz`` or an ``.npy``: the weights, or
-    ``{"weights", "gains"}`` for a closed loop with balance terms."""
-    if os.path.isdir(path):
-        with open(os.path.join(path, "result.json")) as f:
-            r = json.load(f)
-        trained = r["env"] if not r.get("robot") else "robot"
-        if trained != env_name:
-            raise SystemExit(f"robustness.py: {path} is a run of {trained!r}, not {env_name!r}")
-        path = os.path.join(path, "best_params.npz")
-    if path.endswith(".npz"):
-        with np.load(path) as z:
-            if "gains" in z:
-                return {k: np.asarray(z[k], np.float32) for k in ("gains", "weights")}
-            return np.asarray(z["params"], np.float32)
-    return np.asarray(np.load(path), np.float32)
+ENVS = trained.ENVS
 
 
 def select(names: list, batch, groups: set | None):
@@ -99,7 +53,7 @@ def run_suite(env_name: str, weights: np.ndarray, t_max: float = 10.0,
     """Every gait of ``weights`` (G, ...) over the suite (or its ``groups``), open loop
     or closed loop (``feedback``): per condition (C,) the group, the label and, per gait
     (G, C), survived, speed and distance. ``robot_file``: see :func:`robot`."""
-    r, p, loop = robot(env_name, feedback, robot_file, t_max)
+    r, p, loop = trained.gait(env_name, feedback, robot_file, t_max)
     env = p.env
     flat_names, flat, rough_names, rough, terrain = robustness.suite(env, r.suite)
     trunk = robustness.body_id(env.mj_model, r.suite.trunk)
@@ -137,7 +91,7 @@ def render_condition(env_name: str, weights, condition: str, out: str, t_max: fl
     from jaxdmp_envs import common
     from PIL import Image
 
-    r, p, loop = robot(env_name, feedback, robot_file, t_max)
+    r, p, loop = trained.gait(env_name, feedback, robot_file, t_max)
     env = p.env
     trunk = robustness.body_id(env.mj_model, r.suite.trunk)
     try:
@@ -227,7 +181,10 @@ def main(argv=None) -> int:
     except ValueError as exc:
         ap.error(str(exc))
     env_name = "robot" if args.robot else args.env
-    loaded = [load_params(p, env_name) for p in args.params]
+    try:
+        loaded = [trained.load_params(p, env_name) for p in args.params]
+    except ValueError as e:
+        raise SystemExit(f"robustness.py: {e}") from None
     if feedback_module.gains_of(args.feedback) != () and not all(isinstance(x, dict)
                                                                   for x in loaded):
         ap.error(f"feedback {args.feedback} learns gains: give runs trained with it")

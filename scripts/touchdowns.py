@@ -10,10 +10,13 @@ condition and prints, per foot, until a fall (or the episode's end):
 
 * the touchdowns the feedback saw, and how many came within half a gait cycle of the
   same foot's previous one (a foot touches down once per cycle);
-* the instants at which its contact distance (:func:`jaxdmp_envs.feedback.foot_distances`)
-  reads a hover, ``0 < d < UP`` (the hysteresis keeps the foot down), and at which it
-  reads no contact at all (a foot farther than any contact MuJoCo reports: the
-  hysteresis lifts it off).
+* the instants at which its distance to the ground as the feedback senses it
+  (:func:`jaxdmp_envs.feedback.foot_distances`: its contacts, and over a heightfield its
+  height above the surface) reads a hover, ``0 < d < UP`` (the hysteresis keeps the foot
+  down);
+* the instants at which its contacts alone (:func:`jaxdmp_envs.feedback.contact_distances`)
+  read no contact at all (a foot farther than any contact MuJoCo reports), which on their
+  own would lift it off.
 """
 
 from __future__ import annotations
@@ -24,39 +27,28 @@ if __name__ == "__main__":  # before anything starts JAX's backends, as jaxdmp-t
     accelerate_cpu()
 
 import argparse
-import importlib.util
 import json
 import math
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxdmp_envs import feedback as feedback_module
-from jaxdmp_envs import robustness
+from jaxdmp_envs import robustness, trained
 from mujoco import mjx
 
 NO_CONTACT = 0.5  # m: a distance at least this large is no contact reported for the foot
-
-
-def _suite_script():
-    """``scripts/robustness.py`` as a module (its robot, plan and parameter lookup)."""
-    path = Path(__file__).resolve().parent / "robustness.py"
-    spec = importlib.util.spec_from_file_location("robustness_script", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def sensed(env_name: str, feedback: str, conditions: list[str], params: str | None = None,
            t_max: float = 10.0) -> list[dict]:
     """Per condition label: the seconds until a fall (or ``t_max``) and, per foot, its
     touchdowns, those within half a cycle of the foot's previous one, and the instants
-    that read a hover (``0 < d < UP``) and no contact (see the module's docstring)."""
-    suite_script = _suite_script()
-    r, p, loop = suite_script.robot(env_name, feedback, None, t_max)
+    that read a hover (``0 < d < UP``), and those at which the contacts alone read none
+    (see the module's docstring)."""
+    r, p, loop = trained.gait(env_name, feedback, None, t_max)
     env = p.env
-    x = p.x0 if params is None else suite_script.load_params(params, env_name)
+    x = p.x0 if params is None else trained.load_params(params, env_name)
     x = jax.tree.map(jnp.asarray, x)
     weights = x["weights"] if isinstance(x, dict) else x
     half_cycle = math.pi * float(loop.params(weights).tau)  # s: the phase turns 2 pi per 2 pi tau
@@ -73,23 +65,26 @@ def sensed(env_name: str, feedback: str, conditions: list[str], params: str | No
         def run(w, sys_=sys_, c=c):
             ep, _, _, td = feedback_module.episode(env, sys_, loop, w, p.cfg.n_steps, c, trunk)
 
+            m = robustness.apply(sys_, c)  # the condition's ground
+
             def distances(qpos):
-                d = mjx.forward(sys_, mjx.make_data(sys_).replace(qpos=qpos))
-                return feedback_module.foot_distances(env, d)
+                d = mjx.forward(m, mjx.make_data(m).replace(qpos=qpos))
+                return (feedback_module.foot_distances(env, d, m),
+                        feedback_module.contact_distances(env, d))
 
-            return env.record(ep).fallen, td, jax.vmap(distances)(ep.qpos)
+            return (env.record(ep).fallen, td) + jax.vmap(distances)(ep.qpos)
 
-        fallen, td, dist = map(np.asarray, jax.jit(run)(x))
+        fallen, td, dist, contacts = map(np.asarray, jax.jit(run)(x))
         fallen = fallen > 0
         n = int(np.argmax(fallen)) if fallen.any() else len(fallen)
-        td, dist = td[:n], dist[:n]
+        td, dist, contacts = td[:n], dist[:n], contacts[:n]
         gaps = [np.diff(np.flatnonzero(td[:, j])) * env.dt for j in range(td.shape[1])]
         rows.append(dict(
             condition=label, rough=terrain is not None, seconds=n * env.dt,
             fell=bool(fallen.any()), touchdowns=td.sum(0).tolist(),
             within_half_cycle=[int(np.sum(g < half_cycle)) for g in gaps],
             hover_reads=np.sum((dist > 0) & (dist < feedback_module.UP), 0).tolist(),
-            no_contact_reads=np.sum(dist >= NO_CONTACT, 0).tolist()))
+            no_contact_reads=np.sum(contacts >= NO_CONTACT, 0).tolist()))
     return rows
 
 
@@ -107,7 +102,7 @@ def main(argv=None) -> int:
         ap.error("--feedback: a closed loop reads the contacts; give its terms")
     rows = sensed(args.env, args.feedback, args.conditions, args.params, args.t_max)
     print("| condition | seconds (until a fall) | touchdowns per foot | within half a cycle "
-          "| hover reads | no-contact reads |")
+          "| hover reads | no contact reported |")
     print("|---|---|---|---|---|---|")
     for row in rows:
         print(f"| {row['condition']} | {row['seconds']:.2f}{' (fell)' if row['fell'] else ''} "

@@ -25,31 +25,20 @@ if __name__ == "__main__":  # before anything starts JAX's backends, as jaxdmp-t
     accelerate_cpu()
 
 import argparse
-import importlib.util
 import json
 import os
 import sys
 import time
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxdmp_envs import feedback as feedback_module
-from jaxdmp_envs import robustness
+from jaxdmp_envs import robustness, trained
 from mujoco import mjx
 
 import jaxdmp
 from jaxdmp import tasks
-
-
-def _suite_script():
-    """``scripts/robustness.py`` as a module (its robot and plan lookup)."""
-    path = Path(__file__).resolve().parent / "robustness.py"
-    spec = importlib.util.spec_from_file_location("robustness_script", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def main(argv=None) -> int:
@@ -70,7 +59,7 @@ def main(argv=None) -> int:
     options = {k: v for k, v in (("feedback", args.feedback), ("init", args.init))
                if v not in (None, "none")}
     x0 = tasks.make(args.env, t_max=args.t_max, **options).x0
-    r, p, loop = _suite_script().robot(args.env, args.feedback, None, args.t_max)
+    r, p, loop = trained.gait(args.env, args.feedback, None, args.t_max)
     env = p.env
     try:
         c, terrain = robustness.named(env, r.suite, args.condition)

@@ -127,8 +127,7 @@ def test_closed_loop_outputs_show_the_gait_on_rough_ground(tmp_path):
     its joint trajectories, plot and video, on a ground that changes the motion (the
     heightfield's contacts differ from the floor's even where it is flat, so the two
     episodes part from the first steps on). The balance loop at its start gains runs the
-    start gait, which walks onto the rough part; the phase reset's touchdowns chatter on
-    the heightfield (docs/experiments/robustness.md), and its start gait falls there."""
+    start gait, which walks onto the rough part."""
     task = tasks.make("walker", t_max=3.0, feedback="posture,placement")
     paths = task.save_outputs(task.x0, str(tmp_path), training.Jit())
     assert "feedback_gains.json" in {p.rsplit("/", 1)[-1] for p in paths}
@@ -147,11 +146,12 @@ def test_closed_loop_outputs_show_the_gait_on_rough_ground(tmp_path):
         assert np.mean(np.abs(a[-1].astype(float) - b[-1].astype(float))) > 1.0
 
 
-def test_over_the_heightfield_a_hovering_foot_reads_no_contact(tmp_path, script):
+def test_over_the_heightfield_a_hovering_foot_reads_its_height(tmp_path, script):
     """scripts/touchdowns.py: on the floor plane a foot a few millimetres up reads its
-    height, which the contact hysteresis holds as down; over the heightfield (its flat
-    start here) MuJoCo reports no contact for it, so the feedback sees it lift off and
-    touch down again, more often than once per cycle."""
+    height, which the contact hysteresis holds as down. Over the heightfield (its flat
+    start here) MuJoCo reports no contact for such a foot, so the contacts alone would
+    see it lift off and touch down again; its height over the surface reads the hover
+    instead, and each foot touches down once per cycle, as on the plane."""
     out = tmp_path / "t.json"
     assert script("touchdowns").main(["--env", "walker", "--feedback", "phase_reset",
                                       "--conditions", "nominal", "1 cm, ground 0",
@@ -159,12 +159,71 @@ def test_over_the_heightfield_a_hovering_foot_reads_no_contact(tmp_path, script)
     plane, rough = json.loads(out.read_text())["rows"]
     assert not plane["rough"] and rough["rough"]
     assert min(plane["hover_reads"]) > 0 and max(plane["no_contact_reads"]) == 0
-    assert max(rough["hover_reads"]) == 0 and min(rough["no_contact_reads"]) > 0
-    assert sum(plane["within_half_cycle"]) == 0 < sum(rough["within_half_cycle"])
-    assert sum(rough["touchdowns"]) > sum(plane["touchdowns"])
+    assert min(rough["hover_reads"]) > 0 and min(rough["no_contact_reads"]) > 0
+    assert sum(plane["within_half_cycle"]) == 0 == sum(rough["within_half_cycle"])
+    assert abs(sum(rough["touchdowns"]) - sum(plane["touchdowns"])) <= 1
     with pytest.raises(SystemExit, match="no condition"):
         script("touchdowns").main(["--env", "walker", "--conditions", "2 mm", "--out",
                                    str(out), "--feedback", "phase_reset"])
+
+
+@pytest.mark.parametrize("robot", ["walker", "quadruped"])
+def test_ground_height_is_mujocos_heightfield_surface(robot):
+    """The heightfield's surface under a point, as the feedback senses it, is where MuJoCo's
+    own ray cast straight down meets the heightfield (its triangulation of each cell),
+    on the walker's ground (varying along x) and the quadruped's (along x and y); outside
+    the field there is no ground."""
+    import mujoco
+    from jaxdmp_envs import robustness
+    from mujoco import mjx
+
+    r = {"walker": walker.ROBOT, "quadruped": quadruped.ROBOT}[robot]
+    env = {"walker": walker.Walker, "quadruped": quadruped.Quadruped}[robot]()
+    tm = robustness.terrain_model(env, r.suite)
+    tm.hfield_data[:] = robustness.rough_heights(tm, r.suite, 0.02, 0)
+    m = mjx.put_model(tm)
+    (g,) = feedback.heightfield_geoms(m)
+    d = mjx.kinematics(m, mjx.make_data(m))
+    md = mujoco.MjData(tm)
+    mujoco.mj_kinematics(tm, md)
+    x0, x1, half = r.suite.extent
+    rng = np.random.default_rng(0)
+    xy = np.stack([rng.uniform(x0, x1, 100), rng.uniform(-half, half, 100)], -1)
+    z = np.asarray(feedback.ground_height(m, d, g, jnp.asarray(xy, jnp.float32)))
+    ray = [1.0 - mujoco.mj_rayHfield(tm, md, g, np.array([x, y, 1.0]), np.array([0.0, 0, -1]))
+           for x, y in xy]
+    assert np.ptp(z) > 0.02  # rough: the check is not of a flat ground
+    np.testing.assert_allclose(z, ray, atol=1e-6)
+    assert np.isneginf(feedback.ground_height(m, d, g, jnp.asarray([[x1 + 0.1, 0.0]])))[0]
+    assert feedback.heightfield_geoms(env.mj_model) == ()
+
+
+def test_on_the_plane_the_sensed_distance_is_the_contacts(env):
+    """Without a heightfield the feedback reads the contacts alone, unchanged; over a flat
+    heightfield at the floor's height, where MuJoCo reports no contact for a hovering
+    foot, a foot's sensed distance is its height, as the plane's contact reports it."""
+    from jaxdmp_envs import robustness
+    from mujoco import mjx
+
+    terrain = mjx.put_model(robustness.terrain_model(env, walker.ROBOT.suite))
+    # the reset pose at zero joint angles, lifted 3 mm: both feet hover
+    qpos = env.initial_qpos(jnp.zeros(env.sys.nu)).at[env.height_qpos].add(0.003)
+
+    @jax.jit
+    def sensed(qpos):
+        def on(m):
+            d = mjx.make_data(m).replace(qpos=qpos)
+            d = mjx.collision(m, mjx.kinematics(m, d))
+            return feedback.foot_distances(env, d, m), feedback.contact_distances(env, d)
+
+        return on(env.sys), on(terrain)
+
+    (plane, plane_contacts), (rough, rough_contacts) = map(
+        lambda t: tuple(map(np.asarray, t)), sensed(qpos))
+    np.testing.assert_array_equal(plane, plane_contacts)
+    np.testing.assert_allclose(plane, 0.003, atol=2e-4)
+    assert np.all(rough_contacts >= 0.5)  # none reported
+    np.testing.assert_allclose(rough, plane, atol=1e-5)
 
 
 # --- balance feedback: posture, foot placement, slope lean ------------------------------

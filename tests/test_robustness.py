@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 pytest.importorskip("brax.envs")
-from jaxdmp_envs import robustness, walker  # noqa: E402
+from jaxdmp_envs import robustness, trained, walker  # noqa: E402
 from mujoco import mjx  # noqa: E402
 from shared import SHORT, walker_env, walker_physics  # noqa: E402
 
@@ -240,8 +240,10 @@ def test_a_specialist_trains_on_one_named_condition(tmp_path, script, env):
     r = json.loads((out / "result.json").read_text())
     assert r["condition"] == "+6 deg" and r["rollouts"] == 8 and np.isfinite(r["cost"])
     assert r["metrics"]["stable_time_s"] <= 0.3 + 1e-6
-    w = script("robustness").load_params(str(out), "walker")
+    w = trained.load_params(str(out), "walker")
     assert w.shape == np.shape(walker.hand_tuned_weights())
+    with pytest.raises(ValueError, match="is a run of 'walker', not 'quadruped'"):
+        trained.load_params(str(out), "quadruped")
     with pytest.raises(SystemExit, match="no condition"):
         script("train_condition").main(flags[:2] + ["--condition", "+7 deg", "--out",
                                                      str(tmp_path / "x")])

@@ -1,0 +1,66 @@
+"""A trained gait as the evaluation scripts read it back: the robot it was trained on,
+its plan, its closed loop, and its saved parameters.
+
+    r, plan, loop = trained.gait("walker", "posture,placement")
+    x = trained.load_params("runs/walker-balance/seed0", "walker")
+
+The environment names are the training command's robots (:data:`ENVS`); a robot from an
+MJCF file is named by its path instead.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+from jaxdmp_envs import feedback as closed_loop
+from jaxdmp_envs import quadruped, walker
+from jaxdmp_envs import task as gait_tasks
+from jaxdmp_envs.robot import GaitPlan, Robot
+
+ENVS = ("walker", "walker_report", "quadruped", "quadruped_full", "dog")
+
+
+def gait(env_name: str, feedback: str = "none", robot_file: str | None = None,
+         t_max: float = 10.0) -> tuple[Robot, GaitPlan, closed_loop.Loop | None]:
+    """``(robot, plan, loop or None)``: the robot's description (its suite), its gait's
+    plan (:func:`jaxdmp_envs.task.plan_of`, episodes of ``t_max`` s) and, for a
+    ``feedback`` other than "none", the closed-loop gait. ``robot_file``: a robot from its
+    MJCF (the file's solver options, as ``jaxdmp-train --robot`` trains it); ``env_name``
+    "dog": the project's dog (tuned)."""
+    if robot_file is not None:
+        r, options = Robot.from_mjcf(robot_file), {}
+    elif env_name == "dog":
+        r, options = Robot.from_mjcf(gait_tasks.DOG_XML), {"tuned": True}
+    elif env_name.startswith("walker"):
+        r = walker.ROBOT
+        options = {"gait": "report" if env_name == "walker_report" else "symmetric"}
+    else:
+        r = quadruped.ROBOT
+        options = {"gait": "full" if env_name == "quadruped_full" else "trot"}
+    p = gait_tasks.plan_of(r, t_max=t_max, **options)
+    if feedback == "none":
+        return r, p, None
+    return r, p, closed_loop.with_balance(p.loop(closed_loop.canonical(feedback)), p.env, r,
+                                          p.x0)
+
+
+def load_params(path: str, env_name: str):
+    """The parameters in ``path``: a run directory (its ``best_params.npz``, whose
+    ``result.json`` must be of ``env_name``, or "robot" for a robot from a file), an
+    ``.npz`` or an ``.npy``: the weights (float32), or ``{"weights", "gains"}`` for a closed
+    loop with balance terms. ValueError for a run of another robot."""
+    if os.path.isdir(path):
+        with open(os.path.join(path, "result.json")) as f:
+            r = json.load(f)
+        trained = r["env"] if not r.get("robot") else "robot"
+        if trained != env_name:
+            raise ValueError(f"{path} is a run of {trained!r}, not {env_name!r}")
+        path = os.path.join(path, "best_params.npz")
+    if path.endswith(".npz"):
+        with np.load(path) as z:
+            if "gains" in z:
+                return {k: np.asarray(z[k], np.float32) for k in ("gains", "weights")}
+            return np.asarray(z["params"], np.float32)
+    return np.asarray(np.load(path), np.float32)
