@@ -30,6 +30,20 @@ if cache_dir() is not None:
 SPEEDUPS = jaxdmp.accelerate_cpu()
 
 
+# The files that take the longest, longest first (worker seconds of a full run on a 2-core
+# machine: 210, 215, 175, 145, 125, 95, 70, 60). The two workers take whole files in
+# collection order (pyproject's --dist loadfile, --no-loadscope-reorder), so these start
+# first and the run ends on short files rather than on one worker finishing a long one.
+LONGEST_FIRST = ("test_distributed.py", "test_robustness.py", "test_native.py",
+                 "test_feedback.py", "test_bench.py", "test_walker.py", "test_robots.py",
+                 "test_quadruped.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable
+
+
 @pytest.fixture
 def x64():
     """Run a test in float64 (closed-form and finite-difference comparisons)."""
