@@ -30,10 +30,10 @@ if cache_dir() is not None:
 SPEEDUPS = jaxdmp.accelerate_cpu()
 
 
-# The files that take the longest, longest first (worker seconds of a full run on a 2-core
-# machine: 210, 215, 175, 145, 125, 95, 70, 60). The two workers take whole files in
-# collection order (pyproject's --dist loadfile, --no-loadscope-reorder), so these start
-# first and the run ends on short files rather than on one worker finishing a long one.
+# The files that take the most worker time (the JUnit report of a full run gives it). The
+# two workers take whole files in collection order (pyproject's --dist loadfile,
+# --no-loadscope-reorder), so these start first and the run ends on short files rather
+# than on one worker finishing a long one.
 LONGEST_FIRST = ("test_distributed.py", "test_robustness.py", "test_native.py",
                  "test_feedback.py", "test_bench.py", "test_walker.py", "test_robots.py",
                  "test_quadruped.py")
