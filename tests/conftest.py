@@ -44,6 +44,17 @@ def pytest_collection_modifyitems(config, items):
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _fresh_jax_caches():
+    """Each test file traces from empty JAX caches (:func:`jax.clear_caches`), so that
+    its programs do not depend on which files ran before it in the worker. JAX's trace
+    caches are bounded; once earlier files have filled them, a program can lower with
+    its helper functions split differently, and then it misses the persistent
+    compilation cache and compiles again."""
+    jax.clear_caches()
+    yield
+
+
 @pytest.fixture
 def x64():
     """Run a test in float64 (closed-form and finite-difference comparisons)."""

@@ -99,7 +99,7 @@ def test_closed_loop_randomized_training_over_two_processes(tmp_path):
             "sys.exit(cli.main(sys.argv[1:]))")
     cmd = [sys.executable, "-c", code, "--env", "walker_1s", "--feedback", "phase_reset",
            "--randomize", "--popsize", "4", "--generations", "2", "--seed", "2",
-           "--no-progress"]
+           "--no-progress", "--video", "none"]  # the outputs' videos are tested elsewhere
     env = dict(os.environ, MUJOCO_GL="disable",
                XLA_FLAGS="--xla_force_host_platform_device_count=1")
     _run_two_processes(cmd, env, tmp_path, timeout=900)

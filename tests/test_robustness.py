@@ -283,8 +283,8 @@ def test_randomized_training_cost(env):
     keys = [jax.random.key(i) for i in range(12)]
     s = walker.ROBOT.suite
     tm = robustness.terrain_model(env, s)
-    draws = [bool(robustness.sample(jax.random.fold_in(k, 1), s, env.mj_model, tm, env.dt,
-                                    0.3)[1]) for k in keys]
+    rough_of = jax.jit(lambda k: robustness.sample(k, s, env.mj_model, tm, env.dt, 0.3)[1])
+    draws = [bool(rough_of(jax.random.fold_in(k, 1))) for k in keys]
     rough, flat = keys[draws.index(True)], keys[draws.index(False)]
     for k in (rough, flat):
         j = np.asarray(cost(x, k))
@@ -312,7 +312,10 @@ def test_several_conditions_average_and_a_fall_costs_its_penalty():
     key = jax.random.key(3)
     costs = np.asarray(jax.jit(jax.vmap(task.cost, in_axes=(0, None)))(x, key))
     p = gait_tasks.plan_of(walker.ROBOT, t_max=t_max)
-    on = closed_loop.recorded(p.env, None, p.targets, p.cfg.n_steps)
+    # jitted, so that the programs below trace each model's episode once between them
+    # (the trunk's body id is static)
+    on = jax.jit(closed_loop.recorded(p.env, None, p.targets, p.cfg.n_steps),
+                 static_argnums=3)
     draw = robustness.randomized(p.env, walker.ROBOT.suite, t_max)
 
     @jax.jit
