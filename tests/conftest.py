@@ -47,10 +47,11 @@ def pytest_collection_modifyitems(config, items):
 @pytest.fixture(autouse=True, scope="module")
 def _fresh_jax_caches():
     """Each test file traces from empty JAX caches (:func:`jax.clear_caches`), so that
-    its programs do not depend on which files ran before it in the worker. JAX's trace
-    caches are bounded; once earlier files have filled them, a program can lower with
-    its helper functions split differently, and then it misses the persistent
-    compilation cache and compiles again."""
+    its programs do not depend on which files ran before it in the worker. A program
+    traced after other programs in the same process can lower with its helper
+    functions split differently (a robustness cost, after its file's earlier tests,
+    lowered with two more ``_where`` functions than alone); then it misses the
+    persistent compilation cache and compiles again."""
     jax.clear_caches()
     yield
 
