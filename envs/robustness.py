@@ -364,9 +364,11 @@ GROUPS = ("nominal", "push", "slope", "mass", "friction", "rough")
 
 
 def sample(key: jax.Array, s: RobotSuite, mj_model: mujoco.MjModel,
-           terrain: mujoco.MjModel, dt: float, t_max: float) -> tuple[Condition, jax.Array]:
-    """One random condition from the suite's distribution: a group drawn uniformly from
-    :data:`GROUPS`, then its size uniformly within the suite's range (a push of up to
+           terrain: mujoco.MjModel, dt: float, t_max: float,
+           weights: tuple[float, ...] | None = None) -> tuple[Condition, jax.Array]:
+    """One random condition from the suite's distribution: a group drawn from
+    :data:`GROUPS`, uniformly or in proportion to ``weights`` (one per group, >= 0, see
+    :func:`group_weights`), then its size uniformly within the suite's range (a push of up to
     ``max(s.pushes)`` m/s either way at a time in [1, t_max - 1] s; a slope of up to
     ``max |s.slopes_deg|``; robot and trunk masses x0.8-1.2; friction 0.5-1.5; rough
     ground of RMS height up to ``max(s.roughness)``, from ``key``).
@@ -378,7 +380,11 @@ def sample(key: jax.Array, s: RobotSuite, mj_model: mujoco.MjModel,
     (:func:`rough_heights`), so training never sees them.
     """
     kg, k1, k2, k3, k4 = jax.random.split(key, 5)
-    group = jax.random.randint(kg, (), 0, len(GROUPS))
+    if weights is None:
+        group = jax.random.randint(kg, (), 0, len(GROUPS))
+    else:
+        p = np.asarray(weights, np.float64)
+        group = jax.random.choice(kg, len(GROUPS), p=jnp.asarray(p / p.sum(), jnp.float32))
     u = jax.random.uniform(k1, (4,), minval=-1.0, maxval=1.0)
     base = nominal(mj_model)
     g = float(np.linalg.norm(mj_model.opt.gravity))
@@ -440,9 +446,27 @@ def flat_part(c: Condition) -> Condition:
     return c._replace(hfield=jnp.zeros(c.hfield.shape[:-1] + (0,), jnp.float32))
 
 
-def randomized(env: common.GaitEnv, s: RobotSuite, t_max: float):
+def group_weights(weights: dict[str, float]) -> tuple[float, ...]:
+    """How often :func:`sample` draws each of :data:`GROUPS`, relative, from
+    ``{group: weight}`` (the groups left out weigh 1): ``{"slope": 3}`` draws slopes three
+    times as often as each other group. ValueError for an unknown group, a weight that
+    is negative or not finite, or weights that are all zero."""
+    unknown = sorted(set(weights) - set(GROUPS))
+    if unknown:
+        raise ValueError(f"condition weights: unknown group {', '.join(unknown)} (the groups: "
+                         f"{', '.join(GROUPS)})")
+    w = tuple(float(weights.get(g, 1.0)) for g in GROUPS)
+    if not all(math.isfinite(v) and v >= 0.0 for v in w) or sum(w) == 0.0:
+        raise ValueError(f"condition weights must be finite, >= 0 and not all 0; got "
+                         f"{dict(zip(GROUPS, w, strict=True))}")
+    return w
+
+
+def randomized(env: common.GaitEnv, s: RobotSuite, t_max: float,
+               weights: tuple[float, ...] | None = None):
     """``run(key, on) -> on(sys, condition, trunk)``: a random condition from ``key``
-    (:func:`sample`, from the robot's suite ``s``) and ``on`` called with the MJX
+    (:func:`sample`, from the robot's suite ``s``, its groups drawn by ``weights``) and
+    ``on`` called with the MJX
     model it runs on (the rough-ground model for rough ground, else ``env.sys``), the
     condition and the trunk's body id. ``key`` must be the same for a whole population
     (common random numbers); the two models are then a ``lax.cond``, and only one runs."""
@@ -451,7 +475,7 @@ def randomized(env: common.GaitEnv, s: RobotSuite, t_max: float):
     trunk = body_id(env.mj_model, s.trunk)
 
     def run(key, on):
-        c, rough = sample(key, s, env.mj_model, terrain, env.dt, t_max)
+        c, rough = sample(key, s, env.mj_model, terrain, env.dt, t_max, weights)
         return jax.lax.cond(rough, lambda: on(terrain_sys, c, trunk),
                             lambda: on(env.sys, flat_part(c), trunk))
 

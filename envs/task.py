@@ -99,6 +99,7 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
               physics: str = "mjx", t_max: float = 10.0, tuned: bool | None = None,
               feedback: str = "none", randomize: bool = False, conditions: int = 1,
               fall_penalty: float = 0.0, speed_cap: float | None = None,
+              condition_weights: dict[str, float] | None = None,
               name: str | None = None) -> Task:
     """The training task of ``robot``'s gait.
 
@@ -125,6 +126,9 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
         above it adds twice what the robot's cost credits per m/s
         (:attr:`~jaxdmp_envs.robot.GaitPlan.speed_credit`), so that speed beyond it
         costs as much as it earned: the gait gives speed for robustness
+    condition_weights : with ``randomize``, how often each group of conditions is drawn,
+        relative, ``{group: weight}`` (the groups left out weigh 1; default: all alike;
+        :func:`jaxdmp_envs.robustness.group_weights`), for example ``{"slope": 3}``
     name : the task's name (default the planner's)
     """
     closed_loop.check_options(physics, feedback, randomize)
@@ -134,10 +138,14 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
         raise ValueError(f"fall_penalty must be >= 0; got {fall_penalty}")
     if speed_cap is not None and not speed_cap > 0.0:
         raise ValueError(f"speed_cap must be > 0 m/s; got {speed_cap}")
-    robust = conditions != 1 or fall_penalty != 0.0 or speed_cap is not None
+    weights = None if condition_weights is None else robustness.group_weights(condition_weights)
+    if weights is not None and len(set(weights)) == 1:
+        weights = None  # every group alike: the uniform draw
+    robust = (conditions != 1 or fall_penalty != 0.0 or speed_cap is not None
+              or weights is not None)
     if robust and not randomize:
-        raise ValueError("--conditions, --fall-penalty and --speed-cap shape the cost under "
-                         "random conditions: add --randomize")
+        raise ValueError("--conditions, --fall-penalty, --speed-cap and --condition-weights "
+                         "shape the cost under random conditions: add --randomize")
     feedback = closed_loop.canonical(feedback)
     init_file = init if init is not None and is_params_file(init) else None
     options = {k: v for k, v in (("gait", gait), ("init", None if init_file else init),
@@ -185,6 +193,8 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
             cache_key += (int(conditions), float(fall_penalty))
         if speed_cap is not None:
             cache_key += ("speed_cap", float(speed_cap))
+        if weights is not None:
+            cache_key += ("condition_weights", weights)
     on = closed_loop.recorded(env, loop, p.targets, cfg.n_steps)
 
     def run_episode(w, root_vx=0.0):  # (EpisodeRecord, targets (n + 1, nu))
@@ -209,7 +219,7 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
                                    summary_of_starts, EVAL_BATCH)
         cost, task_metrics = episodes.cost(), episodes.metrics
         if randomize:
-            draw = robustness.randomized(env, robot.suite, t_max)
+            draw = robustness.randomized(env, robot.suite, t_max, weights)
             pushed_by = push if pushed else None
             if not robust:  # the condition drawn from the key
                 drawn = condition_cost(p, 0.0, on, draw, pushed_by)
@@ -256,19 +266,23 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
                 describe=p.describe.format(physics=physics)
                          + ("" if loop is None else f", closed loop ({feedback})")
                          + (", randomized conditions" if randomize else "")
-                         + (f" ({robust_terms(conditions, fall_penalty, speed_cap)})"
+                         + (f" ({robust_terms(conditions, fall_penalty, speed_cap, weights)})"
                             if robust else ""),
                 save_outputs=save_outputs, criterion=criterion, episodes=episodes,
                 cache_key=cache_key)
 
 
-def robust_terms(conditions: int, fall_penalty: float, speed_cap: float | None) -> str:
+def robust_terms(conditions: int, fall_penalty: float, speed_cap: float | None,
+                 weights: tuple[float, ...] | None = None) -> str:
     """The randomized cost's options in words, for the run's description."""
     terms = []
     if conditions != 1 or fall_penalty != 0.0:
         terms.append(f"{conditions} per generation, a fall costs {fall_penalty:g} more")
     if speed_cap is not None:
         terms.append(f"speed above {speed_cap:g} m/s costs")
+    if weights is not None:
+        terms.append("groups drawn in proportion " + " : ".join(
+            f"{g} {w:g}" for g, w in zip(robustness.GROUPS, weights, strict=True)))
     return ", ".join(terms)
 
 
@@ -353,7 +367,8 @@ def robot_task(robot: str = "", gait: str | None = None, feet: str | None = None
                period: float | None = None, physics: str = "mjx", t_max: float = 10.0,
                tuned: bool = False, feedback: str = "none", randomize: bool = False,
                init: str | None = None, conditions: int = 1, fall_penalty: float = 0.0,
-               speed_cap: float | None = None) -> Task:
+               speed_cap: float | None = None,
+               condition_weights: dict[str, float] | None = None) -> Task:
     """The task of the robot in the MJCF file ``robot`` (``jaxdmp-train --robot PATH``):
     :meth:`jaxdmp_envs.robot.Robot.from_mjcf` with ``feet`` (comma-separated geom names),
     ``gait`` and ``period``, then :func:`gait_task`."""
@@ -362,7 +377,8 @@ def robot_task(robot: str = "", gait: str | None = None, feet: str | None = None
     r = Robot.from_mjcf(robot, feet=feet, gait=gait, period=period)
     return gait_task(r, physics=physics, t_max=t_max, tuned=tuned, feedback=feedback,
                      randomize=randomize, init=init, conditions=conditions,
-                     fall_penalty=fall_penalty, speed_cap=speed_cap)
+                     fall_penalty=fall_penalty, speed_cap=speed_cap,
+                     condition_weights=condition_weights)
 
 
 DOG_XML = common.ASSETS / "dog.xml"
@@ -370,9 +386,11 @@ DOG_XML = common.ASSETS / "dog.xml"
 
 def dog_task(physics: str = "mjx", t_max: float = 10.0, feedback: str = "none",
              randomize: bool = False, init: str | None = None, conditions: int = 1,
-             fall_penalty: float = 0.0, speed_cap: float | None = None) -> Task:
+             fall_penalty: float = 0.0, speed_cap: float | None = None,
+             condition_weights: dict[str, float] | None = None) -> Task:
     """``--env dog``: the project's 12-joint dog (``envs/assets/dog.xml``), loaded as a
     user's file would be, trotting, with the fast solver options."""
     return gait_task(Robot.from_mjcf(DOG_XML), physics=physics, t_max=t_max, tuned=True,
                      feedback=feedback, randomize=randomize, init=init, conditions=conditions,
-                     fall_penalty=fall_penalty, speed_cap=speed_cap, name="dog")
+                     fall_penalty=fall_penalty, speed_cap=speed_cap,
+                     condition_weights=condition_weights, name="dog")

@@ -346,7 +346,12 @@ def test_balance_tasks_learn_the_gains_and_bad_input_is_one_line(tmp_path, capsy
                   ["--feedback", "posture", "--physics", "native"],
                   ["--feedback", "posture,placement", "--init", str(tmp_path / "bad.npz")],
                   ["--feedback", "posture", "--init", str(tmp_path / "missing.npz")],
-                  ["--conditions", "3"], ["--fall-penalty", "2"], ["--speed-cap", "0.7"]):
+                  ["--conditions", "3"], ["--fall-penalty", "2"], ["--speed-cap", "0.7"],
+                  ["--condition-weights", "slope=3"],
+                  ["--randomize", "--condition-weights", "slope"],
+                  ["--randomize", "--condition-weights", "slope=3,slope=2"],
+                  ["--randomize", "--condition-weights", "ice=2"],
+                  ["--randomize", "--condition-weights", "slope=-1"]):
         assert cli.main(["--env", "walker", *flags, "--out", out, "--no-progress"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1, err

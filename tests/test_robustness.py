@@ -275,6 +275,40 @@ def test_random_conditions_stay_in_the_suites_ranges(env):
     assert 0.0 < np.max(np.sqrt(np.mean(z**2, axis=1))) <= 1.3 * max(s.roughness)
 
 
+def test_condition_weights_set_how_often_each_group_is_drawn(env):
+    s = walker.ROBOT.suite
+    tm = robustness.terrain_model(env, s)
+    weights = robustness.group_weights({"slope": 4.0, "rough": 0.0})
+    assert weights == (1.0, 1.0, 4.0, 1.0, 1.0, 0.0)
+    draw = jax.jit(jax.vmap(lambda k: robustness.sample(k, s, env.mj_model, tm, env.dt, 10.0,
+                                                        weights)))
+    n = 2000
+    c, rough = jax.tree.map(np.asarray, draw(jax.random.split(jax.random.key(1), n)))
+    slope = np.abs(c.gravity[:, 0]) > 1e-6
+    pushed = c.push[:, 0] != 0.0
+    share = slope.mean()  # 4 of 8: binomial sd 0.011
+    assert abs(share - 0.5) < 0.05 and not rough.any()
+    assert abs(pushed.mean() - 0.125) < 0.03
+    # every slope size still comes up, to the suite's largest
+    g = np.linalg.norm(c.gravity[slope], axis=1)
+    deg = np.degrees(np.arcsin(np.abs(c.gravity[slope, 0]) / g))
+    assert deg.max() > 5.8 and deg.max() <= 6.0 + 1e-4
+    for bad, match in (({"ice": 1.0}, "unknown group ice"), ({"slope": -1.0}, ">= 0"),
+                       ({g: 0.0 for g in robustness.GROUPS}, "not all 0"),
+                       ({"slope": float("inf")}, "finite")):
+        with pytest.raises(ValueError, match=match):
+            robustness.group_weights(bad)
+    # the task: in its description and cache key; weights all alike are the plain draw
+    task = tasks.make("walker", t_max=0.3, randomize=True, condition_weights={"slope": 3.0})
+    plain = tasks.make("walker", t_max=0.3, randomize=True)
+    assert "slope 3" in task.describe and task.cache_key != plain.cache_key
+    alike = tasks.make("walker", t_max=0.3, randomize=True,
+                       condition_weights={g: 2.0 for g in robustness.GROUPS})
+    assert alike.cache_key == plain.cache_key and alike.describe == plain.describe
+    with pytest.raises(ValueError, match="add --randomize"):
+        tasks.make("walker", condition_weights={"slope": 3.0})
+
+
 def test_randomized_training_cost(env):
     task = tasks.make("walker", t_max=0.3, randomize=True)
     assert "randomized" in task.describe

@@ -63,6 +63,7 @@ OPTIONS = dict(init=(None, "initial parameters"), physics=("mjx", "physics backe
                feedback=("none", "closed-loop gaits"), randomize=(False, "random conditions"),
                conditions=(1, "random conditions"), fall_penalty=(0.0, "random conditions"),
                speed_cap=(None, "random conditions"),
+               condition_weights=(None, "random conditions"),
                robot=(None, "robot file"), gait=(None, "gait choice"),
                feet=(None, "feet to name"), period=(None, "gait period"))
 ROBOT_ENV = "robot"  # the task that --robot PATH runs
@@ -123,6 +124,11 @@ def parse_args(argv=None) -> argparse.Namespace:
                     help="with --randomize: m/s; each m/s of mean speed above V adds twice "
                          "what the task's cost credits for it, so speed beyond V is a loss "
                          "(default: no cap)")
+    ap.add_argument("--condition-weights", default=None,
+                    metavar="GROUP=W[,...]",
+                    help="with --randomize: how often each group of conditions is drawn, "
+                         "relative (nominal, push, slope, mass, friction, rough; those left "
+                         "out weigh 1), for example slope=3 (default: all alike)")
     ap.add_argument("--video", default="mp4", choices=("mp4", "gif", "none"),
                     help="the robots' video of the reported gait: mp4 (H.264; a GIF where "
                          "imageio-ffmpeg is missing), gif, or none")
@@ -281,6 +287,8 @@ def _run(args, t_start: float) -> int:
                   f"--{flag.replace('_', '-')} out", file=sys.stderr)
             return EXIT_USAGE
     try:
+        if "condition_weights" in options:
+            options["condition_weights"] = _condition_weights(options["condition_weights"])
         task = tasks.make(args.env, **options)
     except tasks.TaskFilesError as exc:
         flag = f"--env {args.env}" if args.robot is None else "--robot"
@@ -307,6 +315,8 @@ def _run(args, t_start: float) -> int:
         config.update(conditions=args.conditions, fall_penalty=args.fall_penalty)
     if args.speed_cap is not None:
         config.update(speed_cap=args.speed_cap)
+    if args.condition_weights is not None:
+        config.update(condition_weights=options["condition_weights"])
     if args.robot is not None:  # the file the run learned on, and its exact bytes
         config.update(robot=os.path.abspath(args.robot), robot_sha256=_sha256(args.robot),
                       gait=args.gait, feet=args.feet, period=args.period)
@@ -405,6 +415,22 @@ def _run(args, t_start: float) -> int:
     if _kept_until_exit is not None:  # entry() ends the process next: nothing to free
         _kept_until_exit.append((task, compiler, result, opt))
     return 0
+
+
+def _condition_weights(text: str) -> dict[str, float]:
+    """``--condition-weights``: ``{name: weight}`` from ``"slope=3,push=0.5"`` (the task
+    checks the names and the values)."""
+    out = {}
+    for item in text.split(","):
+        name, eq, value = (part.strip() for part in item.partition("="))
+        try:
+            if not eq or not name or name in out:
+                raise ValueError
+            out[name] = float(value)
+        except ValueError:
+            raise ValueError(f"--condition-weights takes GROUP=WEIGHT[,GROUP=WEIGHT...] with "
+                             f"each group once, for example slope=3; got {text!r}") from None
+    return out
 
 
 def _sha256(path: str) -> str:
