@@ -17,6 +17,11 @@ from jaxdmp_envs import common, native, quadruped, walker
 from jaxdmp import cli, es, tasks
 
 N_GAITS = 64
+# At least this share of the gaits stands the whole episode on MJX, so that agreement is
+# not only on early falls. The second half's centre comes from 20 generations of C
+# MuJoCo training, whose rounding differs between CPUs: the walker's set has 14 of 64
+# standing on one and 16 or more on another.
+STANDING = 0.15
 
 
 def _robots():
@@ -138,7 +143,7 @@ def test_native_and_mjx_agree_on_training_populations(name, tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     agree, same_fall, close, standing = json.loads(out.stdout.strip().splitlines()[-1])
     assert agree >= 0.95, (same_fall, close)
-    assert standing >= 0.25  # not only early falls
+    assert standing >= STANDING  # not only early falls
 
 
 @pytest.mark.parametrize("name", ["walker", "quadruped"])
@@ -150,7 +155,7 @@ def test_float32_mjx_agrees_with_native_to_its_rounding(name):
     bar is lower than the float64 one above."""
     agree, same_fall, close, standing = _agreement(name)
     assert agree >= 0.90, (same_fall, close)
-    assert standing >= 0.25  # not only early falls
+    assert standing >= STANDING  # not only early falls
 
 
 @pytest.mark.parametrize("name", ["walker", "quadruped"])

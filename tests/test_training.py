@@ -95,8 +95,10 @@ def test_generation_checked_is_a_generation_and_a_check_in_one_batch(mesh):
     fused, m, metrics = jax.jit(lambda s: es.generation_checked(
         opt, task.episodes, s, key, lambda s: s.mean, mesh))(state)
     plain, m2 = es.generation(opt, task.cost, state, key, mesh)
+    # The two are different programs, so float32 sums may round differently: relative
+    # 1e-6, or 1e-7 absolute for entries much smaller than the O(1) terms they sum.
     for a, b in zip(jax.tree.leaves((fused, m)), jax.tree.leaves((plain, m2)), strict=True):
-        np.testing.assert_allclose(a, b, rtol=1e-6)
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
     want = task.metrics(state.mean)  # the state passed in: the previous generation's mean
     assert float(metrics["offsets"]) == pytest.approx(0.0, abs=1e-7)
     np.testing.assert_allclose(metrics["cost"], want["cost"], rtol=1e-6)
