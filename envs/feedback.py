@@ -26,7 +26,10 @@ whose gains the task learns with the weights:
   the feet's heights along gravity and low-passed
   (:func:`jaxdmp.dmp.coupling.ground_slope`): with ``posture``, its pitch target is
   ``pitch_ref - k_lean slope``; without, the hips shift by ``k_lean slope``
-  (:class:`jaxdmp.dmp.coupling.SlopeLean`).
+  (:class:`jaxdmp.dmp.coupling.SlopeLean`);
+* ``slope_shift``: every DMP DoF's goal shifts by its own ``k_slope[j] slope``, with the
+  same slope estimate (:class:`jaxdmp.dmp.coupling.SlopeShift`): the gait's posture
+  follows the slope, joint by joint.
 
 A feedback is a comma-separated combination of these terms, for example
 ``posture,placement,phase_coupling`` (:func:`parse_feedback`). The pitch and the
@@ -67,8 +70,8 @@ from jaxdmp.dmp import coupling as couplings
 from jaxdmp.dmp.coupling import PhaseCoupling, reset_phase
 from jaxdmp.dmp.integrate import step_unchecked
 
-TERMS = ("phase_reset", "phase_coupling", "posture", "placement", "lean")
-BALANCE = ("posture", "placement", "lean")  # the terms with learned gains
+TERMS = ("phase_reset", "phase_coupling", "posture", "placement", "lean", "slope_shift")
+BALANCE = ("posture", "placement", "lean", "slope_shift")  # the terms with learned gains
 FEEDBACKS = ("none",) + TERMS  # the single terms; any combination of TERMS runs too
 DOWN, UP = 0.002, 0.006  # m: contact hysteresis, as common.contact_states
 COUPLING_GAIN = 2.0  # k of phase_coupling (per unit of tau): errors decay as exp(-k t / tau)
@@ -92,6 +95,8 @@ GAINS = (Gain("kp", "posture", 2.0, "rad/rad"), Gain("kd", "posture", 0.2, "rad 
          Gain("offset_ref", "placement", 0.1, "m"),
          Gain("velocity_ref", "placement", 1.0, "m/s"),
          Gain("k_lean", "lean", 1.0, "rad/rad"))
+# gains with one entry per DMP DoF, ``k_slope[0]``, ``k_slope[1]``, ... (:func:`gains_of`)
+PER_DOF_GAINS = (Gain("k_slope", "slope_shift", 2.0, "rad/rad"),)
 
 
 def parse_feedback(feedback: str) -> tuple[str, ...]:
@@ -114,10 +119,16 @@ def canonical(feedback: str) -> str:
     return ",".join(parse_feedback(feedback)) or "none"
 
 
-def gains_of(feedback: str) -> tuple[Gain, ...]:
-    """The learned gains of a feedback combination, in :data:`GAINS` order."""
+def gains_of(feedback: str, n_dofs: int | None = None) -> tuple[Gain, ...]:
+    """The learned gains of a feedback combination: :data:`GAINS` in their order, then
+    :data:`PER_DOF_GAINS`, each as ``n_dofs`` gains named ``name[j]`` (the DMP's DoFs;
+    None: each once, by its bare name, to name what a combination learns)."""
     terms = parse_feedback(feedback)
-    return tuple(g for g in GAINS if g.term in terms)
+    per_dof = tuple(g for g in PER_DOF_GAINS if g.term in terms)
+    if n_dofs is not None:
+        per_dof = tuple(dataclasses.replace(g, name=f"{g.name}[{j}]")
+                        for g in per_dof for j in range(n_dofs))
+    return tuple(g for g in GAINS if g.term in terms) + per_dof
 
 
 @dataclasses.dataclass(frozen=True)
@@ -128,7 +139,7 @@ class Balance:
         DMP DoF of foot f's fore-aft hip so that the foot moves forward
     trunk : the trunk's body id
     trunk_up : (3,) the trunk's up axis in its own frame (the world's up, standing)
-    gains : the learned gains (:func:`gains_of`)
+    gains : the learned gains (:func:`gains_of`, per-DoF gains once per DMP DoF)
     """
 
     legs: tuple[tuple[float, ...], ...]
@@ -422,6 +433,9 @@ def _balance_terms(b: Balance, terms, gain: dict, felt: Felt, contact) -> list:
                                        gain["kd"], target))
     elif "lean" in terms:
         parts.append(couplings.SlopeLean(felt.slope, legs, gain["k_lean"]))
+    if "slope_shift" in terms:
+        k = jnp.stack([gain[f"k_slope[{j}]"] for j in range(legs.shape[1])])
+        parts.append(couplings.SlopeShift(felt.slope, k))
     if "placement" in terms:
         parts.append(couplings.FootPlacement(felt.offset, felt.velocity, 1.0 - stance, legs,
                                              gain["cd"], gain["cv"], gain["offset_ref"],
@@ -509,8 +523,7 @@ def with_balance(loop: Loop, env: common.GaitEnv, robot, weights) -> Loop:
     velocity per unit of the joint's (MuJoCo's Jacobian). Its DMP DoF, and the
     DoF's factor on the hip's target, come from the Jacobian of ``loop.to_targets`` at
     the DMP's goal; legs that share a DoF (a trot's diagonal pairs) share its shift."""
-    gains = gains_of(loop.feedback)
-    if not gains:
+    if not gains_of(loop.feedback):
         return loop
     mj = env.mj_model
     d = mujoco.MjData(mj)
@@ -521,6 +534,7 @@ def with_balance(loop: Loop, env: common.GaitEnv, robot, weights) -> Loop:
     goal = np.asarray(loop.params(jnp.asarray(weights, jnp.float32)).goal, np.float32)
     a = np.asarray(jax.jacfwd(loop.to_targets)(jnp.asarray(goal)))
     a = np.where(np.abs(a) < 1e-6, 0.0, a)  # (nu, n_dofs)
+    gains = gains_of(loop.feedback, n_dofs=a.shape[1])
     rows, dofs = [], []
     for foot, leg in zip(robot.feet, robot.leg_joints, strict=True):
         hip = None

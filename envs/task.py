@@ -65,9 +65,10 @@ def load_init(path: str, template, feedback: str):
     gains = saved.get("gains")
     if gains is None:
         return {"weights": weights, "gains": template["gains"]}
-    names = [g.name for g in closed_loop.gains_of(feedback)]
+    names = [g.name for g in closed_loop.gains_of(feedback)]  # per-DoF gains once each
     if np.shape(gains) != tuple(template["gains"].shape):
-        raise ValueError(f"--init {path}: feedback {feedback!r} learns {len(names)} gains "
+        raise ValueError(f"--init {path}: feedback {feedback!r} learns "
+                         f"{template['gains'].shape[0]} gains "
                          f"({', '.join(names)}); the file holds {np.shape(gains)}")
     return {"weights": weights, "gains": jnp.asarray(gains, template["gains"].dtype)}
 

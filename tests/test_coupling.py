@@ -219,6 +219,18 @@ def test_the_slope_lean_and_its_pitch_target():
     np.testing.assert_allclose(coupling.slope_lean_target(jnp.asarray(0.1), 0.5), -0.05)
 
 
+def test_the_slope_shift_moves_each_goal_by_its_own_gain():
+    p, s = rhythmic_state((2,))
+    k = jnp.asarray([0.5, -1.0, 2.0, 0.0])
+    c = coupling.SlopeShift(slope=jnp.asarray([0.1, -0.05]), k=k)
+    want = K * np.array([[0.05, -0.1, 0.2, 0.0], [-0.025, 0.05, -0.1, 0.0]])
+    np.testing.assert_allclose(c.terms(RHYTHMIC, p, s).z, want, rtol=1e-6)
+    # the DMP settles at g + k slope (zero weights: a fixed point)
+    traj = jaxdmp.rollout(RHYTHMIC, *rhythmic_state()[:1], n_steps=400, dt=0.005,
+                          coupling=coupling.SlopeShift(jnp.asarray(0.1), k))
+    np.testing.assert_allclose(traj.y[-1], 0.1 * np.asarray(k), atol=1e-4)
+
+
 def test_balance_terms_are_zero_without_an_error():
     p, s = rhythmic_state()
     zero = jnp.zeros(())
@@ -227,6 +239,7 @@ def test_balance_terms_are_zero_without_an_error():
              coupling.FootPlacement(jnp.asarray(0.05), jnp.asarray(0.8), jnp.ones(2), LEGS,
                                     2.0, 0.5, 0.05, 0.8),
              coupling.SlopeLean(zero, LEGS, 1.0),
+             coupling.SlopeShift(zero, jnp.asarray([1.0, -2.0, 0.5, 3.0])),
              # gains of zero: nothing, whatever the errors
              coupling.Posture(jnp.asarray(0.3), jnp.asarray(1.0), jnp.ones(2), LEGS),
              coupling.FootPlacement(jnp.asarray(0.3), jnp.asarray(1.0), jnp.ones(2), LEGS))
@@ -264,15 +277,16 @@ def test_balance_gains_have_finite_gradients():
     p, s = rhythmic_state()
 
     def final(gains):
-        kp, kd, cd, cv, k = gains
+        kp, kd, cd, cv, k = gains[:5]
         c = coupling.Sum((
             coupling.Posture(jnp.asarray(0.1), jnp.asarray(0.3), jnp.asarray([1.0, 0.0]), LEGS,
                              kp, kd, coupling.slope_lean_target(jnp.asarray(0.05), k)),
             coupling.FootPlacement(jnp.asarray(0.1), jnp.asarray(0.5), jnp.asarray([0.0, 1.0]),
-                                   LEGS, cd, cv)))
+                                   LEGS, cd, cv),
+            coupling.SlopeShift(jnp.asarray(0.05), gains[5:])))
         return jnp.sum(jaxdmp.rollout(RHYTHMIC, p, n_steps=50, dt=0.01, coupling=c).y[-1] ** 2)
 
-    g = jax.grad(final)(jnp.asarray([1.0, 0.1, 1.0, 0.2, 0.5]))
+    g = jax.grad(final)(jnp.asarray([1.0, 0.1, 1.0, 0.2, 0.5, 0.3, -0.2, 0.4, 0.1]))
     assert np.all(np.isfinite(g)) and np.all(g != 0)
 
 

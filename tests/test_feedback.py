@@ -293,6 +293,24 @@ def test_the_sensed_pitch_is_against_gravity(env):
         np.testing.assert_allclose(pitch, float(floor) + math.radians(degrees), atol=1e-5)
 
 
+def test_the_slope_shift_moves_every_joint_by_its_gain_and_the_slope():
+    """``slope_shift`` adds, to the other balance terms, each DMP DoF's goal shift
+    ``k_slope[j] slope`` from the slope estimate; the walker's gains are its four
+    joints'."""
+    p, loop = _plan_and_loop(walker.ROBOT, "posture,slope_shift")
+    names = [g.name for g in loop.balance.gains]
+    assert names[-4:] == [f"k_slope[{j}]" for j in range(4)]
+    k = np.array([0.4, -0.2, 0.1, 0.3])
+    gain = dict(zip(names, [0.0, 0.0, 0.0, *k], strict=True))
+    z = jnp.zeros(())
+    felt = feedback.Felt(z, z, z, z, z, jnp.asarray(0.08))
+    parts = feedback._balance_terms(loop.balance, loop.terms, gain, felt,
+                                    jnp.asarray([True, False]))
+    assert [type(c).__name__ for c in parts] == ["Posture", "SlopeShift"]
+    np.testing.assert_allclose(parts[1].shift(), 0.08 * k, rtol=1e-6)
+    np.testing.assert_array_equal(parts[0].shift(), np.zeros(2))  # kp = kd = 0
+
+
 def test_balance_with_zero_gains_is_the_open_loop_gait_and_gains_act(env):
     """Gains of zero run the open-loop gait exactly; posture and placement gains change
     the targets of the hips only, and only once the feet are down."""
@@ -315,14 +333,19 @@ def test_balance_with_zero_gains_is_the_open_loop_gait_and_gains_act(env):
 def test_balance_tasks_learn_the_gains_and_bad_input_is_one_line(tmp_path, capsys):
     from jaxdmp_envs import task as gait_tasks
 
-    task = tasks.make("walker", t_max=1.0, feedback="placement,posture,phase_coupling")
-    assert "closed loop (phase_coupling,posture,placement)" in task.describe
+    task = tasks.make("walker", t_max=1.0, feedback="slope_shift,placement,posture,phase_coupling")
+    assert "closed loop (phase_coupling,posture,placement,slope_shift)" in task.describe
     names = [g.name for g in feedback.gains_of("posture,placement")]
     assert names == ["kp", "kd", "pitch_ref", "cd", "cv", "offset_ref", "velocity_ref"]
-    assert task.x0["weights"].shape == (2, 8) and task.x0["gains"].shape == (7,)
+    # the slope shift learns one gain per DMP DoF (the walker's four joints)
+    assert [g.name for g in feedback.gains_of("slope_shift", n_dofs=4)] == [
+        "k_slope[0]", "k_slope[1]", "k_slope[2]", "k_slope[3]"]
+    assert task.x0["weights"].shape == (2, 8) and task.x0["gains"].shape == (11,)
     x = jax.tree.map(lambda a: jnp.stack([a, a + 0.1]), task.x0)
     costs = jax.jit(jax.vmap(task.cost, in_axes=(0, None)))(x, jax.random.key(0))
     assert costs.shape == (2,) and np.all(np.isfinite(costs)) and costs[0] != costs[1]
+    task = tasks.make("walker", t_max=1.0, feedback="posture,placement")
+    assert task.x0["gains"].shape == (7,)
     # the gains, in their units
     loop = feedback.with_balance(walker.gait_loop(walker.Walker(), kind="posture,placement",
                                                   cfg=SHORT), walker.Walker(), walker.ROBOT,

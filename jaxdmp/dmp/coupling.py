@@ -34,7 +34,8 @@ Provided:
   :class:`FootPlacement` (the swing hips follow the trunk's offset from the stance feet
   and its velocity) and :class:`SlopeLean` with :func:`slope_lean_target` (the pitch
   target follows a low-passed estimate of the ground's slope, :func:`ground_slope`,
-  :func:`low_pass`);
+  :func:`low_pass`), and :class:`SlopeShift`, which moves every joint's goal with the
+  slope, each by its own gain;
 * :class:`Sum`: several couplings as one pytree, their terms added.
 
 A goal shift ``delta`` (rad) is the term ``terms.z = K delta``, with ``K = alpha_z
@@ -289,6 +290,29 @@ class SlopeLean(NamedTuple):
         per_leg = jnp.broadcast_to((jnp.asarray(self.k) * self.slope)[..., None],
                                    jnp.shape(self.slope) + (n_legs,))
         return CouplingTerms(z=goal_shift(dmp, _on_hips(self.legs, per_leg)))
+
+
+class SlopeShift(NamedTuple):
+    """The gait's posture follows the slope: each DoF's goal shifts by ``k_j slope`` rad,
+    so that a learner can bend the knees or swing the hips forward uphill and back
+    downhill, joint by joint (no leg map: the gains say which joints move, and which
+    way).
+
+    Attributes
+    ----------
+    slope : (...) rad, the ground's estimated slope (positive uphill)
+    k : (n_dofs,) or (..., n_dofs) rad per rad
+    """
+
+    slope: Array
+    k: Array
+
+    def shift(self) -> Array:
+        """The goal shifts (..., n_dofs), rad."""
+        return jnp.asarray(self.k) * jnp.asarray(self.slope)[..., None]
+
+    def terms(self, dmp, params, state: DMPState) -> CouplingTerms:
+        return CouplingTerms(z=goal_shift(dmp, self.shift()))
 
 
 def ground_slope(points: Array, up: Array, forward: Array, weight: Array,
