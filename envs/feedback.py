@@ -434,7 +434,7 @@ def _balance_terms(b: Balance, terms, gain: dict, felt: Felt, contact) -> list:
     elif "lean" in terms:
         parts.append(couplings.SlopeLean(felt.slope, legs, gain["k_lean"]))
     if "slope_shift" in terms:
-        k = jnp.stack([gain[f"k_slope[{j}]"] for j in range(legs.shape[1])])
+        k = jnp.stack([gain[g.name] for g in b.gains if g.term == "slope_shift"])
         parts.append(couplings.SlopeShift(felt.slope, k))
     if "placement" in terms:
         parts.append(couplings.FootPlacement(felt.offset, felt.velocity, 1.0 - stance, legs,
