@@ -31,6 +31,13 @@ whose gains the task learns with the weights:
   same slope estimate (:class:`jaxdmp.dmp.coupling.SlopeShift`): the gait's posture
   follows the slope, joint by joint.
 
+A gait with balance terms can also be *scheduled on the slope* (:func:`slope_schedule`):
+its weights and gains, and those of gaits trained for an uphill and a downhill slope
+(``scripts/train_condition.py``), blended at every control step by the slope estimate,
+:func:`scheduled_params`. It is gain scheduling, with the slope as the scheduling
+variable: on flat ground the gait runs as trained, on the uphill slope it runs as the
+uphill gait, and in between it runs a linear blend of the two.
+
 A feedback is a comma-separated combination of these terms, for example
 ``posture,placement,phase_coupling`` (:func:`parse_feedback`). The pitch and the
 slope are measured against gravity, as an IMU's accelerometer would give them; the
@@ -189,6 +196,45 @@ class Loop:
         return x["weights"], x["gains"] * scales
 
 
+def slope_schedule(flat, up=None, down=None, up_slope: float = 0.1, down_slope: float = -0.1
+                   ) -> dict:
+    """A slope-scheduled gait's parameters: the gait's own (``flat``, ``{"weights",
+    "gains"}``) and those it runs on an uphill slope of ``up_slope`` rad (> 0) and a
+    downhill one of ``down_slope`` rad (< 0); ``None`` for either: the flat gait's, so that
+    direction is not scheduled. Arrays may carry leading batch axes (one per gait). See
+    :func:`scheduled_params`. ValueError for a slope of the wrong sign."""
+    if not up_slope > 0 or not down_slope < 0:
+        raise ValueError(f"a slope schedule needs up_slope > 0 and down_slope < 0 rad; got "
+                         f"{up_slope} and {down_slope}")
+    if not (isinstance(flat, dict) and "gains" in flat):
+        raise ValueError("a slope schedule blends gaits with balance terms ({weights, gains})")
+    same = lambda x: jax.tree.map(lambda a: a, flat if x is None else x)  # noqa: E731
+    batch = np.shape(flat["gains"])[:-1]
+    return dict(weights=flat["weights"], gains=flat["gains"], up=same(up), down=same(down),
+                up_slope=np.full(batch, up_slope, np.float32),
+                down_slope=np.full(batch, down_slope, np.float32))
+
+
+def is_scheduled(x) -> bool:
+    """Whether the parameters ``x`` are a slope schedule (:func:`slope_schedule`)."""
+    return isinstance(x, dict) and "up" in x
+
+
+def scheduled_params(loop: Loop, x: dict, slope: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The weights and the gains (in their units) that a slope schedule ``x`` runs on a
+    ground of estimated ``slope`` rad: with ``a = clip(slope / up_slope, 0, 1)`` and ``b =
+    clip(slope / down_slope, 0, 1)`` (at most one is non-zero),
+    ``p = p_flat + a (p_up - p_flat) + b (p_down - p_flat)`` for the weights and for the
+    gains alike. At slope 0 it is the flat gait, from ``up_slope`` up the uphill gait and
+    from ``down_slope`` down the downhill one."""
+    w0, g0 = loop.split(x)
+    wu, gu = loop.split(x["up"])
+    wd, gd = loop.split(x["down"])
+    a = jnp.clip(slope / x["up_slope"], 0.0, 1.0).astype(w0.dtype)
+    b = jnp.clip(slope / x["down_slope"], 0.0, 1.0).astype(w0.dtype)
+    return w0 + a * (wu - w0) + b * (wd - w0), g0 + a * (gu - g0) + b * (gd - g0)
+
+
 def check_feedback(feedback: str) -> None:
     parse_feedback(feedback)
 
@@ -300,7 +346,9 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
     under condition ``c`` (default: the model as it is; ``trunk``: the id of the body
     that its push acts on), from ``env.reset_to(q0,
     root_vx)`` with q0 the DMP's targets at the start. ``weights``: the gait's weights,
-    or ``{"weights", "gains"}`` for a loop with balance terms (:meth:`Loop.split`).
+    or ``{"weights", "gains"}`` for a loop with balance terms (:meth:`Loop.split`), or a
+    slope schedule of such gaits (:func:`slope_schedule`: the gait's weights and gains at
+    each control step are :func:`scheduled_params` of the slope estimated before it).
 
     Returns ``(Episode, targets (n + 1, nu) rad, phase (n + 1,) rad, touchdown (n + 1,
     n_feet) bool)``: the phase after each step's feedback, and the touchdowns it saw.
@@ -308,6 +356,11 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
     terms = loop.terms
     c = robustness.nominal(env.mj_model) if c is None else c
     m = robustness.apply(sys, c)
+    schedule = weights if is_scheduled(weights) else None
+    balance = loop.balance is not None and any(t in BALANCE for t in terms)
+    if schedule is not None and not balance:
+        raise ValueError("a slope schedule needs the slope estimate of a feedback with "
+                         f"balance terms ({', '.join(BALANCE)}); got {loop.feedback!r}")
     weights, gains = loop.split(weights)
     params = loop.params(weights)
     dt = jnp.asarray(loop.dt, weights.dtype)
@@ -318,7 +371,6 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
     foot_phase = jnp.asarray(loop.foot_phase, weights.dtype)
     contact0 = foot_distances(env, d0, m) < DOWN
     couple = "phase_coupling" in terms
-    balance = loop.balance is not None and any(t in BALANCE for t in terms)
     if balance:
         sense = _Sensing(env, m, loop.balance, loop.dt, weights.dtype)
         gain = dict(zip((g.name for g in loop.balance.gains), gains, strict=True))
@@ -330,11 +382,17 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
         if couple:  # pulls towards the stepping's phase once a touchdown was seen; the
             # measured phase at the step's midpoint (it advances at 1 / tau meanwhile)
             coupling = PhaseCoupling(measured + dt / (2 * tau), jnp.where(seen, loop.gain, 0.0))
+        step_params = params
         if balance:
             felt = carry[5]
-            parts = _balance_terms(loop.balance, terms, gain, felt, contact)
+            step_gain = gain
+            if schedule is not None:  # the gait for the slope estimated so far
+                w_now, g_now = scheduled_params(loop, schedule, felt.slope)
+                step_params = loop.params(w_now)
+                step_gain = dict(zip((g.name for g in loop.balance.gains), g_now, strict=True))
+            parts = _balance_terms(loop.balance, terms, step_gain, felt, contact)
             coupling = couplings.Sum(tuple(parts) + (() if coupling is None else (coupling,)))
-        s = step_unchecked(loop.dmp, params, s, dt, coupling=coupling)
+        s = step_unchecked(loop.dmp, step_params, s, dt, coupling=coupling)
         q = loop.to_targets(s.y).astype(env.dtype)
         d = robustness.advance(env, m, d, q, c, i, trunk)
         h = foot_distances(env, d, m)

@@ -64,3 +64,27 @@ def load_params(path: str, env_name: str):
                 return {k: np.asarray(z[k], np.float32) for k in ("gains", "weights")}
             return np.asarray(z["params"], np.float32)
     return np.asarray(np.load(path), np.float32)
+
+
+def load_slope_gait(path: str, env_name: str) -> tuple[dict, float]:
+    """A gait trained on one slope (``scripts/train_condition.py --condition "+6 deg"``):
+    its parameters (:func:`load_params`) and the slope, rad (positive uphill), read from
+    its run's ``result.json``. ValueError for a run on a condition that is not a slope, or
+    without balance gains (a slope schedule blends gaits that estimate the slope)."""
+    with open(os.path.join(path, "result.json")) as f:
+        r = json.load(f)
+    label = r.get("condition")
+    degrees = None
+    if isinstance(label, str) and label.endswith(" deg"):
+        try:
+            degrees = float(label[:-4])
+        except ValueError:
+            degrees = None
+    if degrees is None or degrees == 0.0:
+        raise ValueError(f"{path} is not a run on a slope (its condition: {label!r}); train "
+                         f"one with scripts/train_condition.py --condition \"+6 deg\"")
+    x = load_params(path, env_name)
+    if not isinstance(x, dict):
+        raise ValueError(f"{path} has no feedback gains: a slope schedule blends gaits with "
+                         f"balance terms")
+    return x, float(np.deg2rad(degrees))

@@ -40,6 +40,7 @@ if __name__ == "__main__":
     import jaxdmp_envs  # noqa: F401  (the video's OpenGL backend, before mujoco loads)
 
 import argparse  # noqa: E402
+import csv  # noqa: E402
 import json  # noqa: E402
 import os  # noqa: E402
 import tempfile  # noqa: E402
@@ -169,6 +170,14 @@ def task_flags(name, robot_file=None) -> list[str]:
     return ["--robot", robot_file] if name == "robot" else ["--env", name]
 
 
+def first_generation_wall(history: str) -> float:
+    """The first generation's ``wall_s`` (s) from a run's ``history.csv``. Read by column
+    name: a generation that was not checked leaves ``criterion_passed`` empty, so the
+    rows are not all numbers."""
+    with open(history, newline="") as f:
+        return float(next(csv.DictReader(f))["wall_s"])
+
+
 def command_run(name, physics, seed, popsize, generations, sigma, robot_file=None):
     """``jaxdmp-train`` in this process, stopping at the criterion (as the sequential
     loop does); seconds from its start to the criterion."""
@@ -180,8 +189,7 @@ def command_run(name, physics, seed, popsize, generations, sigma, robot_file=Non
         cli.main(flags)
         with open(os.path.join(tmp, "result.json")) as f:
             r = json.load(f)
-        first_row_wall = np.loadtxt(os.path.join(tmp, "history.csv"), delimiter=",",
-                                    skiprows=1, ndmin=2)[0, -1]
+        first_row_wall = first_generation_wall(os.path.join(tmp, "history.csv"))
     if r["criterion_wall_s"] is None:
         return dict(criterion_rollouts=None, criterion_wall_s=None)
     # criterion_wall_s counts from the training loop's start; add the set-up before it

@@ -2,10 +2,11 @@
 
     python scripts/bench_rollouts.py --out bench_rollouts.json [--startup]
     python scripts/bench_rollouts.py --robot envs/assets/dog.xml --pops 256 --out dog.json
+    python scripts/bench_rollouts.py --envs walker quadruped --robot envs/assets/dog.xml --pops 256
 
 For the walker and the quadruped (trot), or a legged robot from its file (``--robot
-PATH``, the file's solver options as ``jaxdmp-train --robot`` trains it), and each
-population size, the training task's
+PATH``, the file's solver options as ``jaxdmp-train --robot`` trains it; with ``--envs``
+too, after them, in the same run), and each population size, the training task's
 cost of a whole population (the initial gait plus noise: DMP targets, physics,
 metrics and cost, from the same initial states) runs through
 
@@ -36,14 +37,16 @@ each timed (best of ``--repeats``) after a first call (reported separately), bes
   weighs on them all.
 
 It prints a table and writes JSON with the rows, ``ratio_vs_native`` (MJX over raw
-rollout, steps/s, walker (or the ``--robot``), population 256) and
-``native_backend_ratio`` (native_full over raw rollout, the same). Steps/s count every
-episode's full length, so a native row that stops at falls shows what stopping saves on
-this population. ``--startup`` also times the README's main command (``jaxdmp-train
---env walker --popsize 16 --generations 5``) from its launch to the end of its first
-generation, from the end of its last generation to its exit, and in all, with cold and
-then warm caches (``startup_cold_s``, ``startup_warm_s``, ``warm_end_s``,
-``warm_total_s``).
+rollout, steps/s, walker (or, without it, the first robot), population 256) and
+``native_backend_ratio`` (native_full over raw rollout, the same), and both for every
+robot at population 256 as ``ratio_vs_native_<robot>`` and
+``native_backend_ratio_<robot>`` (``ratio_vs_native_quadruped``, ``ratio_vs_native_dog``).
+Steps/s count every episode's full length, so a native row that stops at falls shows
+what stopping saves on this population. ``--startup`` also times the README's main
+command (``jaxdmp-train --env walker --popsize 16 --generations 5``) from its launch to
+the end of its first generation, from the end of its last generation to its exit, and
+in all, with cold and then warm caches (``startup_cold_s``, ``startup_warm_s``,
+``warm_end_s``, ``warm_total_s``).
 
 It runs with the CPU speed-ups on, as ``jaxdmp-train`` does (:func:`jaxdmp.accelerate_cpu`:
 small loops, MJX's line search among them, as one kernel each, and the physics step's
@@ -124,10 +127,11 @@ def raw_inputs(mj: mujoco.MjModel, p, n_frames: int) -> tuple[np.ndarray, np.nda
 
 def _setups(seconds, names, robot_file=None):
     """(name, make_task(physics) -> Task, env): each robot's task from its description
-    (:func:`jaxdmp_envs.task.gait_task`), for the robots ``names`` (or the one in
-    ``robot_file``); only those are built."""
-    robots = ([Robot.from_mjcf(robot_file)] if robot_file is not None else
-              [r for r in (walker.ROBOT, quadruped.ROBOT) if r.name in names])
+    (:func:`jaxdmp_envs.task.gait_task`), for the robots ``names``, then the one in
+    ``robot_file`` (if any); only those are built."""
+    robots = [r for r in (walker.ROBOT, quadruped.ROBOT) if r.name in names]
+    if robot_file is not None:
+        robots.append(Robot.from_mjcf(robot_file))
     return [(r.name, functools.partial(lambda r, physics: gait_tasks.gait_task(
         r, t_max=seconds, physics=physics), r), gait_tasks.plan_of(r, t_max=seconds).env)
         for r in robots]
@@ -269,13 +273,33 @@ def startup_times(env="walker", popsize=16, warm_runs=5, generations=5) -> dict:
     return out
 
 
+def ratio_keys(rows: list[dict], robots: list[str], main_robot: str) -> dict:
+    """The JSON's ratios at population 256 (None where that size was not run): MJX's
+    (``mjx``) and the native backend's (``native_full``) over the raw rollout, for each
+    robot as ``ratio_vs_native_<robot>`` and ``native_backend_ratio_<robot>``, and for
+    ``main_robot`` as ``ratio_vs_native`` and ``native_backend_ratio``."""
+    def at256(robot, backend):
+        r = [r["ratio"] for r in rows
+             if r["popsize"] == 256 and r["env"] == robot and r["backend"] == backend]
+        return r[0] if r else None
+
+    out = dict(ratio_vs_native=at256(main_robot, "mjx"),
+               native_backend_ratio=at256(main_robot, "native_full"))
+    for robot in robots:
+        out[f"ratio_vs_native_{robot}"] = at256(robot, "mjx")
+        out[f"native_backend_ratio_{robot}"] = at256(robot, "native_full")
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="bench_rollouts.json")
     ap.add_argument("--pops", type=int, nargs="+", default=[16, 64, 256, 1024])
-    ap.add_argument("--envs", nargs="+", default=["walker", "quadruped"])
+    ap.add_argument("--envs", nargs="+", default=None, choices=["walker", "quadruped"],
+                    help="walker, quadruped (default: both, or none with --robot)")
     ap.add_argument("--robot", default=None, metavar="PATH.xml",
-                    help="a legged robot from its MJCF file instead of --envs")
+                    help="a legged robot from its MJCF file: instead of the default "
+                         "robots, or after those that --envs names")
     ap.add_argument("--seconds", type=float, default=2.0, help="simulated seconds per episode")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--no-shard", action="store_true", help="evaluate on one device")
@@ -288,6 +312,8 @@ def main(argv=None) -> int:
     ap.add_argument("--startup", action="store_true", help="also time jaxdmp-train's start-up")
     ap.add_argument("--startup-only", action="store_true", help="only time the start-up")
     args = ap.parse_args(argv)
+    if args.envs is None:
+        args.envs = [] if args.robot is not None else ["walker", "quadruped"]
     if args.startup_only:
         out = dict(startup=startup_times())
         with open(args.out, "w") as f:
@@ -304,23 +330,20 @@ def main(argv=None) -> int:
         rows += bench_env(name, make_task, env, args.pops, args.repeats, threads, mesh,
                           args.seconds, args.lapack, args.mjx_chunks, args.library_ops)
 
-    def at256(backend):
-        robot = "walker" if args.robot is None else rows[0]["env"]
-        r = [r["ratio"] for r in rows
-             if r["popsize"] == 256 and r["env"] == robot and r["backend"] == backend]
-        return r[0] if r else None
-
+    robots = list(dict.fromkeys(r["env"] for r in rows))
+    main_robot = "walker" if "walker" in robots else robots[0]
     out = dict(rows=rows, threads=threads, devices=devices, platform=jax.devices()[0].platform,
                solver=common.TUNED_OPTIONS, episode_seconds=args.seconds,
-               ratio_vs_native=at256("mjx"), native_backend_ratio=at256("native_full"))
+               **ratio_keys(rows, robots, main_robot))
     if args.startup:
         out["startup"] = startup_times()
     with open(args.out, "w") as f:
         json.dump(out, f, indent=2)
-    print(f"{'walker' if args.robot is None else rows[0]['env']}, population 256, over raw "
-          f"rollout: ratio_vs_native (MJX) "
-          f"{out['ratio_vs_native']}, native_backend_ratio {out['native_backend_ratio']}; "
-          f"wrote {args.out}")
+    for robot in robots:
+        print(f"{robot}, population 256, over raw rollout: MJX "
+              f"{out[f'ratio_vs_native_{robot}']}, native backend "
+              f"{out[f'native_backend_ratio_{robot}']}")
+    print(f"ratio_vs_native ({main_robot}) {out['ratio_vs_native']}; wrote {args.out}")
     return 0
 
 

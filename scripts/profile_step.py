@@ -44,6 +44,12 @@ with neither (only the small Cholesky and triangular-solve kernels). ``--dot-mac
 adds the fused step with dots of up to 12,000 multiply-adds per member as loop code
 (row ``fused_macs_12000``; the default bound is ``jaxdmp.cpu.fused.SMALL_DOT_MACS``).
 
+``--small-order N``: every row traced inside the scope (``fused`` and the rows beside
+it) lowers Cholesky factorizations and triangular solves of order up to N to the
+small-matrix kernels, instead of up to ``jaxdmp.cpu.lapack.SMALL_ORDER`` (12): 18 puts
+the quadruped's factorizations in them too, so that with ``--dot-macs 12000`` its Newton
+loop calls no library routine.
+
 ``--lapack``: the ``fused`` step with jaxlib's LAPACK calls for its Cholesky
 factorizations and triangular solves (row ``lapack``), instead of the small-matrix
 kernels; its states agree to float rounding, not bit for bit.
@@ -275,8 +281,15 @@ def main(argv=None) -> int:
     ap.add_argument("--dot-macs", type=int, nargs="*", default=[],
                     help="also time the fused step with dots of up to each of these many "
                          "multiply-adds per member as loop code (rows fused_macs_N)")
+    ap.add_argument("--small-order", type=int, default=None, metavar="N",
+                    help="lower factorizations and solves of order up to N to the small-"
+                         f"matrix kernels in the scoped rows (default {lapack.SMALL_ORDER})")
     ap.add_argument("--out", default="profile_step.json")
     args = ap.parse_args(argv)
+    if args.small_order is not None:
+        if args.small_order < 1:
+            ap.error(f"--small-order must be at least 1; got {args.small_order}")
+        lapack.SMALL_ORDER = args.small_order
     rows = profile(args.env, args.popsize, args.steps, args.repeats, args.loop_forms,
                    args.chunks, args.lapack, args.fused, args.dot_macs)
     full = rows[0]["us_per_step"]
@@ -287,7 +300,8 @@ def main(argv=None) -> int:
         print(f"{r['variant']:15s} {r['steps_per_s']:9.0f} {r['us_per_step']:8.2f} "
               f"{r['us_per_step'] / full:8.2f}        {same}")
     with open(args.out, "w") as f:
-        json.dump(dict(rows=rows), f, indent=2)
+        json.dump(dict(rows=rows, small_order=lapack.SMALL_ORDER,
+                       dot_macs=fused.SMALL_DOT_MACS), f, indent=2)
     return 0
 
 

@@ -5,6 +5,11 @@ seeded suite of pushes, slopes, rough ground, mass and friction changes.
     python scripts/robustness.py --robot envs/assets/dog.xml --params runs/dog-seed0 --out dog.json
     python scripts/robustness.py --env walker --feedback posture,placement \
         --params runs/walker-balance/seed0 --video "+6 deg" slope.mp4
+    python scripts/robustness.py --env walker --feedback posture,placement,lean \
+        --params runs/walker-balance/seed{0,1,2,3,4} --gain k_lean=0 --out no-lean.json
+    python scripts/robustness.py --env walker --feedback posture,placement,lean \
+        --params runs/walker-balance/seed0 --uphill runs/walker-up6/seed0 \
+        --downhill runs/walker-down6/seed0 --out scheduled.json
 
 ``--params`` takes one or more files: a run's ``best_params.npz`` (or its directory), or
 a ``.npy`` of the weights. Every gait runs every condition of
@@ -15,6 +20,23 @@ frictions) and its rough-ground model. It prints a table (per condition: the fra
 of the gaits that did not fall in the episode, their mean speed and distance), the
 survival per group of conditions and overall, and writes them as JSON; the overall
 survival, over every gait and condition, is under ``overall_survival``.
+
+``--uphill RUN ...`` and ``--downhill RUN ...`` (one run per ``--params`` gait, in the
+same order, each trained on one slope by ``scripts/train_condition.py``) run each gait
+scheduled on the slope (:func:`jaxdmp_envs.feedback.slope_schedule`): its own parameters
+on flat ground, blended with its uphill or downhill run's as the slope estimate
+approaches that run's slope.
+
+``--criterion`` also checks each gait against its robot's walking criterion on the
+nominal model, as training checks it (the gait's terms from the nominal start and, where
+the robot has them, the pushed starts), under ``criterion`` in the JSON: for a gait run
+otherwise than as trained (scheduled, or with gains set by hand), whether it still is
+the gait the criterion asks for.
+
+``--gain NAME=VALUE`` (repeatable) runs every gait with that learned feedback gain set
+to VALUE, in its units (``k_lean=0``, ``cv=0.5``; the names of
+:func:`jaxdmp_envs.feedback.gains_of`, per-DoF gains as ``k_slope[0]``), the rest as
+trained: an ablation, or a hand-set gain, on the same gaits.
 """
 
 from __future__ import annotations
@@ -47,13 +69,81 @@ def select(names: list, batch, groups: set | None):
     return [names[i] for i in keep], jax.tree.map(lambda a: a[np.asarray(keep)], batch)
 
 
+class GainError(ValueError):
+    """A ``--gain`` that the gaits' feedback does not learn."""
+
+
+def with_gains(weights, loop, values: dict[str, float] | None):
+    """``weights`` (a gait's, or G gaits' stacked) with the learned gains named in
+    ``values`` set to them (their units; stored over their scales), the rest as they
+    are. :class:`GainError` for a gain that ``loop`` does not learn."""
+    if not values:
+        return weights
+    gains = () if loop is None or loop.balance is None else loop.balance.gains
+    names = [g.name for g in gains]
+    unknown = sorted(set(values) - set(names))
+    if unknown:
+        raise GainError(f"--gain: {', '.join(unknown)} is not a gain of feedback "
+                         f"{loop.feedback if loop is not None else 'none'!r}; its gains: "
+                         f"{', '.join(names) or 'none'}")
+    g = np.array(weights["gains"], np.float32)
+    for name, value in values.items():
+        k = names.index(name)
+        g[..., k] = value / gains[k].scale
+    return dict(weights, gains=g)
+
+
+def schedules(loaded: list, uphill: list[str] | None, downhill: list[str] | None,
+              env_name: str) -> list:
+    """The gaits ``loaded`` scheduled on the slope with their ``uphill`` and ``downhill``
+    runs (one per gait, in order; None: that direction not scheduled), or as they are
+    when neither is given. ValueError for a count that differs from the gaits', a run
+    that is not on a slope of the direction it is given for, or gaits without gains."""
+    if uphill is None and downhill is None:
+        return loaded
+    out = []
+    for name, runs in (("--uphill", uphill), ("--downhill", downhill)):
+        if runs is not None and len(runs) != len(loaded):
+            raise ValueError(f"{name} takes one run per --params gait ({len(loaded)}); "
+                             f"got {len(runs)}")
+    for k, flat in enumerate(loaded):
+        ups = trained.load_slope_gait(uphill[k], env_name) if uphill else (None, 0.1)
+        downs = trained.load_slope_gait(downhill[k], env_name) if downhill else (None, -0.1)
+        if not ups[1] > 0 or not downs[1] < 0:
+            bad = uphill[k] if not ups[1] > 0 else downhill[k]
+            raise ValueError(f"{bad}: an --uphill run must be on a slope up (+ deg) and a "
+                             f"--downhill run on one down (- deg)")
+        out.append(feedback_module.slope_schedule(flat, ups[0], downs[0], ups[1], downs[1]))
+    return out
+
+
+def parse_gains(items: list[str] | None) -> dict[str, float]:
+    """``["cv=0.5", "k_lean=0"]`` -> ``{"cv": 0.5, "k_lean": 0.0}``; ValueError for an
+    item that is not NAME=VALUE with a finite number, or a name given twice."""
+    out: dict[str, float] = {}
+    for item in items or ():
+        name, sep, value = item.partition("=")
+        try:
+            v = float(value)
+        except ValueError:
+            v = float("nan")
+        if not sep or not name.strip() or not np.isfinite(v):
+            raise ValueError(f"--gain takes NAME=VALUE with a finite number; got {item!r}")
+        if name.strip() in out:
+            raise ValueError(f"--gain sets {name.strip()!r} twice")
+        out[name.strip()] = v
+    return out
+
+
 def run_suite(env_name: str, weights: np.ndarray, t_max: float = 10.0,
               feedback: str = "none", groups: set | None = None,
-              robot_file: str | None = None) -> dict:
+              robot_file: str | None = None, gains: dict[str, float] | None = None) -> dict:
     """Every gait of ``weights`` (G, ...) over the suite (or its ``groups``), open loop
     or closed loop (``feedback``): per condition (C,) the group, the label and, per gait
-    (G, C), survived, speed and distance. ``robot_file``: see :func:`robot`."""
+    (G, C), survived, speed and distance. ``robot_file``: see :func:`robot`; ``gains``:
+    learned gains set by hand (:func:`with_gains`)."""
     r, p, loop = trained.gait(env_name, feedback, robot_file, t_max)
+    weights = with_gains(weights, loop, gains)
     env = p.env
     flat_names, flat, rough_names, rough, terrain = robustness.suite(env, r.suite)
     trunk = robustness.body_id(env.mj_model, r.suite.trunk)
@@ -81,8 +171,34 @@ def run_suite(env_name: str, weights: np.ndarray, t_max: float = 10.0,
     return dict(groups=[g for g, _ in names], labels=[label for _, label in names], **out)
 
 
+def criterion(env_name: str, weights, t_max: float = 10.0, feedback: str = "none",
+              robot_file: str | None = None, gains: dict[str, float] | None = None) -> dict:
+    """Each gait of ``weights`` (G, ...) against the robot's walking criterion on its
+    nominal model (``plan.ok`` of the nominal start's metrics and, for a robot with
+    pushed starts, of the four from ``-push`` to ``+push`` m/s): per gait, ``met`` and
+    ``starts_ok`` (G, n_starts) with the start speeds."""
+    r, p, loop = trained.gait(env_name, feedback, robot_file, t_max)
+    weights = with_gains(weights, loop, gains)
+    env, n = p.env, p.cfg.n_steps
+    trunk = robustness.body_id(env.mj_model, r.suite.trunk)
+    starts = [0.0] + ([float(v) for v in np.linspace(-p.push, p.push, 4)] if p.push > 0
+                      else [])
+    run = feedback_module.recorded(env, loop, p.targets, n)
+
+    def per_gait(w):
+        oks = []
+        for vx in starts:
+            rec, q = run(w, env.sys, None, trunk, vx)
+            oks.append(p.ok(p.score(rec, q)[1]))
+        return jnp.stack(oks)
+
+    ok = np.asarray(jax.jit(jax.vmap(per_gait))(jax.tree.map(jnp.asarray, weights)))
+    return dict(met=ok.all(axis=1).tolist(), starts_ok=ok.tolist(), start_speeds_mps=starts)
+
+
 def render_condition(env_name: str, weights, condition: str, out: str, t_max: float = 10.0,
-                     feedback: str = "none", robot_file: str | None = None) -> dict:
+                     feedback: str = "none", robot_file: str | None = None,
+                     gains: dict[str, float] | None = None) -> dict:
     """A video (MP4 or GIF by ``out``'s suffix) of one gait's episode under the suite's
     condition whose label is ``condition`` (as the table prints it, "+6 deg", "2 cm,
     ground 0"). On a slope, the frames are turned by the slope's angle, so that gravity
@@ -92,6 +208,7 @@ def render_condition(env_name: str, weights, condition: str, out: str, t_max: fl
     from PIL import Image
 
     r, p, loop = trained.gait(env_name, feedback, robot_file, t_max)
+    weights = with_gains(weights, loop, gains)
     env = p.env
     trunk = robustness.body_id(env.mj_model, r.suite.trunk)
     try:
@@ -175,9 +292,21 @@ def main(argv=None) -> int:
     ap.add_argument("--video", nargs=2, default=None, metavar=("CONDITION", "OUT.mp4"),
                     help="instead of the table, render the first gait's episode under the "
                          "condition with this label (\"+6 deg\", \"2 cm, ground 0\")")
+    ap.add_argument("--uphill", nargs="+", default=None, metavar="RUN",
+                    help="schedule each gait on the slope with this uphill run "
+                         "(scripts/train_condition.py), one per --params gait")
+    ap.add_argument("--downhill", nargs="+", default=None, metavar="RUN",
+                    help="the same, downhill")
+    ap.add_argument("--criterion", action="store_true",
+                    help="also check each gait against the walking criterion on the nominal "
+                         "model (JSON key criterion)")
+    ap.add_argument("--gain", action="append", default=None, metavar="NAME=VALUE",
+                    help="run the gaits with this learned feedback gain set to VALUE (its "
+                         "units), the rest as trained; repeatable")
     args = ap.parse_args(argv)
     try:
         args.feedback = feedback_module.canonical(args.feedback)
+        set_gains = parse_gains(args.gain)
     except ValueError as exc:
         ap.error(str(exc))
     env_name = "robot" if args.robot else args.env
@@ -188,10 +317,18 @@ def main(argv=None) -> int:
     if feedback_module.gains_of(args.feedback) != () and not all(isinstance(x, dict)
                                                                   for x in loaded):
         ap.error(f"feedback {args.feedback} learns gains: give runs trained with it")
+    try:
+        loaded = schedules(loaded, args.uphill, args.downhill, env_name)
+    except ValueError as e:
+        ap.error(str(e))
     weights = jax.tree.map(lambda *a: np.stack(a), *loaded)
     if args.video is not None:
-        shown = render_condition(env_name, jax.tree.map(lambda a: a[0], weights), args.video[0],
-                                 args.video[1], args.t_max, args.feedback, args.robot)
+        try:
+            shown = render_condition(env_name, jax.tree.map(lambda a: a[0], weights),
+                                     args.video[0], args.video[1], args.t_max, args.feedback,
+                                     args.robot, set_gains)
+        except GainError as exc:
+            ap.error(str(exc))
         print(json.dumps(shown))
         return 0
     t0 = time.perf_counter()
@@ -199,11 +336,21 @@ def main(argv=None) -> int:
     known = {"nominal", "push", "slope", "mass", "friction", "rough"}
     if groups is not None and not groups <= known:
         ap.error(f"unknown groups {sorted(groups - known)}; known: {', '.join(sorted(known))}")
-    r = run_suite(env_name, weights, args.t_max, args.feedback, groups, args.robot)
+    try:
+        r = run_suite(env_name, weights, args.t_max, args.feedback, groups, args.robot,
+                      set_gains)
+    except GainError as exc:
+        ap.error(str(exc))
     s = summarize(r)
     print(table(s, len(loaded)))
+    checked = None
+    if args.criterion:
+        checked = criterion(env_name, weights, args.t_max, args.feedback, args.robot, set_gains)
+        print(f"walking criterion on the nominal model: met by {sum(checked['met'])} of "
+              f"{len(loaded)} gaits ({checked['met']})")
     result = dict(env=env_name, robot=args.robot, feedback=args.feedback, params=args.params,
-                  t_max=args.t_max,
+                  uphill=args.uphill, downhill=args.downhill, criterion=checked,
+                  t_max=args.t_max, gains_set=set_gains,
                   wall_s=time.perf_counter() - t0, **s,
                   per_gait=dict(survived=r["survived"].tolist(),
                                 speed_mps=r["speed_mps"].tolist(),

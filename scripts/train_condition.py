@@ -10,11 +10,25 @@ there if it had to do nothing else (a specialist, beside the generalists that
 
 CMA-ES (:func:`jaxdmp.minimize`, lambda ``--popsize``, sigma ``--sigma``) minimizes the
 robot's cost of the episode under the condition (:func:`jaxdmp_envs.robustness.named`,
-labelled as ``scripts/robustness.py`` prints it), plus ``--fall-penalty`` if it falls,
+labelled as ``scripts/robustness.py`` prints it; with several, the mean of their
+episodes' costs), plus ``--fall-penalty`` for each that falls,
 from the task's start or a run's parameters (``--init``). It writes OUT/best_params.npz
 (the final mean, as a randomized run hands back) and OUT/result.json: the metrics of
 that mean under the condition and whether it meets the walking criterion there, which
 ``scripts/robustness.py --params OUT`` reads.
+
+``--scheduled-from RUN`` trains the gait that a slope schedule runs on the slope instead
+(:func:`jaxdmp_envs.feedback.slope_schedule`): each episode runs RUN's gait scheduled
+with the candidate, whose slope is the steepest of the ``--condition`` slopes (uphill or
+downhill, all of one sign), so that the candidate learns to take over from RUN's gait
+as the slope estimate grows, not only to walk on the slope from the start. Several
+``--condition`` labels average their costs ("+3 deg" "+6 deg": the halfway blend too).
+``--init`` defaults to RUN. ``scripts/robustness.py --uphill OUT`` (or ``--downhill``)
+reads the result.
+
+    python scripts/train_condition.py --env walker --feedback posture,placement,lean \
+        --scheduled-from runs/walker-balance-lean-x6/seed0 --condition "+3 deg" "+6 deg" \
+        --generations 60 --out runs/walker-up-sched
 """
 
 from __future__ import annotations
@@ -41,11 +55,47 @@ import jaxdmp
 from jaxdmp import tasks
 
 
+def scheduled(args, env, r) -> tuple[str, object]:
+    """For ``--scheduled-from``: the steepest of the ``--condition`` slopes (the label the
+    run records as its ``condition``, whose slope the schedule reads) and ``x ->`` the
+    slope schedule of the run's gait with ``x`` on it. ValueError for conditions that are
+    not slopes of one sign, or a run without gains."""
+    flat = trained.load_params(args.scheduled_from, args.env)
+    if not isinstance(flat, dict):
+        raise ValueError(f"--scheduled-from {args.scheduled_from}: a run without feedback "
+                         f"gains (a slope schedule needs a feedback with balance terms)")
+    slopes = []
+    for label in args.condition:
+        degrees = None
+        if label.endswith(" deg"):
+            try:
+                degrees = float(label[:-4])
+            except ValueError:
+                degrees = None
+        slopes.append(degrees)
+    if None in slopes or 0.0 in slopes or len({s > 0 for s in slopes}) != 1:
+        raise ValueError(f"--scheduled-from trains on slopes of one sign; got conditions "
+                         f"{args.condition}")
+    k = int(np.argmax(np.abs(slopes)))
+    theta = float(np.deg2rad(slopes[k]))
+    flat = jax.tree.map(jnp.asarray, flat)
+
+    def schedule(x):
+        if theta > 0:
+            return feedback_module.slope_schedule(flat, up=x, up_slope=theta)
+        return feedback_module.slope_schedule(flat, down=x, down_slope=theta)
+
+    return args.condition[k], schedule
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--env", default="walker", choices=("walker", "quadruped", "dog"))
     ap.add_argument("--feedback", default="none", help="as jaxdmp-train --feedback")
-    ap.add_argument("--condition", required=True, help='a suite label, e.g. "+6 deg"')
+    ap.add_argument("--condition", required=True, nargs="+",
+                    help='suite labels, e.g. "+6 deg" (several: their mean cost)')
+    ap.add_argument("--scheduled-from", default=None, metavar="RUN",
+                    help="train the gait that RUN's gait is scheduled with on the slopes")
     ap.add_argument("--init", default=None, help="a run's best_params.npz or its folder")
     ap.add_argument("--generations", type=int, default=60)
     ap.add_argument("--popsize", type=int, default=12)
@@ -56,23 +106,38 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True)
     args = ap.parse_args(argv)
 
+    if args.scheduled_from is not None and args.init is None:
+        args.init = args.scheduled_from
     options = {k: v for k, v in (("feedback", args.feedback), ("init", args.init))
                if v not in (None, "none")}
     x0 = tasks.make(args.env, t_max=args.t_max, **options).x0
     r, p, loop = trained.gait(args.env, args.feedback, None, args.t_max)
     env = p.env
-    try:
-        c, terrain = robustness.named(env, r.suite, args.condition)
-    except ValueError as e:
-        raise SystemExit(f"train_condition.py: {e}") from None
-    sys_ = env.sys if terrain is None else mjx.put_model(terrain)
-    c = jax.tree.map(jnp.asarray, c)
+    named = []
+    for label in args.condition:
+        try:
+            c, terrain = robustness.named(env, r.suite, label)
+        except ValueError as e:
+            raise SystemExit(f"train_condition.py: {e}") from None
+        named.append((jax.tree.map(jnp.asarray, c),
+                      env.sys if terrain is None else mjx.put_model(terrain)))
     trunk = robustness.body_id(env.mj_model, r.suite.trunk)
     on = feedback_module.recorded(env, loop, p.targets, p.cfg.n_steps)
+    condition = args.condition[0]
+    schedule = None
+    if args.scheduled_from is not None:
+        try:
+            condition, schedule = scheduled(args, env, r)
+        except ValueError as e:
+            raise SystemExit(f"train_condition.py: {e}") from None
 
-    def scored(w):  # (cost with the fall penalty, metrics) of the episode under c
-        j, m = p.score(*on(w, sys_, c, trunk))
-        return j + args.fall_penalty * m["fell"], m
+    def scored(w):  # (mean cost with the fall penalty, the last condition's metrics)
+        js = []
+        for c, sys_ in named:
+            x = w if schedule is None else schedule(w)
+            j, m = p.score(*on(x, sys_, c, trunk))
+            js.append(j + args.fall_penalty * m["fell"])
+        return sum(js) / len(js), m
 
     t0 = time.perf_counter()
     res = jaxdmp.minimize(lambda w: scored(w)[0], x0, sigma=args.sigma,
@@ -84,7 +149,8 @@ def main(argv=None) -> int:
     np.savez(os.path.join(args.out, "best_params.npz"),
              **{k: np.asarray(v) for k, v in params.items()})
     metrics = {k: float(v) for k, v in m.items() if np.ndim(v) == 0}
-    result = dict(env=args.env, feedback=args.feedback, condition=args.condition,
+    result = dict(env=args.env, feedback=args.feedback, condition=condition,
+                  conditions=args.condition, scheduled_from=args.scheduled_from,
                   init=args.init, popsize=args.popsize, sigma=args.sigma,
                   generations=args.generations, fall_penalty=args.fall_penalty,
                   seed=args.seed, rollouts=args.popsize * args.generations,
@@ -92,7 +158,7 @@ def main(argv=None) -> int:
                   wall_s=time.perf_counter() - t0)
     with open(os.path.join(args.out, "result.json"), "w") as f:
         json.dump(result, f, indent=1)
-    print(f"{args.condition}: cost {float(j):.3f}, speed {metrics['speed_mps']:.2f} m/s, "
+    print(f"{', '.join(args.condition)}: cost {float(j):.3f}, speed {metrics['speed_mps']:.2f} m/s, "
           f"{'fell' if metrics['fell'] else 'no fall'}, "
           f"{'meets' if result['meets_criterion_there'] else 'misses'} the criterion there; "
           f"wrote {args.out}")

@@ -10,6 +10,9 @@ first met, which parameters the run reported (its champion, or the task's rule w
 one) and their metrics, whether they meet the criterion as the run's ``result.json``
 says, whether the saved ``best_params.npz``, evaluated again here by the task's
 metrics, meets it (``saved_meets_criterion``), and whether the final CMA-ES mean does.
+
+``--init`` may name each seed's own start: ``{seed}`` in it becomes the seed, so that
+``--init runs/walker-seeds/seed{seed}`` goes on from each seed's earlier run.
 """
 
 from __future__ import annotations
@@ -33,6 +36,11 @@ from jaxdmp import cli, tasks  # noqa: E402
 from jaxdmp.cli import outputs  # noqa: E402
 
 
+def init_for(init: str, seed: int) -> str:
+    """``--init`` for one seed's run: ``{seed}`` replaced by the seed (the rest as is)."""
+    return init.replace("{seed}", str(seed))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--env", default="walker")
@@ -40,7 +48,8 @@ def main(argv=None) -> int:
     ap.add_argument("--popsize", type=int, default=16)
     ap.add_argument("--generations", type=int, default=38)
     ap.add_argument("--sigma", type=float, default=None)
-    ap.add_argument("--init", default=None)
+    ap.add_argument("--init", default=None,
+                    help="as jaxdmp-train --init; {seed} in it becomes each run's seed")
     ap.add_argument("--physics", default="mjx", choices=("mjx", "native"))
     ap.add_argument("--feedback", default="none", metavar="TERM[,TERM...]",
                     help="as jaxdmp-train --feedback")
@@ -66,7 +75,7 @@ def main(argv=None) -> int:
         if args.physics != "mjx":
             flags += ["--physics", args.physics]
         if args.init is not None:
-            flags += ["--init", args.init]
+            flags += ["--init", init_for(args.init, seed)]
         if args.feedback != "none":
             flags += ["--feedback", args.feedback]
         if args.randomize:

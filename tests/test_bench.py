@@ -25,14 +25,32 @@ def test_bench_rollouts_writes_rows_and_the_ratio(tmp_path):
     assert [(row["popsize"], row["backend"]) for row in r["rows"]] == [
         (256, b) for b in ("mjx", "mjx_library", "native_full", "native")]
     by = {(row["popsize"], row["backend"]): row for row in r["rows"]}
-    assert r["ratio_vs_native"] == by[256, "mjx"]["ratio"]
-    assert r["native_backend_ratio"] == by[256, "native_full"]["ratio"]
+    assert r["ratio_vs_native"] == r["ratio_vs_native_walker"] == by[256, "mjx"]["ratio"]
+    assert (r["native_backend_ratio"] == r["native_backend_ratio_walker"]
+            == by[256, "native_full"]["ratio"])
     for row in r["rows"]:  # each backend against the raw rollout of its own controls
         assert row["ratio"] == pytest.approx(row["steps_per_s"] / row["raw_steps_per_s"])
         assert row["physics_steps"] == 10  # 0.05 s of 5 ms steps
     # the two rows of a population size time the same raw rollout
     assert by[256, "mjx"]["raw_steps_per_s"] == by[256, "native"]["raw_steps_per_s"]
     assert by[256, "mjx_library"]["raw_steps_per_s"] == by[256, "mjx"]["raw_steps_per_s"]
+
+
+def test_bench_rollouts_reports_each_robots_ratios(script):
+    """``ratio_vs_native_<robot>`` for every robot of the run, ``ratio_vs_native`` for the
+    walker (or the first robot without it); None where population 256 was not run."""
+    bench = script("bench_rollouts")
+    rows = [dict(env=e, popsize=p, backend=b, ratio=r)
+            for e, p, b, r in (("walker", 256, "mjx", 0.8), ("walker", 256, "native_full", 0.9),
+                               ("quadruped", 256, "mjx", 0.3),
+                               ("quadruped", 256, "native_full", 1.0),
+                               ("dog", 64, "mjx", 0.5), ("dog", 256, "mjx", 0.4))]
+    out = bench.ratio_keys(rows, ["walker", "quadruped", "dog"], "walker")
+    assert out == dict(ratio_vs_native=0.8, native_backend_ratio=0.9,
+                       ratio_vs_native_walker=0.8, native_backend_ratio_walker=0.9,
+                       ratio_vs_native_quadruped=0.3, native_backend_ratio_quadruped=1.0,
+                       ratio_vs_native_dog=0.4, native_backend_ratio_dog=None)
+    assert bench.ratio_keys(rows[-2:], ["dog"], "dog")["ratio_vs_native"] == 0.4
 
 
 def test_end_to_end_keeps_each_backends_fastest_repeat(script):
@@ -47,6 +65,20 @@ def test_end_to_end_keeps_each_backends_fastest_repeat(script):
     rows = [dict(env="walker", seed=s, native=dict(criterion_wall_s=n),
                  sequential=dict(criterion_wall_s=q)) for s, n, q in ((0, 1.0, 3.0), (1, 2.0, 2.0))]
     assert e2e.speedup(rows, "walker", "native") == pytest.approx(2.0)
+
+
+def test_end_to_end_reads_a_history_with_unchecked_generations(script, tmp_path):
+    """A generation whose parameters were not checked leaves ``criterion_passed`` empty
+    in ``history.csv``; the benchmark still reads the first generation's wall time."""
+    e2e = script("bench_end_to_end")
+    from jaxdmp.cli import outputs
+
+    history = tmp_path / "history.csv"
+    head = ",".join(outputs.HISTORY_HEADER)
+    n = len(outputs.HISTORY_HEADER)
+    rows = [["1"] * (n - 1) + ["1.25"], ["2"] * (n - 2) + ["", "2.5"]]
+    history.write_text("\n".join([head] + [",".join(r) for r in rows]) + "\n")
+    assert e2e.first_generation_wall(str(history)) == 1.25
 
 
 def test_the_sequential_loop_scores_as_the_task(script):

@@ -378,3 +378,32 @@ def test_balance_tasks_learn_the_gains_and_bad_input_is_one_line(tmp_path, capsy
         assert cli.main(["--env", "walker", *flags, "--out", out, "--no-progress"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1, err
+
+
+def test_a_slope_schedule_blends_the_gaits_by_the_slope_estimate(env, loops):
+    """``scheduled_params`` is the flat gait at slope 0, the uphill or downhill gait from
+    their slopes on, and the linear blend between; a schedule of the gait with itself
+    runs the gait's own episode (to float rounding); bad schedules are errors."""
+    p, loop = _plan_and_loop(walker.ROBOT, "posture,placement,lean")
+    scales = np.array([g.scale for g in loop.balance.gains], np.float32)
+    flat = dict(weights=np.asarray(p.x0, np.float32),
+                gains=np.full(len(scales), 0.1, np.float32))
+    up = dict(weights=flat["weights"] + 0.2, gains=flat["gains"] + 1.0)
+    down = dict(weights=flat["weights"] - 0.4, gains=flat["gains"] - 2.0)
+    x = jax.tree.map(jnp.asarray, feedback.slope_schedule(flat, up, down, 0.1, -0.05))
+    blend = jax.jit(lambda s: feedback.scheduled_params(loop, x, s))
+    for slope, a, b in ((0.0, 0, 0), (0.05, 0.5, 0), (0.1, 1, 0), (0.3, 1, 0),
+                        (-0.025, 0, 0.5), (-0.05, 0, 1), (-0.2, 0, 1)):
+        w, g = blend(jnp.asarray(slope, jnp.float32))
+        np.testing.assert_allclose(w, flat["weights"] + 0.2 * a - 0.4 * b, atol=1e-6)
+        np.testing.assert_allclose(g, (flat["gains"] + 1.0 * a - 2.0 * b) * scales,
+                                   atol=1e-6)
+    run = jax.jit(lambda x: feedback.episode(env, env.sys, loop, x, N)[1])
+    # the same gait, its parameters made inside the scan: float rounding apart (4e-7 rad)
+    np.testing.assert_allclose(run(feedback.slope_schedule(flat)), run(flat), atol=1e-5)
+    with pytest.raises(ValueError, match="up_slope > 0 and down_slope < 0"):
+        feedback.slope_schedule(flat, up, down, -0.1, -0.05)
+    with pytest.raises(ValueError, match="balance terms"):
+        feedback.slope_schedule(flat["weights"])
+    with pytest.raises(ValueError, match="needs the slope estimate"):
+        feedback.episode(env, env.sys, loops["phase_reset"], feedback.slope_schedule(flat), N)

@@ -211,14 +211,59 @@ def test_script_runs_balance_gaits_and_renders_a_condition(tmp_path, script):
     out = tmp_path / "r.json"
     flags = ["--env", "walker", "--feedback", "posture,placement", "--params", str(run),
              "--t-max", "0.5"]
-    assert script("robustness").main(flags + ["--groups", "slope", "--out", str(out)]) == 0
-    assert np.asarray(json.loads(out.read_text())["per_gait"]["survived"]).shape == (1, 4)
+    assert script("robustness").main(flags + ["--groups", "slope", "--out", str(out),
+                                              "--criterion"]) == 0
+    r = json.loads(out.read_text())
+    assert np.asarray(r["per_gait"]["survived"]).shape == (1, 4)
+    # the walking criterion from the nominal and the four pushed starts, as training's
+    c = r["criterion"]
+    assert np.asarray(c["starts_ok"]).shape == (1, 5) and len(c["start_speeds_mps"]) == 5
+    assert c["met"] == [all(c["starts_ok"][0])]
+    assert c["start_speeds_mps"][0] == 0.0 and c["start_speeds_mps"][-1] == walker.PUSH
     with pytest.raises(SystemExit, match="no condition"):
         script("robustness").main(flags + ["--video", "+7 deg", str(tmp_path / "v.gif")])
     if opengl.missing_message() is None:
         assert script("robustness").main(flags + ["--video", "+6 deg",
                                                   str(tmp_path / "v.gif")]) == 0
         assert (tmp_path / "v.gif").stat().st_size > 0
+
+
+def test_script_sets_learned_gains_by_hand(tmp_path, script):
+    """``--gain NAME=VALUE`` sets a learned gain, in its units, in every gait (the rest as
+    trained); a gain the feedback does not learn, or a malformed item, is one line and
+    exit 2."""
+    from jaxdmp_envs import trained
+
+    rb = script("robustness")
+    _, _, loop = trained.gait("walker", "posture,placement", None, 0.5)
+    stacked = dict(weights=np.zeros((2, 2, 8), np.float32),
+                   gains=np.arange(14, dtype=np.float32).reshape(2, 7))
+    out = rb.with_gains(stacked, loop, rb.parse_gains(["cd=0.5", "velocity_ref=-1"]))
+    names = [g.name for g in loop.balance.gains]
+    scale = {g.name: g.scale for g in loop.balance.gains}
+    want = np.arange(14, dtype=np.float32).reshape(2, 7)
+    want[:, names.index("cd")] = 0.5 / scale["cd"]
+    want[:, names.index("velocity_ref")] = -1.0 / scale["velocity_ref"]
+    np.testing.assert_array_equal(out["gains"], want)
+    np.testing.assert_array_equal(stacked["gains"], np.arange(14).reshape(2, 7))  # a copy
+    assert rb.with_gains(stacked, loop, {}) is stacked
+    with pytest.raises(rb.GainError, match="k_lean is not a gain.*its gains: kp, kd"):
+        rb.with_gains(stacked, loop, {"k_lean": 0.0})
+    for bad, msg in ((["cd"], "NAME=VALUE"), (["cd=x"], "finite"), (["cd=nan"], "finite"),
+                     (["cd=1", "cd=2"], "twice")):
+        with pytest.raises(ValueError, match=msg):
+            rb.parse_gains(bad)
+    run = tmp_path / "run"
+    run.mkdir()
+    np.savez(run / "best_params.npz", weights=walker.hand_tuned_weights(),
+             gains=np.zeros(7, np.float32))
+    (run / "result.json").write_text(json.dumps({"env": "walker"}))
+    flags = ["--env", "walker", "--feedback", "posture,placement", "--params", str(run),
+             "--t-max", "0.5", "--out", str(tmp_path / "r.json")]
+    for bad in (["--gain", "k_lean=1"], ["--gain", "cd"]):
+        with pytest.raises(SystemExit) as e:
+            rb.main(flags + bad)
+        assert e.value.code == 2
 
 
 def test_a_specialist_trains_on_one_named_condition(tmp_path, script, env):
@@ -247,6 +292,32 @@ def test_a_specialist_trains_on_one_named_condition(tmp_path, script, env):
     with pytest.raises(SystemExit, match="no condition"):
         script("train_condition").main(flags[:2] + ["--condition", "+7 deg", "--out",
                                                      str(tmp_path / "x")])
+
+
+def test_a_slope_gait_trains_inside_the_schedule(tmp_path, script):
+    """``train_condition.py --scheduled-from RUN`` trains the gait that RUN's gait is
+    scheduled with, on the mean cost of several slopes of one sign, and records the
+    steepest as the run's slope (what ``--uphill`` reads); mixed signs are an error."""
+    from jaxdmp_envs import trained
+
+    flat = tmp_path / "flat"
+    flat.mkdir()
+    np.savez(flat / "best_params.npz", weights=walker.hand_tuned_weights(),
+             gains=np.zeros(7, np.float32))
+    (flat / "result.json").write_text(json.dumps({"env": "walker"}))
+    out = tmp_path / "up"
+    flags = ["--env", "walker", "--feedback", "posture,placement", "--scheduled-from",
+             str(flat), "--t-max", "0.3", "--popsize", "4", "--generations", "2"]
+    assert script("train_condition").main(flags + ["--condition", "+3 deg", "+6 deg",
+                                                   "--out", str(out)]) == 0
+    r = json.loads((out / "result.json").read_text())
+    assert r["condition"] == "+6 deg" and r["conditions"] == ["+3 deg", "+6 deg"]
+    assert r["scheduled_from"] == str(flat) and r["init"] == str(flat)
+    x, slope = trained.load_slope_gait(str(out), "walker")
+    assert slope == pytest.approx(np.deg2rad(6.0)) and x["gains"].shape == (7,)
+    with pytest.raises(SystemExit, match="slopes of one sign"):
+        script("train_condition").main(flags + ["--condition", "+3 deg", "-6 deg", "--out",
+                                                str(tmp_path / "x")])
 
 
 def test_random_conditions_stay_in_the_suites_ranges(env):
@@ -414,3 +485,44 @@ def test_the_terrain_model_keeps_the_robots_ids():
             [mujoco.mj_id2name(m, kind, i) for i in range(n)]
     np.testing.assert_array_equal(tm.geom_type[:m.ngeom], m.geom_type)
     assert tm.geom_type[-1] == mujoco.mjtGeom.mjGEOM_HFIELD
+
+
+def test_train_seeds_starts_each_seed_from_its_own_run(script):
+    """``train_seeds.py --init`` with ``{seed}`` goes on from each seed's earlier run."""
+    ts = script("train_seeds")
+    assert ts.init_for("runs/walker-x6/seed{seed}", 3) == "runs/walker-x6/seed3"
+    assert ts.init_for("runs/walker-x6/seed0", 3) == "runs/walker-x6/seed0"
+
+
+def test_script_schedules_each_gait_with_its_slope_runs(tmp_path, script):
+    """``--uphill`` and ``--downhill`` pair each gait with a run trained on a slope (its
+    slope read from the run's condition); a count that differs from the gaits', a run
+    off the slopes or on the other direction's slope, is an error."""
+    rb = script("robustness")
+
+    def run(name, condition, gains=True):
+        d = tmp_path / name
+        d.mkdir()
+        w = np.full((2, 8), len(name), np.float32)
+        arrays = dict(weights=w, gains=np.zeros(7, np.float32)) if gains else dict(params=w)
+        np.savez(d / "best_params.npz", **arrays)
+        (d / "result.json").write_text(json.dumps({"env": "walker", "condition": condition}))
+        return str(d)
+
+    flat = [dict(weights=np.zeros((2, 8), np.float32), gains=np.zeros(7, np.float32))] * 2
+    up, down = run("up", "+6 deg"), run("down6", "-3 deg")
+    out = rb.schedules(flat, [up, up], [down, down], "walker")
+    assert len(out) == 2 and out[0]["up_slope"] == pytest.approx(np.deg2rad(6.0))
+    assert out[0]["down_slope"] == pytest.approx(np.deg2rad(-3.0))
+    np.testing.assert_array_equal(out[1]["down"]["weights"], np.full((2, 8), 5.0))
+    only_up = rb.schedules(flat, [up, up], None, "walker")[0]
+    np.testing.assert_array_equal(only_up["down"]["weights"], flat[0]["weights"])
+    assert rb.schedules(flat, None, None, "walker") is flat
+    with pytest.raises(ValueError, match="one run per --params gait"):
+        rb.schedules(flat, [up], None, "walker")
+    with pytest.raises(ValueError, match="slope up"):
+        rb.schedules(flat, [down, down], None, "walker")
+    with pytest.raises(ValueError, match="not a run on a slope"):
+        rb.schedules(flat, [run("mu", "mu 0.5")] * 2, None, "walker")
+    with pytest.raises(ValueError, match="no feedback gains"):
+        rb.schedules(flat, [run("bare", "+6 deg", gains=False)] * 2, None, "walker")
