@@ -208,9 +208,9 @@ def slope_schedule(flat, up=None, down=None, up_slope: float = 0.1, down_slope: 
                          f"{up_slope} and {down_slope}")
     if not (isinstance(flat, dict) and "gains" in flat):
         raise ValueError("a slope schedule blends gaits with balance terms ({weights, gains})")
-    same = lambda x: jax.tree.map(lambda a: a, flat if x is None else x)  # noqa: E731
     batch = np.shape(flat["gains"])[:-1]
-    return dict(weights=flat["weights"], gains=flat["gains"], up=same(up), down=same(down),
+    return dict(weights=flat["weights"], gains=flat["gains"],
+                up=flat if up is None else up, down=flat if down is None else down,
                 up_slope=np.full(batch, up_slope, np.float32),
                 down_slope=np.full(batch, down_slope, np.float32))
 
@@ -373,7 +373,10 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
     couple = "phase_coupling" in terms
     if balance:
         sense = _Sensing(env, m, loop.balance, loop.dt, weights.dtype)
-        gain = dict(zip((g.name for g in loop.balance.gains), gains, strict=True))
+        def named(values):  # the gains by name, as the balance terms read them
+            return dict(zip((g.name for g in loop.balance.gains), values, strict=True))
+
+        gain = named(gains)
         felt0 = sense.start(d0)
 
     def body(carry, i):
@@ -389,7 +392,7 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
             if schedule is not None:  # the gait for the slope estimated so far
                 w_now, g_now = scheduled_params(loop, schedule, felt.slope)
                 step_params = loop.params(w_now)
-                step_gain = dict(zip((g.name for g in loop.balance.gains), g_now, strict=True))
+                step_gain = named(g_now)
             parts = _balance_terms(loop.balance, terms, step_gain, felt, contact)
             coupling = couplings.Sum(tuple(parts) + (() if coupling is None else (coupling,)))
         s = step_unchecked(loop.dmp, step_params, s, dt, coupling=coupling)

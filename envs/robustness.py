@@ -163,6 +163,22 @@ def nominal(mj_model: mujoco.MjModel, hfield: np.ndarray | None = None) -> Condi
                      np.zeros(0, np.float32) if hfield is None else hfield)
 
 
+def slope_label(degrees: float) -> str:
+    """The suite's label of a slope of ``degrees`` (positive uphill): "+6 deg"."""
+    return f"{degrees:+g} deg"
+
+
+def slope_of(label: str) -> float | None:
+    """The slope, degrees, that a label of :func:`slope_label` names ("+6 deg" -> 6.0);
+    None for a label of any other condition."""
+    if not (isinstance(label, str) and label.endswith(" deg")):
+        return None
+    try:
+        return float(label[:-len(" deg")])
+    except ValueError:
+        return None
+
+
 def slope_gravity(g: float, degrees: float) -> np.ndarray:
     """Gravity (3,) that makes the flat floor a slope of ``degrees`` (uphill in +x)."""
     t = math.radians(degrees)
@@ -205,7 +221,7 @@ def suite(env: common.GaitEnv, s: RobotSuite) -> tuple[list[tuple[str, str]], Co
                 names.append(("push", f"{word} {dv:g} m/s at {t:g} s"))
                 flat.append(push_condition(m, s, sign * dv, t, env.dt))
     for deg in s.slopes_deg:
-        names.append(("slope", f"{deg:+g} deg"))
+        names.append(("slope", slope_label(deg)))
         flat.append(nominal(m)._replace(gravity=slope_gravity(g, deg)))
     trunk = body_id(m, s.trunk)
     for f in s.mass_scales:

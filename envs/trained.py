@@ -15,7 +15,7 @@ import os
 
 import numpy as np
 from jaxdmp_envs import feedback as closed_loop
-from jaxdmp_envs import quadruped, walker
+from jaxdmp_envs import quadruped, robustness, walker
 from jaxdmp_envs import task as gait_tasks
 from jaxdmp_envs.robot import GaitPlan, Robot
 
@@ -74,12 +74,7 @@ def load_slope_gait(path: str, env_name: str) -> tuple[dict, float]:
     with open(os.path.join(path, "result.json")) as f:
         r = json.load(f)
     label = r.get("condition")
-    degrees = None
-    if isinstance(label, str) and label.endswith(" deg"):
-        try:
-            degrees = float(label[:-4])
-        except ValueError:
-            degrees = None
+    degrees = robustness.slope_of(label)
     if degrees is None or degrees == 0.0:
         raise ValueError(f"{path} is not a run on a slope (its condition: {label!r}); train "
                          f"one with scripts/train_condition.py --condition \"+6 deg\"")

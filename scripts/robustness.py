@@ -56,6 +56,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxdmp_envs import feedback as feedback_module
 from jaxdmp_envs import robustness, trained
+from jaxdmp_envs import task as gait_tasks
 from mujoco import mjx
 
 ENVS = trained.ENVS
@@ -181,8 +182,8 @@ def criterion(env_name: str, weights, t_max: float = 10.0, feedback: str = "none
     weights = with_gains(weights, loop, gains)
     env, n = p.env, p.cfg.n_steps
     trunk = robustness.body_id(env.mj_model, r.suite.trunk)
-    starts = [0.0] + ([float(v) for v in np.linspace(-p.push, p.push, 4)] if p.push > 0
-                      else [])
+    # the criterion's start speeds, m/s (float32 in the task: to the 6th digit as given)
+    starts = [round(float(v), 6) for v in np.asarray(gait_tasks.starts(p.push))]
     run = feedback_module.recorded(env, loop, p.targets, n)
 
     def per_gait(w):

@@ -64,15 +64,7 @@ def scheduled(args, env, r) -> tuple[str, object]:
     if not isinstance(flat, dict):
         raise ValueError(f"--scheduled-from {args.scheduled_from}: a run without feedback "
                          f"gains (a slope schedule needs a feedback with balance terms)")
-    slopes = []
-    for label in args.condition:
-        degrees = None
-        if label.endswith(" deg"):
-            try:
-                degrees = float(label[:-4])
-            except ValueError:
-                degrees = None
-        slopes.append(degrees)
+    slopes = [robustness.slope_of(label) for label in args.condition]
     if None in slopes or 0.0 in slopes or len({s > 0 for s in slopes}) != 1:
         raise ValueError(f"--scheduled-from trains on slopes of one sign; got conditions "
                          f"{args.condition}")
@@ -133,8 +125,8 @@ def main(argv=None) -> int:
 
     def scored(w):  # (mean cost with the fall penalty, the last condition's metrics)
         js = []
+        x = w if schedule is None else schedule(w)
         for c, sys_ in named:
-            x = w if schedule is None else schedule(w)
             j, m = p.score(*on(x, sys_, c, trunk))
             js.append(j + args.fall_penalty * m["fell"])
         return sum(js) / len(js), m
