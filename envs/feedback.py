@@ -341,7 +341,7 @@ def foot_distances(env: common.GaitEnv, d: mjx.Data, m: mjx.Model | None = None
 
 def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
             n_steps: int, c: robustness.Condition | None = None, trunk: int = 1,
-            root_vx: jax.Array | float = 0.0):
+            root_vx: jax.Array | float = 0.0, record: Callable | None = None):
     """One closed-loop episode of ``n_steps`` control steps on the MJX model ``sys``
     under condition ``c`` (default: the model as it is; ``trunk``: the id of the body
     that its push acts on), from ``env.reset_to(q0,
@@ -352,6 +352,8 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
 
     Returns ``(Episode, targets (n + 1, nu) rad, phase (n + 1,) rad, touchdown (n + 1,
     n_feet) bool)``: the phase after each step's feedback, and the touchdowns it saw.
+    With ``record(d) -> pytree`` of an ``mjx.Data``, what it returned at each instant,
+    stacked (n + 1, ...), comes fifth.
     """
     terms = loop.terms
     c = robustness.nominal(env.mj_model) if c is None else c
@@ -409,14 +411,17 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
         carry = (d, s, now, measured, seen | landed)
         if balance:
             carry += (sense.update(felt, d, contact, now, td),)
-        return carry, (common.snapshot(d), q, s.phase, td)
+        out = (common.snapshot(d), q, s.phase, td)
+        return carry, out if record is None else out + (record(d),)
 
     carry0 = (d0, s0, contact0, s0.phase, jnp.asarray(False))
     if balance:
         carry0 += (felt0,)
-    _, (ep, q, phase, td) = jax.lax.scan(body, carry0, jnp.arange(n_steps))
+    _, outs = jax.lax.scan(body, carry0, jnp.arange(n_steps))
     first = (common.snapshot(d0), q0, s0.phase, jnp.zeros_like(contact0))
-    return common.stack_instants(first, (ep, q, phase, td))
+    if record is not None:
+        first += (record(d0),)
+    return common.stack_instants(first, outs)
 
 
 class Felt(NamedTuple):
@@ -504,20 +509,27 @@ def _balance_terms(b: Balance, terms, gain: dict, felt: Felt, contact) -> list:
     return parts
 
 
-def recorded(env: common.GaitEnv, loop: Loop | None, open_targets: Callable, n_steps: int
-             ) -> Callable:
+def recorded(env: common.GaitEnv, loop: Loop | None, open_targets: Callable, n_steps: int,
+             record: Callable | None = None) -> Callable:
     """``run(weights, sys, c=None, trunk=1, root_vx=0.0) -> (EpisodeRecord, targets (n + 1,
     nu) rad)``: a gait's episode of ``n_steps`` control steps on the MJX model ``sys``
     under condition ``c`` (default: the model as it is; ``trunk`` is the pushed body's
     id). Open loop when ``loop`` is None (the targets ``open_targets(weights)``, run by
-    :func:`jaxdmp_envs.robustness.episode`), else closed loop (:func:`episode`)."""
+    :func:`jaxdmp_envs.robustness.episode`), else closed loop (:func:`episode`). With
+    ``record(d)``, what it recorded at each instant comes third (as the episodes'
+    ``record``)."""
     def run(weights, sys, c=None, trunk=1, root_vx=0.0):
         if loop is None:
             q = open_targets(weights)
             c = robustness.nominal(env.mj_model) if c is None else c
-            return env.record(robustness.episode(env, sys, q, c, trunk, root_vx)), q
-        ep, q, _, _ = episode(env, sys, loop, weights, n_steps, c, trunk, root_vx)
-        return env.record(ep), q
+            out = robustness.episode(env, sys, q, c, trunk, root_vx, record=record)
+            if record is None:
+                return env.record(out), q
+            return env.record(out[0]), q, out[1]
+        out = episode(env, sys, loop, weights, n_steps, c, trunk, root_vx, record=record)
+        if record is None:
+            return env.record(out[0]), out[1]
+        return env.record(out[0]), out[1], out[4]
 
     return run
 

@@ -391,25 +391,25 @@ ROBOT = Robot.prepared_file(
 def make_task(mode: str = "trot", init: str = "sinusoid", t_max: float = 10.0,
               tuned: bool = True, physics: str = "mjx", feedback: str = "none",
               randomize: bool = False, conditions: int = 1, fall_penalty: float = 0.0,
-              speed_cap: float | None = None,
+              speed_cap: float | None = None, friction_cap: float | None = None,
               condition_weights: dict[str, float] | None = None) -> Task:
     """The ``quadruped`` (trot, 32 weights) or ``quadruped_full`` (96) training task:
     :func:`jaxdmp_envs.task.gait_task` of :data:`ROBOT` (its :func:`plan`) with
     ``physics``, ``feedback``, ``randomize``, ``conditions``, ``fall_penalty``,
-    ``speed_cap`` and ``condition_weights`` as there."""
+    ``speed_cap``, ``friction_cap`` and ``condition_weights`` as there."""
     return gait_task(ROBOT, gait=mode, init=init, physics=physics, t_max=t_max, tuned=tuned,
                      feedback=feedback, randomize=randomize, conditions=conditions,
                      fall_penalty=fall_penalty, speed_cap=speed_cap,
-                     condition_weights=condition_weights)
+                     friction_cap=friction_cap, condition_weights=condition_weights)
 
 
 def make_full_task(init: str = "sinusoid", t_max: float = 10.0, tuned: bool = True,
                    physics: str = "mjx", feedback: str = "none", randomize: bool = False,
                    conditions: int = 1, fall_penalty: float = 0.0,
-                   speed_cap: float | None = None,
+                   speed_cap: float | None = None, friction_cap: float | None = None,
                    condition_weights: dict[str, float] | None = None) -> Task:
     """:func:`make_task` in ``full`` mode (96 weights)."""
     return make_task("full", init=init, t_max=t_max, tuned=tuned, physics=physics,
                      feedback=feedback, randomize=randomize, conditions=conditions,
                      fall_penalty=fall_penalty, speed_cap=speed_cap,
-                     condition_weights=condition_weights)
+                     friction_cap=friction_cap, condition_weights=condition_weights)

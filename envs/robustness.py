@@ -31,6 +31,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
@@ -340,23 +341,28 @@ def advance(env: common.GaitEnv, m: mjx.Model, d: mjx.Data, q: jax.Array, c: Con
 
 
 def episode(env: common.GaitEnv, sys: mjx.Model, targets: jax.Array, c: Condition,
-            trunk: int, root_vx: jax.Array | float = 0.0) -> common.Episode:
+            trunk: int, root_vx: jax.Array | float = 0.0, record: Callable | None = None):
     """The open-loop episode of the servo ``targets`` (n + 1, nu) rad under condition
     ``c``, on the MJX model ``sys`` (``env.sys`` or a :func:`terrain_model`): as the
     tasks' episodes (:func:`jaxdmp_envs.common.run_episode` from ``env.reset_to
     (targets[0], root_vx)``), with the push on body ``trunk``. Returns the
-    :class:`jaxdmp_envs.common.Episode` of the ``n + 1`` control instants."""
+    :class:`jaxdmp_envs.common.Episode` of the ``n + 1`` control instants; with
+    ``record(d) -> pytree`` of an ``mjx.Data``, ``(Episode, recorded)``, what it returned
+    at each instant, stacked (n + 1, ...)."""
     m = apply(sys, c)
     targets = jnp.asarray(targets, env.dtype)
     d = start(env, m, targets[0], root_vx)
 
+    def seen(d):
+        return common.snapshot(d) if record is None else (common.snapshot(d), record(d))
+
     def body(d, inp):
         i, q = inp
         d = advance(env, m, d, q, c, i, trunk)
-        return d, common.snapshot(d)
+        return d, seen(d)
 
     _, rec = jax.lax.scan(body, d, (jnp.arange(targets.shape[0] - 1), targets[1:]))
-    return common.stack_instants(common.snapshot(d), rec)
+    return common.stack_instants(seen(d), rec)
 
 
 def evaluate(env: common.GaitEnv, run, conditions: Condition, t_max: float

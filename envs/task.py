@@ -19,7 +19,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxdmp_envs import common, legged, native, robustness
+from jaxdmp_envs import common, friction, legged, native, robustness
 from jaxdmp_envs import feedback as closed_loop
 from jaxdmp_envs.robot import GaitPlan, Robot
 
@@ -27,6 +27,7 @@ from jaxdmp import es
 from jaxdmp.training import Task
 
 EVAL_BATCH = 32  # populations are evaluated in vmapped chunks of this many episodes
+FRICTION_COST = 1.0  # what single support needing more than friction_cap costs, per share
 CSV = "gait.csv"  # the episode's joint targets at the control rate
 GAINS_JSON = "feedback_gains.json"  # a closed loop's learned gains, in their units
 
@@ -100,6 +101,7 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
               physics: str = "mjx", t_max: float = 10.0, tuned: bool | None = None,
               feedback: str = "none", randomize: bool = False, conditions: int = 1,
               fall_penalty: float = 0.0, speed_cap: float | None = None,
+              friction_cap: float | None = None,
               condition_weights: dict[str, float] | None = None,
               name: str | None = None) -> Task:
     """The training task of ``robot``'s gait.
@@ -127,6 +129,11 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
         above it adds twice what the robot's cost credits per m/s
         (:attr:`~jaxdmp_envs.robot.GaitPlan.speed_credit`), so that speed beyond it
         costs as much as it earned: the gait gives speed for robustness
+    friction_cap : with ``randomize``, a friction coefficient: the share of an episode's
+        single-support instants whose ground force needs more friction than this
+        (:func:`jaxdmp_envs.friction.required`, ``|F_t| / F_n``) adds
+        :data:`FRICTION_COST` times itself to the cost, so that the gait keeps its feet
+        from the edge of the friction cone
     condition_weights : with ``randomize``, how often each group of conditions is drawn,
         relative, ``{group: weight}`` (the groups left out weigh 1; default: all alike;
         :func:`jaxdmp_envs.robustness.group_weights`), for example ``{"slope": 3}``
@@ -139,14 +146,17 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
         raise ValueError(f"fall_penalty must be >= 0; got {fall_penalty}")
     if speed_cap is not None and not speed_cap > 0.0:
         raise ValueError(f"speed_cap must be > 0 m/s; got {speed_cap}")
+    if friction_cap is not None and not 0.0 < friction_cap < float("inf"):
+        raise ValueError(f"friction_cap must be a friction coefficient > 0; got {friction_cap}")
     weights = None if condition_weights is None else robustness.group_weights(condition_weights)
     if weights is not None and len(set(weights)) == 1:
         weights = None  # every group alike: the uniform draw
     robust = (conditions != 1 or fall_penalty != 0.0 or speed_cap is not None
-              or weights is not None)
+              or friction_cap is not None or weights is not None)
     if robust and not randomize:
-        raise ValueError("--conditions, --fall-penalty, --speed-cap and --condition-weights "
-                         "shape the cost under random conditions: add --randomize")
+        raise ValueError("--conditions, --fall-penalty, --speed-cap, --friction-cap and "
+                         "--condition-weights shape the cost under random conditions: add "
+                         "--randomize")
     feedback = closed_loop.canonical(feedback)
     init_file = init if init is not None and is_params_file(init) else None
     options = {k: v for k, v in (("gait", gait), ("init", None if init_file else init),
@@ -194,6 +204,8 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
             cache_key += (int(conditions), float(fall_penalty))
         if speed_cap is not None:
             cache_key += ("speed_cap", float(speed_cap))
+        if friction_cap is not None:
+            cache_key += ("friction_cap", float(friction_cap))
         if weights is not None:
             cache_key += ("condition_weights", weights)
     on = closed_loop.recorded(env, loop, p.targets, cfg.n_steps)
@@ -225,7 +237,10 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
             if not robust:  # the condition drawn from the key
                 drawn = condition_cost(p, 0.0, on, draw, pushed_by)
             else:
-                drawn = robust_cost(p, conditions, fall_penalty, on, draw, pushed_by, speed_cap)
+                on_cost = on if friction_cap is None else closed_loop.recorded(
+                    env, loop, p.targets, cfg.n_steps, record=friction.recorder(env))
+                drawn = robust_cost(p, conditions, fall_penalty, on_cost, draw, pushed_by,
+                                    speed_cap, friction_cap)
             cost = es.stochastic(drawn, batch_size=EVAL_BATCH)
             episodes = None  # the criterion's episodes are not the cost's
         episode_out = es.Evaluator(run_episode)
@@ -262,47 +277,73 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
                                        mj_model=tm, video=video)
         return paths
 
+    terms = robust_terms(conditions, fall_penalty, speed_cap, weights, friction_cap)
     return Task(name=name or p.name, x0=x0, cost=cost, metrics=task_metrics,
                 sigma=p.sigma, final="mean" if randomize else p.final,
                 describe=p.describe.format(physics=physics)
                          + ("" if loop is None else f", closed loop ({feedback})")
                          + (", randomized conditions" if randomize else "")
-                         + (f" ({robust_terms(conditions, fall_penalty, speed_cap, weights)})"
-                            if robust else ""),
+                         + (f" ({terms})" if robust else ""),
                 save_outputs=save_outputs, criterion=criterion, episodes=episodes,
                 cache_key=cache_key)
 
 
 def robust_terms(conditions: int, fall_penalty: float, speed_cap: float | None,
-                 weights: tuple[float, ...] | None = None) -> str:
+                 weights: tuple[float, ...] | None = None,
+                 friction_cap: float | None = None) -> str:
     """The randomized cost's options in words, for the run's description."""
     terms = []
     if conditions != 1 or fall_penalty != 0.0:
         terms.append(f"{conditions} per generation, a fall costs {fall_penalty:g} more")
     if speed_cap is not None:
         terms.append(f"speed above {speed_cap:g} m/s costs")
+    if friction_cap is not None:
+        terms.append(f"single support needing friction above {friction_cap:g} costs")
     if weights is not None:
         terms.append("groups drawn in proportion " + " : ".join(
             f"{g} {w:g}" for g, w in zip(robustness.GROUPS, weights, strict=True)))
     return ", ".join(terms)
 
 
+def frictional(rec: common.EpisodeRecord, recorded, weight: float, mu: float) -> jax.Array:
+    """The share of an episode's single-support instants before a fall whose ground force
+    needs more friction than ``mu`` (:func:`jaxdmp_envs.friction.required`), from its
+    record ``rec`` and what :func:`jaxdmp_envs.friction.recorder` ``recorded`` (force,
+    contact), with the robot's ``weight`` N."""
+    force, contact = recorded
+    ratio, single = friction.required(force, contact, rec.fallen, weight)
+    return friction.share_above(ratio, single, mu)
+
+
+def capped(p: GaitPlan, j, m: dict, speed_cap: float):
+    """The cost ``j`` of an episode with metrics ``m`` when speed above ``speed_cap`` m/s
+    costs what it was credited: ``j + 2 speed_credit max(0, speed - speed_cap)``."""
+    return j + 2.0 * p.speed_credit * jnp.maximum(m["speed_mps"] - speed_cap, 0.0)
+
+
 def condition_cost(p: GaitPlan, fall_penalty: float, on, draw, push=None,
-                   speed_cap: float | None = None):
+                   speed_cap: float | None = None, friction_cap: float | None = None):
     """``cost(w, key) -> scalar``: the plan's cost of one random condition
     (``draw(key, run)``, :func:`jaxdmp_envs.robustness.randomized`; with ``push``, from a
     pushed start of ``push(key)`` m/s), plus ``fall_penalty`` if the episode falls, plus
-    ``2 speed_credit max(0, speed - speed_cap)`` with ``speed_cap`` (m/s)."""
+    ``2 speed_credit max(0, speed - speed_cap)`` with ``speed_cap`` (m/s), plus
+    :data:`FRICTION_COST` times the share of its single-support instants that need more
+    friction than ``friction_cap`` (:func:`frictional`; ``on`` must then record the
+    ground force, :func:`jaxdmp_envs.friction.recorder`)."""
+    weight = friction.weight_n(p.env.mj_model)
 
     def cost(w, key):
         if push is None:
             run = lambda sys, c, trunk: on(w, sys, c, trunk)  # noqa: E731
-            j, m = p.score(*draw(key, run))
+            out = draw(key, run)
         else:
             run = lambda sys, c, trunk: on(w, sys, c, trunk, push(key))  # noqa: E731
-            j, m = p.score(*draw(jax.random.fold_in(key, 1), run))
-        if speed_cap is not None:  # speed beyond the cap costs what it was credited
-            j = j + 2.0 * p.speed_credit * jnp.maximum(m["speed_mps"] - speed_cap, 0.0)
+            out = draw(jax.random.fold_in(key, 1), run)
+        j, m = p.score(*out[:2])
+        if speed_cap is not None:
+            j = capped(p, j, m, speed_cap)
+        if friction_cap is not None:
+            j = j + FRICTION_COST * frictional(out[0], out[2], weight, friction_cap)
         if isinstance(fall_penalty, (int, float)) and fall_penalty == 0:
             return j  # the report's cost as it is
         return j + fall_penalty * m["fell"]
@@ -311,11 +352,11 @@ def condition_cost(p: GaitPlan, fall_penalty: float, on, draw, push=None,
 
 
 def robust_cost(p: GaitPlan, n: int, fall_penalty: float, on, draw, push=None,
-                speed_cap: float | None = None):
+                speed_cap: float | None = None, friction_cap: float | None = None):
     """``cost(w, key)``: the mean of :func:`condition_cost` over ``n`` keys split from
     ``key``. The conditions run one after the other (``lax.map``), so that each one's
     rough or flat model stays a ``lax.cond`` that runs only the drawn one."""
-    one = condition_cost(p, fall_penalty, on, draw, push, speed_cap)
+    one = condition_cost(p, fall_penalty, on, draw, push, speed_cap, friction_cap)
 
     def cost(w, key):
         return jnp.mean(jax.lax.map(lambda k: one(w, k), jax.random.split(key, n)))
@@ -368,7 +409,7 @@ def robot_task(robot: str = "", gait: str | None = None, feet: str | None = None
                period: float | None = None, physics: str = "mjx", t_max: float = 10.0,
                tuned: bool = False, feedback: str = "none", randomize: bool = False,
                init: str | None = None, conditions: int = 1, fall_penalty: float = 0.0,
-               speed_cap: float | None = None,
+               speed_cap: float | None = None, friction_cap: float | None = None,
                condition_weights: dict[str, float] | None = None) -> Task:
     """The task of the robot in the MJCF file ``robot`` (``jaxdmp-train --robot PATH``):
     :meth:`jaxdmp_envs.robot.Robot.from_mjcf` with ``feet`` (comma-separated geom names),
@@ -379,7 +420,7 @@ def robot_task(robot: str = "", gait: str | None = None, feet: str | None = None
     return gait_task(r, physics=physics, t_max=t_max, tuned=tuned, feedback=feedback,
                      randomize=randomize, init=init, conditions=conditions,
                      fall_penalty=fall_penalty, speed_cap=speed_cap,
-                     condition_weights=condition_weights)
+                     friction_cap=friction_cap, condition_weights=condition_weights)
 
 
 DOG_XML = common.ASSETS / "dog.xml"
@@ -388,10 +429,12 @@ DOG_XML = common.ASSETS / "dog.xml"
 def dog_task(physics: str = "mjx", t_max: float = 10.0, feedback: str = "none",
              randomize: bool = False, init: str | None = None, conditions: int = 1,
              fall_penalty: float = 0.0, speed_cap: float | None = None,
+             friction_cap: float | None = None,
              condition_weights: dict[str, float] | None = None) -> Task:
     """``--env dog``: the project's 12-joint dog (``envs/assets/dog.xml``), loaded as a
     user's file would be, trotting, with the fast solver options."""
     return gait_task(Robot.from_mjcf(DOG_XML), physics=physics, t_max=t_max, tuned=True,
                      feedback=feedback, randomize=randomize, init=init, conditions=conditions,
                      fall_penalty=fall_penalty, speed_cap=speed_cap,
-                     condition_weights=condition_weights, name="dog")
+                     friction_cap=friction_cap, condition_weights=condition_weights,
+                     name="dog")

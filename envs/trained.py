@@ -83,3 +83,28 @@ def load_slope_gait(path: str, env_name: str) -> tuple[dict, float]:
         raise ValueError(f"{path} has no feedback gains: a slope schedule blends gaits with "
                          f"balance terms")
     return x, float(np.deg2rad(degrees))
+
+
+def schedules(loaded: list, uphill: list[str] | None, downhill: list[str] | None,
+              env_name: str) -> list:
+    """The gaits ``loaded`` (:func:`load_params`'s, each with balance gains) scheduled on
+    the slope with their ``uphill`` and ``downhill`` runs (one per gait, in order; None:
+    that direction not scheduled; :func:`load_slope_gait`), or as they are when neither
+    is given. ValueError for a count that differs from the gaits', a run that is not on
+    a slope of the direction it is given for, or gaits without gains."""
+    if uphill is None and downhill is None:
+        return loaded
+    out = []
+    for name, runs in (("--uphill", uphill), ("--downhill", downhill)):
+        if runs is not None and len(runs) != len(loaded):
+            raise ValueError(f"{name} takes one run per --params gait ({len(loaded)}); "
+                             f"got {len(runs)}")
+    for k, flat in enumerate(loaded):
+        ups = load_slope_gait(uphill[k], env_name) if uphill else (None, 0.1)
+        downs = load_slope_gait(downhill[k], env_name) if downhill else (None, -0.1)
+        if not ups[1] > 0 or not downs[1] < 0:
+            bad = uphill[k] if not ups[1] > 0 else downhill[k]
+            raise ValueError(f"{bad}: an --uphill run must be on a slope up (+ deg) and a "
+                             f"--downhill run on one down (- deg)")
+        out.append(closed_loop.slope_schedule(flat, ups[0], downs[0], ups[1], downs[1]))
+    return out

@@ -537,14 +537,15 @@ def make_task(init: str = "hand", t_max: float = 10.0, tuned: bool = True,
               gait: str = DEFAULT_GAIT.name, physics: str = "mjx",
               feedback: str = "none", randomize: bool = False, conditions: int = 1,
               fall_penalty: float = 0.0, speed_cap: float | None = None,
+              friction_cap: float | None = None,
               condition_weights: dict[str, float] | None = None) -> Task:
     """The ``walker`` training task: :func:`jaxdmp_envs.task.gait_task` of :data:`ROBOT`
     (its :func:`plan`) with ``physics``, ``feedback``, ``randomize``, ``conditions``,
-    ``fall_penalty``, ``speed_cap`` and ``condition_weights`` as there."""
+    ``fall_penalty``, ``speed_cap``, ``friction_cap`` and ``condition_weights`` as there."""
     return gait_task(ROBOT, gait=gait, init=init, physics=physics, t_max=t_max, tuned=tuned,
                      feedback=feedback, randomize=randomize, conditions=conditions,
                      fall_penalty=fall_penalty, speed_cap=speed_cap,
-                     condition_weights=condition_weights)
+                     friction_cap=friction_cap, condition_weights=condition_weights)
 
 
 # The ``walker_report`` task: :func:`make_task` with the report's gait (its options are

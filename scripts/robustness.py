@@ -37,6 +37,10 @@ the gait the criterion asks for.
 to VALUE, in its units (``k_lean=0``, ``cv=0.5``; the names of
 :func:`jaxdmp_envs.feedback.gains_of`, per-DoF gains as ``k_slope[0]``), the rest as
 trained: an ablation, or a hand-set gain, on the same gaits.
+
+``--start-speed V`` starts every episode with the robot moving forward at V m/s, as the
+criterion's pushed starts do, instead of from rest: a diagnostic of how much of a
+condition's falls come from starting there from standing.
 """
 
 from __future__ import annotations
@@ -94,30 +98,6 @@ def with_gains(weights, loop, values: dict[str, float] | None):
     return dict(weights, gains=g)
 
 
-def schedules(loaded: list, uphill: list[str] | None, downhill: list[str] | None,
-              env_name: str) -> list:
-    """The gaits ``loaded`` scheduled on the slope with their ``uphill`` and ``downhill``
-    runs (one per gait, in order; None: that direction not scheduled), or as they are
-    when neither is given. ValueError for a count that differs from the gaits', a run
-    that is not on a slope of the direction it is given for, or gaits without gains."""
-    if uphill is None and downhill is None:
-        return loaded
-    out = []
-    for name, runs in (("--uphill", uphill), ("--downhill", downhill)):
-        if runs is not None and len(runs) != len(loaded):
-            raise ValueError(f"{name} takes one run per --params gait ({len(loaded)}); "
-                             f"got {len(runs)}")
-    for k, flat in enumerate(loaded):
-        ups = trained.load_slope_gait(uphill[k], env_name) if uphill else (None, 0.1)
-        downs = trained.load_slope_gait(downhill[k], env_name) if downhill else (None, -0.1)
-        if not ups[1] > 0 or not downs[1] < 0:
-            bad = uphill[k] if not ups[1] > 0 else downhill[k]
-            raise ValueError(f"{bad}: an --uphill run must be on a slope up (+ deg) and a "
-                             f"--downhill run on one down (- deg)")
-        out.append(feedback_module.slope_schedule(flat, ups[0], downs[0], ups[1], downs[1]))
-    return out
-
-
 def parse_gains(items: list[str] | None) -> dict[str, float]:
     """``["cv=0.5", "k_lean=0"]`` -> ``{"cv": 0.5, "k_lean": 0.0}``; ValueError for an
     item that is not NAME=VALUE with a finite number, or a name given twice."""
@@ -138,25 +118,28 @@ def parse_gains(items: list[str] | None) -> dict[str, float]:
 
 def run_suite(env_name: str, weights: np.ndarray, t_max: float = 10.0,
               feedback: str = "none", groups: set | None = None,
-              robot_file: str | None = None, gains: dict[str, float] | None = None) -> dict:
+              robot_file: str | None = None, gains: dict[str, float] | None = None,
+              start_speed: float = 0.0) -> dict:
     """Every gait of ``weights`` (G, ...) over the suite (or its ``groups``), open loop
     or closed loop (``feedback``): per condition (C,) the group, the label and, per gait
     (G, C), survived, speed and distance. ``robot_file``: see :func:`robot`; ``gains``:
-    learned gains set by hand (:func:`with_gains`)."""
+    learned gains set by hand (:func:`with_gains`); ``start_speed``: the robot's forward
+    speed at the start, m/s (0: from rest, as the suite runs)."""
     r, p, loop = trained.gait(env_name, feedback, robot_file, t_max)
     weights = with_gains(weights, loop, gains)
     env = p.env
     flat_names, flat, rough_names, rough, terrain = robustness.suite(env, r.suite)
     trunk = robustness.body_id(env.mj_model, r.suite.trunk)
     n = p.cfg.n_steps
+    vx = jnp.asarray(start_speed, env.dtype)
 
     def batch(sys, conditions):
         def per_gait(w):
             if loop is None:
                 q = p.targets(w)
-                run = lambda c: robustness.episode(env, sys, q, c, trunk)  # noqa: E731
+                run = lambda c: robustness.episode(env, sys, q, c, trunk, vx)  # noqa: E731
             else:
-                run = lambda c: feedback_module.episode(env, sys, loop, w, n, c, trunk)[0]  # noqa: E731
+                run = lambda c: feedback_module.episode(env, sys, loop, w, n, c, trunk, vx)[0]  # noqa: E731
             return robustness.evaluate(env, run, conditions, n * env.dt)
 
         return jax.tree.map(np.asarray, jax.jit(jax.vmap(per_gait))(
@@ -199,12 +182,13 @@ def criterion(env_name: str, weights, t_max: float = 10.0, feedback: str = "none
 
 def render_condition(env_name: str, weights, condition: str, out: str, t_max: float = 10.0,
                      feedback: str = "none", robot_file: str | None = None,
-                     gains: dict[str, float] | None = None) -> dict:
+                     gains: dict[str, float] | None = None, start_speed: float = 0.0) -> dict:
     """A video (MP4 or GIF by ``out``'s suffix) of one gait's episode under the suite's
     condition whose label is ``condition`` (as the table prints it, "+6 deg", "2 cm,
     ground 0"). On a slope, the frames are turned by the slope's angle, so that gravity
     points down and the ground rises or falls as the robot sees it. Returns what it
-    ran: the condition, whether the gait fell, and when."""
+    ran: the condition, whether the gait fell, and when. ``start_speed``: as
+    :func:`run_suite`."""
     from jaxdmp_envs import common
     from PIL import Image
 
@@ -220,11 +204,12 @@ def render_condition(env_name: str, weights, condition: str, out: str, t_max: fl
     c = jax.tree.map(jnp.asarray, c)
     sys_ = mjx.put_model(terrain) if is_rough else env.sys
     n = p.cfg.n_steps
+    vx = jnp.asarray(start_speed, env.dtype)
 
     def run(w):
         if loop is None:
-            return robustness.episode(env, sys_, p.targets(w), c, trunk)
-        return feedback_module.episode(env, sys_, loop, w, n, c, trunk)[0]
+            return robustness.episode(env, sys_, p.targets(w), c, trunk, vx)
+        return feedback_module.episode(env, sys_, loop, w, n, c, trunk, vx)[0]
 
     rec = env.record(jax.jit(run)(jax.tree.map(jnp.asarray, weights)))
     qpos, fallen = np.asarray(rec.qpos), np.asarray(rec.fallen) > 0
@@ -301,6 +286,9 @@ def main(argv=None) -> int:
     ap.add_argument("--criterion", action="store_true",
                     help="also check each gait against the walking criterion on the nominal "
                          "model (JSON key criterion)")
+    ap.add_argument("--start-speed", type=float, default=0.0, metavar="MPS",
+                    help="start every episode with the robot moving forward at this speed, "
+                         "m/s, instead of from rest (a diagnostic: the suite starts at 0)")
     ap.add_argument("--gain", action="append", default=None, metavar="NAME=VALUE",
                     help="run the gaits with this learned feedback gain set to VALUE (its "
                          "units), the rest as trained; repeatable")
@@ -310,6 +298,8 @@ def main(argv=None) -> int:
         set_gains = parse_gains(args.gain)
     except ValueError as exc:
         ap.error(str(exc))
+    if not np.isfinite(args.start_speed):
+        ap.error(f"--start-speed must be a finite speed in m/s; got {args.start_speed}")
     env_name = "robot" if args.robot else args.env
     try:
         loaded = [trained.load_params(p, env_name) for p in args.params]
@@ -319,7 +309,7 @@ def main(argv=None) -> int:
                                                                   for x in loaded):
         ap.error(f"feedback {args.feedback} learns gains: give runs trained with it")
     try:
-        loaded = schedules(loaded, args.uphill, args.downhill, env_name)
+        loaded = trained.schedules(loaded, args.uphill, args.downhill, env_name)
     except ValueError as e:
         ap.error(str(e))
     weights = jax.tree.map(lambda *a: np.stack(a), *loaded)
@@ -327,7 +317,7 @@ def main(argv=None) -> int:
         try:
             shown = render_condition(env_name, jax.tree.map(lambda a: a[0], weights),
                                      args.video[0], args.video[1], args.t_max, args.feedback,
-                                     args.robot, set_gains)
+                                     args.robot, set_gains, args.start_speed)
         except GainError as exc:
             ap.error(str(exc))
         print(json.dumps(shown))
@@ -339,7 +329,7 @@ def main(argv=None) -> int:
         ap.error(f"unknown groups {sorted(groups - known)}; known: {', '.join(sorted(known))}")
     try:
         r = run_suite(env_name, weights, args.t_max, args.feedback, groups, args.robot,
-                      set_gains)
+                      set_gains, args.start_speed)
     except GainError as exc:
         ap.error(str(exc))
     s = summarize(r)
@@ -351,7 +341,7 @@ def main(argv=None) -> int:
               f"{len(loaded)} gaits ({checked['met']})")
     result = dict(env=env_name, robot=args.robot, feedback=args.feedback, params=args.params,
                   uphill=args.uphill, downhill=args.downhill, criterion=checked,
-                  t_max=args.t_max, gains_set=set_gains,
+                  t_max=args.t_max, gains_set=set_gains, start_speed_mps=args.start_speed,
                   wall_s=time.perf_counter() - t0, **s,
                   per_gait=dict(survived=r["survived"].tolist(),
                                 speed_mps=r["speed_mps"].tolist(),

@@ -11,8 +11,9 @@ there if it had to do nothing else (a specialist, beside the generalists that
 CMA-ES (:func:`jaxdmp.minimize`, lambda ``--popsize``, sigma ``--sigma``) minimizes the
 robot's cost of the episode under the condition (:func:`jaxdmp_envs.robustness.named`,
 labelled as ``scripts/robustness.py`` prints it; with several, the mean of their
-episodes' costs), plus ``--fall-penalty`` for each that falls,
-from the task's start or a run's parameters (``--init``). It writes OUT/best_params.npz
+episodes' costs), plus ``--fall-penalty`` for each that falls and, with ``--speed-cap``,
+what speed above the cap was credited (as ``jaxdmp-train --speed-cap`` charges it), from
+the task's start or a run's parameters (``--init``). It writes OUT/best_params.npz
 (the final mean, as a randomized run hands back) and OUT/result.json: the metrics of
 that mean under the condition and whether it meets the walking criterion there, which
 ``scripts/robustness.py --params OUT`` reads.
@@ -49,6 +50,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxdmp_envs import feedback as feedback_module
 from jaxdmp_envs import robustness, trained
+from jaxdmp_envs import task as gait_tasks
 from mujoco import mjx
 
 import jaxdmp
@@ -93,11 +95,16 @@ def main(argv=None) -> int:
     ap.add_argument("--popsize", type=int, default=12)
     ap.add_argument("--sigma", type=float, default=0.2)
     ap.add_argument("--fall-penalty", type=float, default=3.0)
+    ap.add_argument("--speed-cap", type=float, default=None, metavar="MPS",
+                    help="speed above this costs what it was credited, as jaxdmp-train "
+                         "--speed-cap (default: no cap)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--t-max", type=float, default=10.0)
     ap.add_argument("--out", required=True)
     args = ap.parse_args(argv)
 
+    if args.speed_cap is not None and not args.speed_cap > 0:
+        ap.error(f"--speed-cap must be > 0 m/s; got {args.speed_cap}")
     if args.scheduled_from is not None and args.init is None:
         args.init = args.scheduled_from
     options = {k: v for k, v in (("feedback", args.feedback), ("init", args.init))
@@ -128,6 +135,8 @@ def main(argv=None) -> int:
         x = w if schedule is None else schedule(w)
         for c, sys_ in named:
             j, m = p.score(*on(x, sys_, c, trunk))
+            if args.speed_cap is not None:
+                j = gait_tasks.capped(p, j, m, args.speed_cap)
             js.append(j + args.fall_penalty * m["fell"])
         return sum(js) / len(js), m
 
@@ -145,6 +154,7 @@ def main(argv=None) -> int:
                   conditions=args.condition, scheduled_from=args.scheduled_from,
                   init=args.init, popsize=args.popsize, sigma=args.sigma,
                   generations=args.generations, fall_penalty=args.fall_penalty,
+                  speed_cap=args.speed_cap,
                   seed=args.seed, rollouts=args.popsize * args.generations,
                   cost=float(j), meets_criterion_there=bool(p.ok(m)), metrics=metrics,
                   wall_s=time.perf_counter() - t0)

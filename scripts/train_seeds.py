@@ -58,6 +58,8 @@ def main(argv=None) -> int:
     ap.add_argument("--fall-penalty", type=float, default=0.0,
                     help="as jaxdmp-train --fall-penalty")
     ap.add_argument("--speed-cap", type=float, default=None, help="as jaxdmp-train --speed-cap")
+    ap.add_argument("--friction-cap", type=float, default=None,
+                    help="as jaxdmp-train --friction-cap")
     ap.add_argument("--condition-weights", default=None, metavar="GROUP=W[,...]",
                     help="as jaxdmp-train --condition-weights")
     ap.add_argument("--first-seed", type=int, default=0)
@@ -86,6 +88,8 @@ def main(argv=None) -> int:
             flags += ["--fall-penalty", str(args.fall_penalty)]
         if args.speed_cap is not None:
             flags += ["--speed-cap", str(args.speed_cap)]
+        if args.friction_cap is not None:
+            flags += ["--friction-cap", str(args.friction_cap)]
         if args.condition_weights is not None:
             flags += ["--condition-weights", args.condition_weights]
         if cli.main(flags) != 0:

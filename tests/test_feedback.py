@@ -370,6 +370,7 @@ def test_balance_tasks_learn_the_gains_and_bad_input_is_one_line(tmp_path, capsy
                   ["--feedback", "posture,placement", "--init", str(tmp_path / "bad.npz")],
                   ["--feedback", "posture", "--init", str(tmp_path / "missing.npz")],
                   ["--conditions", "3"], ["--fall-penalty", "2"], ["--speed-cap", "0.7"],
+                  ["--friction-cap", "0.4"], ["--randomize", "--friction-cap", "0"],
                   ["--condition-weights", "slope=3"],
                   ["--randomize", "--condition-weights", "slope"],
                   ["--randomize", "--condition-weights", "slope=3,slope=2"],

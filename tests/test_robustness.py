@@ -168,6 +168,19 @@ def test_script_reports_survival_per_condition(tmp_path, script):
     # the same gait twice: the same outcome
     assert r["per_gait"]["distance_m"][0] == r["per_gait"]["distance_m"][1]
     assert set(r["survival_by_group"]) == {"nominal", "slope"}
+    assert r["start_speed_mps"] == 0.0
+    # a running start: the same episodes from 0.5 m/s forward carry the robot further
+    running = tmp_path / "running.json"
+    assert script("robustness").main(["--env", "walker", "--params", str(w), "--groups",
+                                      "nominal", "--out", str(running), "--t-max", "0.5",
+                                      "--start-speed", "0.5"]) == 0
+    moving = json.loads(running.read_text())
+    assert moving["start_speed_mps"] == 0.5
+    assert moving["per_gait"]["distance_m"][0][0] > r["per_gait"]["distance_m"][0][0] + 0.1
+    with pytest.raises(SystemExit) as e:
+        script("robustness").main(["--env", "walker", "--params", str(w), "--start-speed",
+                                   "nan", "--out", str(running)])
+    assert e.value.code == 2
     # the experiment's table and plot compare such results side by side
     run = tmp_path / "seeds"
     for seed, hit in ((0, 120), (1, None)):
@@ -289,6 +302,15 @@ def test_a_specialist_trains_on_one_named_condition(tmp_path, script, env):
     assert w.shape == np.shape(walker.hand_tuned_weights())
     with pytest.raises(ValueError, match="is a run of 'walker', not 'quadruped'"):
         trained.load_params(str(out), "quadruped")
+    # a speed cap far above any speed charges nothing: the same run, cost for cost
+    assert r["speed_cap"] is None
+    assert script("train_condition").main(flags[:-1] + [str(tmp_path / "capped"),
+                                                         "--speed-cap", "1e6"]) == 0
+    capped = json.loads((tmp_path / "capped" / "result.json").read_text())
+    assert capped["speed_cap"] == 1e6 and capped["cost"] == r["cost"]
+    with pytest.raises(SystemExit) as e:
+        script("train_condition").main(flags[:-1] + [str(tmp_path / "x"), "--speed-cap", "0"])
+    assert e.value.code == 2
     with pytest.raises(SystemExit, match="no condition"):
         script("train_condition").main(flags[:2] + ["--condition", "+7 deg", "--out",
                                                      str(tmp_path / "x")])
@@ -459,6 +481,28 @@ def test_several_conditions_average_and_a_fall_costs_its_penalty():
                                    rtol=1e-5, atol=1e-5)
         speeds.append(v)
     assert np.all(speeds[0] < cap) and speeds[1][0] > cap
+
+    # the friction cap: the same episodes, each condition's cost plus the share of its
+    # single-support instants whose ground force needs more friction than the cap
+    from jaxdmp_envs import friction
+
+    on_f = closed_loop.recorded(p.env, None, p.targets, p.cfg.n_steps,
+                                record=friction.recorder(p.env))
+    frictioned = gait_tasks.condition_cost(p, 0.0, on_f, draw, push, friction_cap=0.4)
+    weight = friction.weight_n(p.env.mj_model)
+
+    @jax.jit
+    def with_share(x, k):  # each candidate's cost with the cap, and its share above 0.4
+        def one(w):
+            run = lambda sys, c, trunk: on_f(w, sys, c, trunk, push(k))  # noqa: E731
+            rec, _, got = draw(jax.random.fold_in(k, 1), run)
+            return frictioned(w, k), gait_tasks.frictional(rec, got, weight, 0.4)
+        return jax.vmap(one)(x)
+
+    jf, share = map(np.asarray, with_share(x, keys[0]))
+    np.testing.assert_allclose(jf, np.asarray(single(x, keys[0], 0.0)) + share,
+                               rtol=1e-5, atol=1e-5)
+    assert 0.0 < share[0] <= 1.0  # the walk leans on its friction; the stand falls at once
     capped_task = tasks.make("walker", t_max=t_max, randomize=True, speed_cap=cap)
     assert "speed above 0.2 m/s costs" in capped_task.describe
     assert capped_task.cache_key != tasks.make("walker", t_max=t_max, randomize=True).cache_key
@@ -466,6 +510,13 @@ def test_several_conditions_average_and_a_fall_costs_its_penalty():
         tasks.make("walker", speed_cap=0.5)
     with pytest.raises(ValueError, match="> 0"):
         tasks.make("walker", randomize=True, speed_cap=0.0)
+    friction_task = tasks.make("walker", t_max=t_max, randomize=True, friction_cap=0.4)
+    assert "single support needing friction above 0.4 costs" in friction_task.describe
+    assert friction_task.cache_key != capped_task.cache_key
+    with pytest.raises(ValueError, match="add --randomize"):
+        tasks.make("walker", friction_cap=0.4)
+    with pytest.raises(ValueError, match="friction coefficient > 0"):
+        tasks.make("walker", randomize=True, friction_cap=0.0)
     with pytest.raises(ValueError, match="add --randomize"):
         tasks.make("walker", conditions=2)
     with pytest.raises(ValueError, match="whole number"):
@@ -494,11 +545,11 @@ def test_train_seeds_starts_each_seed_from_its_own_run(script):
     assert ts.init_for("runs/walker-x6/seed0", 3) == "runs/walker-x6/seed0"
 
 
-def test_script_schedules_each_gait_with_its_slope_runs(tmp_path, script):
-    """``--uphill`` and ``--downhill`` pair each gait with a run trained on a slope (its
-    slope read from the run's condition); a count that differs from the gaits', a run
-    off the slopes or on the other direction's slope, is an error."""
-    rb = script("robustness")
+def test_script_schedules_each_gait_with_its_slope_runs(tmp_path):
+    """``--uphill`` and ``--downhill`` (``trained.schedules``) pair each gait with a run
+    trained on a slope (its slope read from the run's condition); a count that differs
+    from the gaits', a run off the slopes or on the other direction's slope, is an
+    error."""
 
     def run(name, condition, gains=True):
         d = tmp_path / name
@@ -511,18 +562,79 @@ def test_script_schedules_each_gait_with_its_slope_runs(tmp_path, script):
 
     flat = [dict(weights=np.zeros((2, 8), np.float32), gains=np.zeros(7, np.float32))] * 2
     up, down = run("up", "+6 deg"), run("down6", "-3 deg")
-    out = rb.schedules(flat, [up, up], [down, down], "walker")
+    out = trained.schedules(flat, [up, up], [down, down], "walker")
     assert len(out) == 2 and out[0]["up_slope"] == pytest.approx(np.deg2rad(6.0))
     assert out[0]["down_slope"] == pytest.approx(np.deg2rad(-3.0))
     np.testing.assert_array_equal(out[1]["down"]["weights"], np.full((2, 8), 5.0))
-    only_up = rb.schedules(flat, [up, up], None, "walker")[0]
+    only_up = trained.schedules(flat, [up, up], None, "walker")[0]
     np.testing.assert_array_equal(only_up["down"]["weights"], flat[0]["weights"])
-    assert rb.schedules(flat, None, None, "walker") is flat
+    assert trained.schedules(flat, None, None, "walker") is flat
     with pytest.raises(ValueError, match="one run per --params gait"):
-        rb.schedules(flat, [up], None, "walker")
+        trained.schedules(flat, [up], None, "walker")
     with pytest.raises(ValueError, match="slope up"):
-        rb.schedules(flat, [down, down], None, "walker")
+        trained.schedules(flat, [down, down], None, "walker")
     with pytest.raises(ValueError, match="not a run on a slope"):
-        rb.schedules(flat, [run("mu", "mu 0.5")] * 2, None, "walker")
+        trained.schedules(flat, [run("mu", "mu 0.5")] * 2, None, "walker")
     with pytest.raises(ValueError, match="no feedback gains"):
-        rb.schedules(flat, [run("bare", "+6 deg", gains=False)] * 2, None, "walker")
+        trained.schedules(flat, [run("bare", "+6 deg", gains=False)] * 2, None, "walker")
+
+
+def test_required_friction_reads_the_ground_force(tmp_path, script):
+    """``jaxdmp_envs.friction``: the root's translational DoFs give the ground's force; its
+    vertical part carries the robot's weight over an episode (vertical momentum), its
+    tangential share stays inside each condition's friction cone, and the counted
+    instants and shares follow their closed forms; ``scripts/friction_use.py`` reports it
+    per gait."""
+    from jaxdmp_envs import friction, quadruped
+    from jaxdmp_envs import task as gait_tasks
+
+    p = gait_tasks.plan_of(walker.ROBOT, t_max=2.0)
+    env = p.env
+    dofs, axes = friction.root_axes(env.mj_model)
+    np.testing.assert_array_equal(dofs, [0, 1])
+    np.testing.assert_array_equal(axes, [[1, 0, 0], [0, 0, 1]])
+    q_env = gait_tasks.plan_of(quadruped.ROBOT, t_max=0.3).env
+    dofs, axes = friction.root_axes(q_env.mj_model)
+    np.testing.assert_array_equal(dofs, [0, 1, 2])
+    np.testing.assert_array_equal(axes, np.eye(3))
+    fixed = mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><body><joint type='hinge'/><geom size='0.1'/></body>"
+        "</worldbody></mujoco>")
+    with pytest.raises(ValueError, match="no slide or free joint"):
+        friction.root_axes(fixed)
+    # closed forms: |F_t| / F_n where one foot bears at least a quarter of the weight
+    force = jnp.asarray([[3.0, 0.0, 10.0], [3.0, 4.0, 10.0], [1.0, 0.0, 2.0],
+                         [6.0, 0.0, 10.0], [1.0, 0.0, 10.0]])
+    contact = jnp.asarray([[True, False], [False, True], [True, False], [True, True],
+                           [True, False]])
+    fallen = jnp.asarray([0.0, 0.0, 0.0, 0.0, 1.0])
+    ratio, single = friction.required(force, contact, fallen, 20.0)
+    np.testing.assert_array_equal(single, [True, True, False, False, False])
+    np.testing.assert_allclose(np.asarray(ratio)[:2], [0.3, 0.5])
+    assert float(friction.share_above(ratio, single, 0.4)) == 0.5
+    assert float(friction.share_above(ratio, jnp.zeros(5, bool), 0.4)) == 0.0
+
+    # a walk's ground force: on average the robot's weight, inside the friction cone
+    targets = p.targets(jnp.asarray(walker.hand_tuned_weights()))
+    ep, (f, on_ground) = jax.jit(lambda q: robustness.episode(
+        env, env.sys, q, robustness.nominal(env.mj_model), 1, record=friction.recorder(env)))(
+            targets)
+    assert not np.asarray(env.record(ep).fallen).any()
+    weight = friction.weight_n(env.mj_model)
+    assert np.mean(np.asarray(f)[:, 2]) / weight == pytest.approx(1.0, abs=0.05)
+    ratio, single = friction.required(f, on_ground, env.record(ep).fallen, weight)
+    assert int(np.sum(single)) > 50 and float(np.max(np.where(single, ratio, 0.0))) <= 1.0 + 1e-3
+    out, w = tmp_path / "fu.json", tmp_path / "w.npy"
+    np.save(w, walker.hand_tuned_weights())
+    assert script("friction_use").main(["--env", "walker", "--params", str(w), "--condition",
+                                        "mu 0.5", "--t-max", "1.0", "--out", str(out)]) == 0
+    r = json.loads(out.read_text())
+    g = r["gaits"][0]
+    assert r["condition"] == "mu 0.5" and g["instants"] > 20
+    assert g["p50"] <= g["p95"] <= g["p99"] <= g["max"] <= 0.5 + 1e-3  # the cone at mu 0.5
+    assert set(g["above"]) == {"0.5", "0.75"} and g["above"]["0.75"] == 0.0
+    for bad in (["--condition", "mu 9"], ["--start-speed", "inf"]):
+        with pytest.raises(SystemExit) as e:
+            script("friction_use").main(["--env", "walker", "--params", str(w), "--out",
+                                         str(out), *bad])
+        assert e.value.code == 2

@@ -62,7 +62,7 @@ LOCK = ".jaxdmp-train.lock"  # held by the run that writes to an output folder
 OPTIONS = dict(init=(None, "initial parameters"), physics=("mjx", "physics backends"),
                feedback=("none", "closed-loop gaits"), randomize=(False, "random conditions"),
                conditions=(1, "random conditions"), fall_penalty=(0.0, "random conditions"),
-               speed_cap=(None, "random conditions"),
+               speed_cap=(None, "random conditions"), friction_cap=(None, "random conditions"),
                condition_weights=(None, "random conditions"),
                robot=(None, "robot file"), gait=(None, "gait choice"),
                feet=(None, "feet to name"), period=(None, "gait period"))
@@ -125,6 +125,10 @@ def parse_args(argv=None) -> argparse.Namespace:
                     help="with --randomize: m/s; each m/s of mean speed above V adds twice "
                          "what the task's cost credits for it, so speed beyond V is a loss "
                          "(default: no cap)")
+    ap.add_argument("--friction-cap", type=float, default=None, metavar="MU",
+                    help="with --randomize: the share of an episode's single-support time "
+                         "in which the ground force needs more friction than MU "
+                         "(|F_t| / F_n) adds to its cost (default: no cap)")
     ap.add_argument("--condition-weights", default=None,
                     metavar="GROUP=W[,...]",
                     help="with --randomize: how often each group of conditions is drawn, "
@@ -316,6 +320,8 @@ def _run(args, t_start: float) -> int:
         config.update(conditions=args.conditions, fall_penalty=args.fall_penalty)
     if args.speed_cap is not None:
         config.update(speed_cap=args.speed_cap)
+    if args.friction_cap is not None:
+        config.update(friction_cap=args.friction_cap)
     if args.condition_weights is not None:
         config.update(condition_weights=options["condition_weights"])
     if args.robot is not None:  # the file the run learned on, and its exact bytes
