@@ -61,7 +61,8 @@ def friction_use(env_name: str, weights, condition: str = "nominal", t_max: floa
         else:
             ep, _, _, _, got = feedback_module.episode(env, sys_, loop, w, n, c, trunk, vx,
                                                        record=record)
-        return friction.required(*got, env.record(ep).fallen, weight) + (env.record(ep).fallen,)
+        fallen = env.record(ep).fallen
+        return friction.required(*got, fallen, weight) + (fallen,)
 
     ratio, single, fallen = map(np.asarray, jax.jit(jax.vmap(per_gait))(
         jax.tree.map(jnp.asarray, weights)))
