@@ -29,7 +29,12 @@ whose gains the task learns with the weights:
   (:class:`jaxdmp.dmp.coupling.SlopeLean`);
 * ``slope_shift``: every DMP DoF's goal shifts by its own ``k_slope[j] slope``, with the
   same slope estimate (:class:`jaxdmp.dmp.coupling.SlopeShift`): the gait's posture
-  follows the slope, joint by joint.
+  follows the slope, joint by joint;
+* ``slip``: while the loaded feet slip, shorter and slower steps: the swing hips shift
+  back by ``k_step slip`` and the phase slows by ``k_cadence slip``, with ``slip`` the
+  low-passed sliding speed of the feet's contact points
+  (:class:`jaxdmp.dmp.coupling.SlipResponse`, :func:`jaxdmp.dmp.coupling.contact_slip`):
+  the gait needs less friction where the ground gives less.
 
 A gait with balance terms can also be *scheduled on the slope* (:func:`slope_schedule`):
 its weights and gains, and those of gaits trained for an uphill and a downhill slope
@@ -77,12 +82,13 @@ from jaxdmp.dmp import coupling as couplings
 from jaxdmp.dmp.coupling import PhaseCoupling, reset_phase
 from jaxdmp.dmp.integrate import step_unchecked
 
-TERMS = ("phase_reset", "phase_coupling", "posture", "placement", "lean", "slope_shift")
-BALANCE = ("posture", "placement", "lean", "slope_shift")  # the terms with learned gains
+TERMS = ("phase_reset", "phase_coupling", "posture", "placement", "lean", "slope_shift", "slip")
+BALANCE = ("posture", "placement", "lean", "slope_shift", "slip")  # the terms with learned gains
 FEEDBACKS = ("none",) + TERMS  # the single terms; any combination of TERMS runs too
 DOWN, UP = 0.002, 0.006  # m: contact hysteresis, as common.contact_states
 COUPLING_GAIN = 2.0  # k of phase_coupling (per unit of tau): errors decay as exp(-k t / tau)
 SLOPE_RATE = 0.3  # the share of each touchdown's slope measurement in the estimate
+SLIP_RATE = 0.1  # the share of each control step's slip measurement in the estimate
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,7 +107,8 @@ GAINS = (Gain("kp", "posture", 2.0, "rad/rad"), Gain("kd", "posture", 0.2, "rad 
          Gain("cd", "placement", 2.0, "rad/m"), Gain("cv", "placement", 0.5, "rad s/m"),
          Gain("offset_ref", "placement", 0.1, "m"),
          Gain("velocity_ref", "placement", 1.0, "m/s"),
-         Gain("k_lean", "lean", 1.0, "rad/rad"))
+         Gain("k_lean", "lean", 1.0, "rad/rad"),
+         Gain("k_step", "slip", 2.0, "rad s/m"), Gain("k_cadence", "slip", 2.0, "s/m"))
 # gains with one entry per DMP DoF, ``k_slope[0]``, ``k_slope[1]``, ... (:func:`gains_of`)
 PER_DOF_GAINS = (Gain("k_slope", "slope_shift", 2.0, "rad/rad"),)
 
@@ -285,6 +292,17 @@ def contact_distances(env: common.GaitEnv, d: mjx.Data) -> jax.Array:
     return jnp.min(jnp.where(mine, con.dist[None, :], 1.0), axis=-1)
 
 
+def contact_points(env: common.GaitEnv, d: mjx.Data) -> jax.Array:
+    """Each foot's nearest contact's point (n_feet, 3) m, in the world (MuJoCo's: midway
+    between the two surfaces); the foot's centre for a foot without one."""
+    con = d._impl.contact
+    feet = jnp.asarray(env.feet)
+    mine = jnp.any(con.geom[None, :, :] == feet[:, None, None], axis=-1)  # (n_feet, ncon)
+    dist = jnp.where(mine, con.dist[None, :], jnp.inf)
+    k = jnp.argmin(dist, axis=-1)
+    return jnp.where(jnp.any(mine, axis=-1)[:, None], con.pos[k], d.geom_xpos[feet])
+
+
 def heightfield_geoms(m: mjx.Model | mujoco.MjModel) -> tuple[int, ...]:
     """The ids of the model's heightfield geoms (static)."""
     return tuple(int(g) for g in np.flatnonzero(np.asarray(m.geom_type)
@@ -373,6 +391,7 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
     foot_phase = jnp.asarray(loop.foot_phase, weights.dtype)
     contact0 = foot_distances(env, d0, m) < DOWN
     couple = "phase_coupling" in terms
+    slipping = balance and "slip" in terms
     if balance:
         sense = _Sensing(env, m, loop.balance, loop.dt, weights.dtype)
         def named(values):  # the gains by name, as the balance terms read them
@@ -383,6 +402,7 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
 
     def body(carry, i):
         d, s, contact, measured, seen = carry[:5]
+        slip_state = carry[6] if slipping else None  # (estimate m/s, distances (n_feet,) m)
         coupling = None
         if couple:  # pulls towards the stepping's phase once a touchdown was seen; the
             # measured phase at the step's midpoint (it advances at 1 / tau meanwhile)
@@ -395,10 +415,12 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
                 w_now, g_now = scheduled_params(loop, schedule, felt.slope)
                 step_params = loop.params(w_now)
                 step_gain = named(g_now)
-            parts = _balance_terms(loop.balance, terms, step_gain, felt, contact)
+            slip = slip_state[0] if slipping else None
+            parts = _balance_terms(loop.balance, terms, step_gain, felt, contact, slip)
             coupling = couplings.Sum(tuple(parts) + (() if coupling is None else (coupling,)))
         s = step_unchecked(loop.dmp, step_params, s, dt, coupling=coupling)
         q = loop.to_targets(s.y).astype(env.dtype)
+        before = d
         d = robustness.advance(env, m, d, q, c, i, trunk)
         h = foot_distances(env, d, m)
         now = jnp.where(contact, h < UP, h < DOWN)
@@ -411,12 +433,16 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
         carry = (d, s, now, measured, seen | landed)
         if balance:
             carry += (sense.update(felt, d, contact, now, td),)
+        if slipping:
+            carry += (sense.slip(slip_state, before, d, h),)
         out = (common.snapshot(d), q, s.phase, td)
         return carry, out if record is None else out + (record(d),)
 
     carry0 = (d0, s0, contact0, s0.phase, jnp.asarray(False))
     if balance:
         carry0 += (felt0,)
+    if slipping:
+        carry0 += ((jnp.zeros((), weights.dtype), foot_distances(env, d0, m)),)
     _, outs = jax.lax.scan(body, carry0, jnp.arange(n_steps))
     first = (common.snapshot(d0), q0, s0.phase, jnp.zeros_like(contact0))
     if record is not None:
@@ -484,10 +510,29 @@ class _Sensing:
                     self.offset(d, now, felt.offset),
                     couplings.low_pass(felt.slope, slope, valid, SLOPE_RATE))
 
+    def slip(self, state, before: mjx.Data, d: mjx.Data, h: jax.Array):
+        """The slip estimate after a control step from ``before`` to ``d``: ``state`` is
+        ``(estimate m/s, the feet's distances (n_feet,) m before the step)``, ``h`` their
+        distances after it. The step's measurement is the fastest sliding speed of a
+        foot loaded (in penetration) before and after the step
+        (:func:`jaxdmp.dmp.coupling.contact_slip`); the estimate low-passes it
+        (:data:`SLIP_RATE`) and holds while no foot is loaded."""
+        estimate, h_before = state
+        speed = couplings.contact_slip(
+            contact_points(self.env, before).astype(self.dtype),
+            before.geom_xpos[self.feet].astype(self.dtype),
+            before.geom_xmat[self.feet].astype(self.dtype),
+            d.geom_xpos[self.feet].astype(self.dtype),
+            d.geom_xmat[self.feet].astype(self.dtype), self.up, self.dt)
+        loaded = (h_before < 0) & (h < 0)
+        measured = jnp.max(jnp.where(loaded, speed, 0.0))
+        return couplings.low_pass(estimate, measured, jnp.any(loaded), SLIP_RATE), h
 
-def _balance_terms(b: Balance, terms, gain: dict, felt: Felt, contact) -> list:
-    """The balance couplings of ``terms`` from the measurements ``felt`` and the feet's
-    contacts (n_feet,) bool (stance)."""
+
+def _balance_terms(b: Balance, terms, gain: dict, felt: Felt, contact,
+                   slip: jax.Array | None = None) -> list:
+    """The balance couplings of ``terms`` from the measurements ``felt``, the feet's
+    contacts (n_feet,) bool (stance) and, for ``slip``, the slip estimate (m/s)."""
     legs = jnp.asarray(b.legs, felt.pitch.dtype)
     stance = contact.astype(felt.pitch.dtype)
     parts = []
@@ -506,6 +551,9 @@ def _balance_terms(b: Balance, terms, gain: dict, felt: Felt, contact) -> list:
         parts.append(couplings.FootPlacement(felt.offset, felt.velocity, 1.0 - stance, legs,
                                              gain["cd"], gain["cv"], gain["offset_ref"],
                                              gain["velocity_ref"]))
+    if "slip" in terms:
+        parts.append(couplings.SlipResponse(slip, 1.0 - stance, legs, gain["k_step"],
+                                            gain["k_cadence"]))
     return parts
 
 

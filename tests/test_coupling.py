@@ -283,11 +283,77 @@ def test_balance_gains_have_finite_gradients():
                              kp, kd, coupling.slope_lean_target(jnp.asarray(0.05), k)),
             coupling.FootPlacement(jnp.asarray(0.1), jnp.asarray(0.5), jnp.asarray([0.0, 1.0]),
                                    LEGS, cd, cv),
-            coupling.SlopeShift(jnp.asarray(0.05), gains[5:])))
-        return jnp.sum(jaxdmp.rollout(RHYTHMIC, p, n_steps=50, dt=0.01, coupling=c).y[-1] ** 2)
+            coupling.SlopeShift(jnp.asarray(0.05), gains[5:9]),
+            coupling.SlipResponse(jnp.asarray(0.2), jnp.asarray([0.0, 1.0]), LEGS, gains[9],
+                                  gains[10])))
+        traj = jaxdmp.rollout(RHYTHMIC, p, n_steps=50, dt=0.01, coupling=c)
+        return jnp.sum(traj.y[-1] ** 2) + traj.phase[-1]
 
-    g = jax.grad(final)(jnp.asarray([1.0, 0.1, 1.0, 0.2, 0.5, 0.3, -0.2, 0.4, 0.1]))
+    g = jax.grad(final)(jnp.asarray([1.0, 0.1, 1.0, 0.2, 0.5, 0.3, -0.2, 0.4, 0.1, 0.3, 0.5]))
     assert np.all(np.isfinite(g)) and np.all(g != 0)
+
+
+def test_the_slip_response_shortens_and_slows_the_steps_by_its_closed_form():
+    p, s = rhythmic_state()
+    c = coupling.SlipResponse(slip=jnp.asarray(0.2), swing=jnp.asarray([0.0, 1.0]), legs=LEGS,
+                              k_step=0.5, k_cadence=1.5)
+    t = c.terms(RHYTHMIC, p, s)
+    # the swing leg's hip (leg 1, mirrored) moves its foot back by k_step slip = 0.1 rad
+    np.testing.assert_allclose(t.z, K * np.array([0, 0.1, 0, 0]), rtol=1e-6)
+    np.testing.assert_allclose(t.phase, -0.3, rtol=1e-6)  # tau dphi = 1 - k_cadence slip
+    # the slowing is clipped: the phase never stops or reverses
+    fast = c._replace(slip=jnp.asarray(5.0)).terms(RHYTHMIC, p, s)
+    np.testing.assert_allclose(fast.phase, -coupling.SlipResponse.MAX_SLOWING)
+    # no slip, or no gains: nothing
+    for quiet in (c._replace(slip=jnp.zeros(())),
+                  coupling.SlipResponse(jnp.asarray(0.4), jnp.ones(2), LEGS)):
+        t = quiet.terms(RHYTHMIC, p, s)
+        np.testing.assert_array_equal(t.z, np.zeros(4))
+        assert float(t.phase) == 0.0
+    # stepped: the phase advances at (1 - k_cadence slip) / tau
+    free = jaxdmp.step(RHYTHMIC, p, s, 0.01)
+    slowed = jaxdmp.step(RHYTHMIC, p, s, 0.01, coupling=c)
+    np.testing.assert_allclose(slowed.phase / free.phase, 0.7, rtol=1e-5)
+
+
+def _rotation_y(angle):
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def test_contact_slip_reads_sliding_and_not_rolling():
+    """A round foot of radius r: rolling without slipping (its centre moves r dtheta, it
+    turns by dtheta) reads 0; sliding at v reads v; sinking or lifting reads 0; sliding
+    sideways counts too (the horizontal speed)."""
+    r, dt, dtheta = 0.2, 0.01, 0.05
+    up = jnp.asarray([0.0, 0.0, 1.0])
+    center = np.array([[0.3, 0.1, r], [-0.1, -0.1, r]])
+    point = center - np.array([0.0, 0.0, r])
+    rot = np.stack([_rotation_y(0.3), np.eye(3)])
+
+    def slip(center_next, rot_next):
+        return np.asarray(coupling.contact_slip(jnp.asarray(point), jnp.asarray(center),
+                                                jnp.asarray(rot), jnp.asarray(center_next),
+                                                jnp.asarray(rot_next), up, dt))
+
+    # rolling forward: about +y, a positive turn carries the bottom point backwards, so
+    # the centre moves forward by r dtheta
+    roll = np.stack([_rotation_y(dtheta) @ m for m in rot])
+    # (over a finite turn the point follows the cycloid: r (dtheta - sin dtheta) / dt,
+    # 4e-4 m/s here)
+    cycloid = r * (dtheta - math.sin(dtheta)) / dt
+    np.testing.assert_allclose(slip(center + [r * dtheta, 0.0, 0.0], roll), cycloid, rtol=0.05)
+    np.testing.assert_allclose(slip(center + [0.004, 0.0, 0.0], rot), 0.4, rtol=1e-4)
+    np.testing.assert_allclose(slip(center + [0.0, 0.0, -0.001], rot), 0.0, atol=1e-4)
+    np.testing.assert_allclose(slip(center + [0.003, 0.004, 0.0], rot), 0.5, rtol=1e-4)
+    # batched over episodes, and finite gradients at rest
+    batch = jnp.broadcast_to(jnp.asarray(point), (3,) + point.shape)
+    assert coupling.contact_slip(batch, batch + r * up, jnp.asarray(rot), batch + r * up,
+                                 jnp.asarray(rot), up, dt).shape == (3, 2)
+    g = jax.grad(lambda x: jnp.sum(coupling.contact_slip(
+        jnp.asarray(point), jnp.asarray(center), jnp.asarray(rot), x, jnp.asarray(rot), up,
+        dt)))(jnp.asarray(center))
+    assert np.all(np.isfinite(g))
 
 
 @pytest.mark.parametrize("degrees", [-6.0, 0.0, 3.0])

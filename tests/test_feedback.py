@@ -15,6 +15,7 @@ pytest.importorskip("brax.envs")
 from jaxdmp_envs import feedback, quadruped, walker  # noqa: E402
 
 from jaxdmp import cli, tasks, training  # noqa: E402
+from jaxdmp.dmp import coupling  # noqa: E402
 
 N = 150  # control steps (1.5 s): a few steps of the walker, quick compiles
 SHORT = walker.GaitConfig(t_max=N * 0.01)
@@ -309,6 +310,43 @@ def test_the_slope_shift_moves_every_joint_by_its_gain_and_the_slope():
     assert [type(c).__name__ for c in parts] == ["Posture", "SlopeShift"]
     np.testing.assert_allclose(parts[1].shift(), 0.08 * k, rtol=1e-6)
     np.testing.assert_array_equal(parts[0].shift(), np.zeros(2))  # kp = kd = 0
+
+
+def test_the_slip_response_slows_the_gait_where_the_feet_slide(env):
+    """``slip`` learns ``k_step`` and ``k_cadence`` after the other balance gains. With
+    both 0 the walker runs the gait without it (to float32 rounding: the extra sensing
+    changes how XLA fuses the step). With ``k_cadence`` > 0 each control step's phase
+    advance is ``dt / tau (1 - k_cadence slip)``, so the slip estimate can be read back
+    from the phase: it is positive, and on ground of friction 0.3 the feet slide faster
+    than on the nominal ground (0.154 against 0.075 m/s on average, measured)."""
+    from jaxdmp_envs import robustness
+
+    p, loop = _plan_and_loop(walker.ROBOT, "posture,slip")
+    names = [g.name for g in loop.balance.gains]
+    assert names == ["kp", "kd", "pitch_ref", "k_step", "k_cadence"]
+    _, base = _plan_and_loop(walker.ROBOT, "posture")
+    w = jnp.asarray(p.x0)
+    nominal = robustness.nominal(env.mj_model)
+    slippery = nominal._replace(friction=nominal.friction * 0.3)
+
+    def runner(loop):
+        return jax.jit(lambda g, c: feedback.episode(env, env.sys, loop, {"weights": w,
+                                                                          "gains": g}, N, c))
+
+    run = runner(loop)
+    zero = np.asarray(run(jnp.zeros(5), nominal)[1])
+    np.testing.assert_allclose(zero, np.asarray(runner(base)(jnp.zeros(3), nominal)[1]),
+                               atol=1e-4)
+    k = 1.0  # s/m
+    gains = jnp.zeros(5).at[4].set(k / loop.balance.gains[4].scale)
+    mean_slip = {}
+    for name, c in (("nominal", nominal), ("mu 0.3", slippery)):
+        phase = np.unwrap(np.asarray(run(gains, c)[2]))
+        rate = np.diff(phase) * float(loop.params(w).tau) / loop.dt
+        slip = (1.0 - rate) / k  # m/s, the estimate each step ran on
+        assert slip.min() > -1e-3 and slip.max() <= coupling.SlipResponse.MAX_SLOWING / k + 1e-3
+        mean_slip[name] = float(slip.mean())
+    assert 0.0 < mean_slip["nominal"] and mean_slip["mu 0.3"] > 1.5 * mean_slip["nominal"]
 
 
 def test_balance_with_zero_gains_is_the_open_loop_gait_and_gains_act(env):

@@ -109,8 +109,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                          "resets the DMP's phase), phase_coupling (the phase is pulled "
                          "towards the stepping's), posture (the stance hips servo the "
                          "trunk's pitch), placement (the swing hips follow the trunk's "
-                         "offset and velocity), lean (into the ground's slope) and "
-                         "slope_shift (every joint's goal follows the slope); the "
+                         "offset and velocity), lean (into the ground's slope), "
+                         "slope_shift (every joint's goal follows the slope) and slip "
+                         "(shorter, slower steps while the feet slide); the "
                          "balance terms' gains are learned with the weights")
     ap.add_argument("--randomize", action="store_true",
                     help="train the robots under random pushes, slopes, masses, friction "

@@ -34,8 +34,9 @@ Provided:
   :class:`FootPlacement` (the swing hips follow the trunk's offset from the stance feet
   and its velocity) and :class:`SlopeLean` with :func:`slope_lean_target` (the pitch
   target follows a low-passed estimate of the ground's slope, :func:`ground_slope`,
-  :func:`low_pass`), and :class:`SlopeShift`, which moves every joint's goal with the
-  slope, each by its own gain;
+  :func:`low_pass`), :class:`SlopeShift`, which moves every joint's goal with the
+  slope, each by its own gain, and :class:`SlipResponse`, shorter and slower steps
+  while the stance feet slip (:func:`contact_slip`);
 * :class:`Sum`: several couplings as one pytree, their terms added.
 
 A goal shift ``delta`` (rad) is the term ``terms.z = K delta``, with ``K = alpha_z
@@ -351,6 +352,63 @@ def low_pass(estimate: Array, measured: Array, valid: Array, rate: Array | float
     """One update of a first-order filter, where ``valid``: ``estimate + rate (measured
     - estimate)``, rate in [0, 1] (the share of each new measurement)."""
     return jnp.where(valid, estimate + rate * (measured - estimate), estimate)
+
+
+def contact_slip(point: Array, center: Array, rot: Array, center_next: Array,
+                 rot_next: Array, up: Array, dt: Array | float) -> Array:
+    """The slip speed (..., n_feet) m/s of each foot at its contact: the horizontal
+    speed of the foot's material point at ``point``, over one step of ``dt`` s.
+
+    ``point`` (..., n_feet, 3) m is each foot's contact point before the step; ``center``
+    (..., n_feet, 3) and ``rot`` (..., n_feet, 3, 3) its frame (position, and the
+    rotation from foot to world) before the step, ``center_next`` and ``rot_next``
+    after it; ``up`` (3,) the unit vector against gravity. The material point is carried
+    with the foot, ``center_next + rot_next rot^T (point - center)``, so a round foot
+    that rolls without slipping reads 0 (its centre moves, its contact point does not),
+    and one that slides reads the sliding speed. Horizontal: perpendicular to ``up``.
+    """
+    local = jnp.einsum("...ji,...j->...i", rot, point - center)  # rot^T (point - center)
+    moved = center_next + jnp.einsum("...ij,...j->...i", rot_next, local)
+    v = (moved - point) / dt
+    up = jnp.asarray(up, v.dtype)
+    horizontal = v - jnp.einsum("...i,i->...", v, up)[..., None] * up
+    return jnp.sqrt(jnp.sum(horizontal**2, axis=-1) + _EPS) - math.sqrt(_EPS)
+
+
+class SlipResponse(NamedTuple):
+    """Shorter, slower steps while the stance feet slip: each swing leg's hip goal
+    shifts by ``-k_step slip`` rad in its foot-forward direction (a shorter step, so a
+    more upright leg at touchdown, whose ground force needs less friction: its ratio of
+    tangential to normal force is about the tangent of the leg's angle from the
+    vertical), and the phase slows by ``k_cadence slip`` on ``tau dphi`` (clipped to
+    ``[-MAX_SLOWING, MAX_SLOWING]``, so the gait never stops or reverses).
+
+    Attributes
+    ----------
+    slip : (...) m/s, the stance feet's slip speed, low-passed (:func:`contact_slip`,
+        :func:`low_pass`)
+    swing : (..., n_legs) weights in [0, 1], 1 for a leg in swing
+    legs : (n_legs, n_dofs) the leg map
+    k_step : rad s/m; k_cadence : s/m
+    """
+
+    slip: Array
+    swing: Array
+    legs: Array
+    k_step: Array | float = 0.0
+    k_cadence: Array | float = 0.0
+
+    MAX_SLOWING = 0.75
+
+    def shift(self) -> Array:
+        """The per-leg hip shifts (..., n_legs), rad."""
+        return -jnp.asarray(self.swing) * (jnp.asarray(self.k_step) * self.slip)[..., None]
+
+    def terms(self, dmp, params, state: DMPState) -> CouplingTerms:
+        slowing = jnp.clip(jnp.asarray(self.k_cadence) * self.slip, -self.MAX_SLOWING,
+                           self.MAX_SLOWING)
+        return CouplingTerms(z=goal_shift(dmp, _on_hips(self.legs, self.shift())),
+                             phase=-slowing)
 
 
 class Sum(NamedTuple):
