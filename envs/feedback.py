@@ -34,7 +34,13 @@ whose gains the task learns with the weights:
   back by ``k_step slip`` and the phase slows by ``k_cadence slip``, with ``slip`` the
   low-passed sliding speed of the feet's contact points
   (:class:`jaxdmp.dmp.coupling.SlipResponse`, :func:`jaxdmp.dmp.coupling.contact_slip`):
-  the gait needs less friction where the ground gives less.
+  the gait needs less friction where the ground gives less;
+* ``contact_slope`` (no gains; with a balance term): the slope estimate that ``lean``,
+  ``slope_shift`` and a slope schedule read comes from the stance feet's contact
+  normals at every control step (:func:`jaxdmp.dmp.coupling.normal_slope`, the mean
+  over the feet in contact, low-passed at :data:`CONTACT_SLOPE_RATE` per step) instead
+  of from the feet's heights at each touchdown: a foot that stands on the slope reads
+  it from the first instant, before the gait's first step.
 
 A gait with balance terms can also be *scheduled on the slope* (:func:`slope_schedule`):
 its weights and gains, and those of gaits trained for an uphill and a downhill slope
@@ -82,13 +88,15 @@ from jaxdmp.dmp import coupling as couplings
 from jaxdmp.dmp.coupling import PhaseCoupling, reset_phase
 from jaxdmp.dmp.integrate import step_unchecked
 
-TERMS = ("phase_reset", "phase_coupling", "posture", "placement", "lean", "slope_shift", "slip")
+TERMS = ("phase_reset", "phase_coupling", "posture", "placement", "lean", "slope_shift", "slip",
+         "contact_slope")
 BALANCE = ("posture", "placement", "lean", "slope_shift", "slip")  # the terms with learned gains
-FEEDBACKS = ("none",) + TERMS  # the single terms; any combination of TERMS runs too
+FEEDBACKS = ("none",) + TERMS[:-1]  # the terms that run alone; any combination runs too
 DOWN, UP = 0.002, 0.006  # m: contact hysteresis, as common.contact_states
 COUPLING_GAIN = 2.0  # k of phase_coupling (per unit of tau): errors decay as exp(-k t / tau)
 SLOPE_RATE = 0.3  # the share of each touchdown's slope measurement in the estimate
 SLIP_RATE = 0.1  # the share of each control step's slip measurement in the estimate
+CONTACT_SLOPE_RATE = 0.1  # with contact_slope: each control step's share in the slope estimate
 
 
 @dataclasses.dataclass(frozen=True)
@@ -125,6 +133,9 @@ def parse_feedback(feedback: str) -> tuple[str, ...]:
                          f"{', '.join(TERMS)}; got {feedback!r}")
     if len(set(names)) != len(names):
         raise ValueError(f"feedback names a term twice: {feedback!r}")
+    if "contact_slope" in names and not any(t in BALANCE for t in names):
+        raise ValueError(f"contact_slope changes the slope estimate of the balance terms: "
+                         f"combine it with one of {', '.join(BALANCE)}; got {feedback!r}")
     return tuple(t for t in TERMS if t in names)
 
 
@@ -292,6 +303,18 @@ def contact_distances(env: common.GaitEnv, d: mjx.Data) -> jax.Array:
     return jnp.min(jnp.where(mine, con.dist[None, :], 1.0), axis=-1)
 
 
+def contact_normals(env: common.GaitEnv, d: mjx.Data) -> jax.Array:
+    """Each foot's nearest contact's normal (n_feet, 3), a unit vector in the world of
+    either sign (MuJoCo's contact frame's first axis); the world's z for a foot without
+    one."""
+    con = d._impl.contact
+    feet = jnp.asarray(env.feet)
+    mine = jnp.any(con.geom[None, :, :] == feet[:, None, None], axis=-1)  # (n_feet, ncon)
+    k = jnp.argmin(jnp.where(mine, con.dist[None, :], jnp.inf), axis=-1)
+    z = jnp.asarray([0.0, 0.0, 1.0], con.frame.dtype)
+    return jnp.where(jnp.any(mine, axis=-1)[:, None], con.frame[k, 0], z)
+
+
 def contact_points(env: common.GaitEnv, d: mjx.Data) -> jax.Array:
     """Each foot's nearest contact's point (n_feet, 3) m, in the world (MuJoCo's: midway
     between the two surfaces); the foot's centre for a foot without one."""
@@ -393,7 +416,8 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
     couple = "phase_coupling" in terms
     slipping = balance and "slip" in terms
     if balance:
-        sense = _Sensing(env, m, loop.balance, loop.dt, weights.dtype)
+        sense = _Sensing(env, m, loop.balance, loop.dt, weights.dtype,
+                         from_contacts="contact_slope" in terms)
         def named(values):  # the gains by name, as the balance terms read them
             return dict(zip((g.name for g in loop.balance.gains), values, strict=True))
 
@@ -466,8 +490,10 @@ class Felt(NamedTuple):
 class _Sensing:
     """The balance terms' measurements on model ``m`` (its gravity gives the vertical)."""
 
-    def __init__(self, env: common.GaitEnv, m: mjx.Model, b: Balance, dt, dtype):
+    def __init__(self, env: common.GaitEnv, m: mjx.Model, b: Balance, dt, dtype,
+                 from_contacts: bool = False):
         self.env, self.m, self.b, self.dt = env, m, b, jnp.asarray(dt, dtype)
+        self.from_contacts = from_contacts  # contact_slope: the slope from contact normals
         g = jnp.asarray(m.opt.gravity, dtype)
         self.up = -g / jnp.linalg.norm(g)
         x = jnp.asarray([1.0, 0.0, 0.0], dtype)
@@ -497,18 +523,35 @@ class _Sensing:
     def start(self, d0: mjx.Data) -> Felt:
         z = jnp.zeros((), self.dtype)
         contact = foot_distances(self.env, d0, self.m) < DOWN
-        return Felt(self.pitch(d0), z, self.com(d0), z, self.offset(d0, contact, z), z)
+        slope = z
+        if self.from_contacts:  # the filter starts at the first measurement
+            measured, valid = self.stance_slope(d0, contact)
+            slope = jnp.where(valid, measured, z)
+        return Felt(self.pitch(d0), z, self.com(d0), z, self.offset(d0, contact, z), slope)
+
+    def stance_slope(self, d: mjx.Data, contact) -> tuple[jax.Array, jax.Array]:
+        """``(slope rad, valid)``: the mean slope of the contact normals of the feet in
+        ``contact`` (n_feet,) bool, valid where one is."""
+        each = couplings.normal_slope(contact_normals(self.env, d).astype(self.dtype),
+                                      self.up, self.forward)
+        w = contact.astype(self.dtype)
+        n = jnp.sum(w)
+        return jnp.sum(w * each) / jnp.maximum(n, 1.0), n > 0
 
     def update(self, felt: Felt, d: mjx.Data, before, now, td) -> Felt:
         pitch, com = self.pitch(d), self.com(d)
-        first = jnp.arange(td.shape[0]) == jnp.argmax(td)
-        landed = (first & td).astype(self.dtype)
-        slope, valid = couplings.ground_slope(
-            d.geom_xpos[self.feet].astype(self.dtype), self.up, self.forward,
-            before.astype(self.dtype), landed)
+        if self.from_contacts:
+            slope, valid = self.stance_slope(d, now)
+            estimate = couplings.low_pass(felt.slope, slope, valid, CONTACT_SLOPE_RATE)
+        else:
+            first = jnp.arange(td.shape[0]) == jnp.argmax(td)
+            landed = (first & td).astype(self.dtype)
+            slope, valid = couplings.ground_slope(
+                d.geom_xpos[self.feet].astype(self.dtype), self.up, self.forward,
+                before.astype(self.dtype), landed)
+            estimate = couplings.low_pass(felt.slope, slope, valid, SLOPE_RATE)
         return Felt(pitch, (pitch - felt.pitch) / self.dt, com, (com - felt.com) / self.dt,
-                    self.offset(d, now, felt.offset),
-                    couplings.low_pass(felt.slope, slope, valid, SLOPE_RATE))
+                    self.offset(d, now, felt.offset), estimate)
 
     def slip(self, state, before: mjx.Data, d: mjx.Data, h: jax.Array):
         """The slip estimate after a control step from ``before`` to ``d``: ``state`` is

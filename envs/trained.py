@@ -85,13 +85,32 @@ def load_slope_gait(path: str, env_name: str) -> tuple[dict, float]:
     return x, float(np.deg2rad(degrees))
 
 
-def schedules(loaded: list, uphill: list[str] | None, downhill: list[str] | None,
-              env_name: str) -> list:
+def meets_there(path: str) -> bool:
+    """Whether the gait of ``path``, a run of ``scripts/train_condition.py``, met the
+    walking criterion on the condition it was trained for (its ``result.json``'s
+    ``meets_criterion_there``). ValueError for a run of another kind."""
+    with open(os.path.join(path, "result.json")) as f:
+        r = json.load(f)
+    if "meets_criterion_there" not in r:
+        raise ValueError(f"{path} is not a run of scripts/train_condition.py")
+    return bool(r["meets_criterion_there"])
+
+
+def meeting(runs: list[str] | None) -> list[str | None] | None:
+    """``runs`` (:func:`schedules`' uphill or downhill runs) with None in place of each run
+    that did not meet the walking criterion on its own condition (:func:`meets_there`):
+    a schedule that uses only the specialists that stood where they were trained."""
+    return None if runs is None else [r if meets_there(r) else None for r in runs]
+
+
+def schedules(loaded: list, uphill: list[str | None] | None,
+              downhill: list[str | None] | None, env_name: str) -> list:
     """The gaits ``loaded`` (:func:`load_params`'s, each with balance gains) scheduled on
-    the slope with their ``uphill`` and ``downhill`` runs (one per gait, in order; None:
-    that direction not scheduled; :func:`load_slope_gait`), or as they are when neither
-    is given. ValueError for a count that differs from the gaits', a run that is not on
-    a slope of the direction it is given for, or gaits without gains."""
+    the slope with their ``uphill`` and ``downhill`` runs (one per gait, in order; None,
+    for the list or for one gait's entry: that direction not scheduled, the flat gait runs
+    there; :func:`load_slope_gait`), or as they are when neither is given. ValueError for a
+    count that differs from the gaits', a run that is not on a slope of the direction it
+    is given for, or gaits without gains."""
     if uphill is None and downhill is None:
         return loaded
     out = []
@@ -100,8 +119,9 @@ def schedules(loaded: list, uphill: list[str] | None, downhill: list[str] | None
             raise ValueError(f"{name} takes one run per --params gait ({len(loaded)}); "
                              f"got {len(runs)}")
     for k, flat in enumerate(loaded):
-        ups = load_slope_gait(uphill[k], env_name) if uphill else (None, 0.1)
-        downs = load_slope_gait(downhill[k], env_name) if downhill else (None, -0.1)
+        ups = load_slope_gait(uphill[k], env_name) if uphill and uphill[k] else (None, 0.1)
+        downs = (load_slope_gait(downhill[k], env_name) if downhill and downhill[k]
+                 else (None, -0.1))
         if not ups[1] > 0 or not downs[1] < 0:
             bad = uphill[k] if not ups[1] > 0 else downhill[k]
             raise ValueError(f"{bad}: an --uphill run must be on a slope up (+ deg) and a "

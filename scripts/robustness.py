@@ -25,7 +25,10 @@ survival, over every gait and condition, is under ``overall_survival``.
 same order, each trained on one slope by ``scripts/train_condition.py``) run each gait
 scheduled on the slope (:func:`jaxdmp_envs.feedback.slope_schedule`): its own parameters
 on flat ground, blended with its uphill or downhill run's as the slope estimate
-approaches that run's slope.
+approaches that run's slope. With ``--meeting-specialists``, only the runs that met the
+walking criterion on their own condition (``meets_criterion_there`` in their
+``result.json``) are used; in the other gaits' directions the flat gait runs, and the
+JSON's ``uphill`` and ``downhill`` hold ``null`` there.
 
 ``--criterion`` also checks each gait against its robot's walking criterion on the
 nominal model, as training checks it (the gait's terms from the nominal start and, where
@@ -283,6 +286,10 @@ def main(argv=None) -> int:
                          "(scripts/train_condition.py), one per --params gait")
     ap.add_argument("--downhill", nargs="+", default=None, metavar="RUN",
                     help="the same, downhill")
+    ap.add_argument("--meeting-specialists", action="store_true",
+                    help="schedule a direction only with an --uphill or --downhill run that "
+                         "met the walking criterion on its own condition; the flat gait "
+                         "runs in the others")
     ap.add_argument("--criterion", action="store_true",
                     help="also check each gait against the walking criterion on the nominal "
                          "model (JSON key criterion)")
@@ -308,7 +315,14 @@ def main(argv=None) -> int:
     if feedback_module.gains_of(args.feedback) != () and not all(isinstance(x, dict)
                                                                   for x in loaded):
         ap.error(f"feedback {args.feedback} learns gains: give runs trained with it")
+    if args.meeting_specialists and args.uphill is None and args.downhill is None:
+        ap.error("--meeting-specialists selects among --uphill and --downhill runs: give some")
     try:
+        if args.meeting_specialists:  # a specialist that missed its own condition: dropped
+            args.uphill, args.downhill = trained.meeting(args.uphill), trained.meeting(
+                args.downhill)
+            print(f"scheduled with the specialists that met the criterion there: uphill "
+                  f"{args.uphill}, downhill {args.downhill}")
         loaded = trained.schedules(loaded, args.uphill, args.downhill, env_name)
     except ValueError as e:
         ap.error(str(e))

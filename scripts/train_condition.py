@@ -13,10 +13,15 @@ robot's cost of the episode under the condition (:func:`jaxdmp_envs.robustness.n
 labelled as ``scripts/robustness.py`` prints it; with several, the mean of their
 episodes' costs), plus ``--fall-penalty`` for each that falls and, with ``--speed-cap``,
 what speed above the cap was credited (as ``jaxdmp-train --speed-cap`` charges it), from
-the task's start or a run's parameters (``--init``). It writes OUT/best_params.npz
-(the final mean, as a randomized run hands back) and OUT/result.json: the metrics of
-that mean under the condition and whether it meets the walking criterion there, which
-``scripts/robustness.py --params OUT`` reads.
+the task's start or a run's parameters (``--init``). Each generation's mean is checked
+against the walking criterion on every ``--condition``, and the run hands back its
+champion, the last mean that met it on all of them, as ``jaxdmp-train --randomize`` does
+(:meth:`jaxdmp.training.TrainResult.reported`; the final mean when none did, or with
+``--report mean``). The search is the same either way. It writes
+OUT/best_params.npz and OUT/result.json: which parameters it reports (``reported``,
+``reported_generation``), their metrics under the (last) condition, whether they meet
+the criterion on every condition (``meets_criterion_there``; ``met_by_condition``, one
+per condition), which ``scripts/robustness.py --params OUT`` reads.
 
 ``--scheduled-from RUN`` trains the gait that a slope schedule runs on the slope instead
 (:func:`jaxdmp_envs.feedback.slope_schedule`): each episode runs RUN's gait scheduled
@@ -55,6 +60,8 @@ from mujoco import mjx
 
 import jaxdmp
 from jaxdmp import tasks
+from jaxdmp.cli import outputs as jaxdmp_outputs
+from jaxdmp.es import cma_es
 
 
 def scheduled(args, env, r) -> tuple[str, object]:
@@ -98,6 +105,10 @@ def main(argv=None) -> int:
     ap.add_argument("--speed-cap", type=float, default=None, metavar="MPS",
                     help="speed above this costs what it was credited, as jaxdmp-train "
                          "--speed-cap (default: no cap)")
+    ap.add_argument("--report", default="champion", choices=("champion", "mean"),
+                    help="the parameters it hands back: champion (the default: the last "
+                         "mean that met the criterion on every condition, else the final "
+                         "mean) or mean (the final mean)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--t-max", type=float, default=10.0)
     ap.add_argument("--out", required=True)
@@ -130,37 +141,51 @@ def main(argv=None) -> int:
         except ValueError as e:
             raise SystemExit(f"train_condition.py: {e}") from None
 
-    def scored(w):  # (mean cost with the fall penalty, the last condition's metrics)
-        js = []
+    def scored(w):  # (mean cost with the fall penalty, each condition's metrics)
+        js, ms = [], []
         x = w if schedule is None else schedule(w)
         for c, sys_ in named:
             j, m = p.score(*on(x, sys_, c, trunk))
             if args.speed_cap is not None:
                 j = gait_tasks.capped(p, j, m, args.speed_cap)
             js.append(j + args.fall_penalty * m["fell"])
-        return sum(js) / len(js), m
+            ms.append(m)
+        return sum(js) / len(js), ms
 
+    def described(w):  # the last condition's metrics, and on how many it meets the criterion
+        ms = scored(w)[1]
+        met = sum(jnp.asarray(p.ok(m), jnp.int32) for m in ms)
+        return {**ms[-1], "conditions_met": met}
+
+    task = jaxdmp.Task(name="condition", x0=x0, cost=lambda w: scored(w)[0],
+                       metrics=described, sigma=args.sigma, final="mean",
+                       criterion=lambda m: m["conditions_met"] == len(named))
     t0 = time.perf_counter()
-    res = jaxdmp.minimize(lambda w: scored(w)[0], x0, sigma=args.sigma,
-                          generations=args.generations, key=jax.random.key(args.seed),
-                          popsize=args.popsize)
-    j, m = jax.device_get(jax.jit(scored)(res.mean))
+    res = jaxdmp.train(task, generations=args.generations, key=jax.random.key(args.seed),
+                       opt=cma_es(x0, sigma=args.sigma, popsize=args.popsize))
+    reported = res.reported(args.report)
+    j, ms = jax.device_get(jax.jit(scored)(reported.params))
+    m = ms[-1]
     os.makedirs(args.out, exist_ok=True)
-    params = res.mean if isinstance(res.mean, dict) else {"params": res.mean}
+    params = reported.params if isinstance(reported.params, dict) else {"params": reported.params}
     np.savez(os.path.join(args.out, "best_params.npz"),
              **{k: np.asarray(v) for k, v in params.items()})
     metrics = {k: float(v) for k, v in m.items() if np.ndim(v) == 0}
+    met = [bool(p.ok(mi)) for mi in ms]
     result = dict(env=args.env, feedback=args.feedback, condition=condition,
                   conditions=args.condition, scheduled_from=args.scheduled_from,
                   init=args.init, popsize=args.popsize, sigma=args.sigma,
                   generations=args.generations, fall_penalty=args.fall_penalty,
                   speed_cap=args.speed_cap,
                   seed=args.seed, rollouts=args.popsize * args.generations,
-                  cost=float(j), meets_criterion_there=bool(p.ok(m)), metrics=metrics,
-                  wall_s=time.perf_counter() - t0)
+                  reported=reported.name, reported_generation=reported.generation,
+                  cost=float(j), meets_criterion_there=all(met), met_by_condition=met,
+                  metrics=metrics, wall_s=time.perf_counter() - t0)
     with open(os.path.join(args.out, "result.json"), "w") as f:
         json.dump(result, f, indent=1)
-    print(f"{', '.join(args.condition)}: cost {float(j):.3f}, speed {metrics['speed_mps']:.2f} m/s, "
+    print(f"{', '.join(args.condition)}: {jaxdmp_outputs.REPORTED_LABELS[reported.name]} "
+          f"(generation {reported.generation}), cost {float(j):.3f}, "
+          f"speed {metrics['speed_mps']:.2f} m/s, "
           f"{'fell' if metrics['fell'] else 'no fall'}, "
           f"{'meets' if result['meets_criterion_there'] else 'misses'} the criterion there; "
           f"wrote {args.out}")

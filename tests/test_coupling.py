@@ -373,3 +373,25 @@ def test_the_ground_slope_of_feet_on_an_incline(degrees):
     assert not bool(valid)  # no other foot down: no measurement
     est = coupling.low_pass(jnp.asarray(0.0), jnp.asarray(th), jnp.asarray(True), 0.3)
     np.testing.assert_allclose(est, 0.3 * th, atol=1e-7)
+
+
+@pytest.mark.parametrize("degrees", [-6.0, 0.0, 3.0])
+def test_the_normal_slope_of_a_floor_under_tilted_gravity(degrees):
+    """The floor's normal (world z), of either sign, against a gravity tilted by theta
+    (the suite's slopes): the slope is theta; a sideways part of the normal does not
+    count; batched, with finite gradients."""
+    th = math.radians(degrees)
+    up = jnp.asarray([math.sin(th), 0.0, math.cos(th)])
+    forward = jnp.asarray([math.cos(th), 0.0, -math.sin(th)])
+    z = jnp.asarray([0.0, 0.0, 1.0])
+    np.testing.assert_allclose(coupling.normal_slope(z, up, forward), th, atol=1e-6)
+    np.testing.assert_allclose(coupling.normal_slope(-z, up, forward), th, atol=1e-6)
+    sideways = jnp.asarray([0.0, math.sin(0.3), math.cos(0.3)])  # tilted about x
+    np.testing.assert_allclose(coupling.normal_slope(sideways, up, forward), th, atol=1e-6)
+    # a plane that rises by phi along x, under upright gravity: phi
+    phi = 0.1
+    rising = jnp.asarray([[-math.sin(phi), 0.0, math.cos(phi)]] * 3)
+    upright, x = jnp.asarray([0.0, 0.0, 1.0]), jnp.asarray([1.0, 0.0, 0.0])
+    np.testing.assert_allclose(coupling.normal_slope(rising, upright, x), [phi] * 3, atol=1e-6)
+    g = jax.grad(lambda n: coupling.normal_slope(n, up, forward))(jnp.asarray([0.1, 0.0, 1.0]))
+    assert np.all(np.isfinite(g))

@@ -294,6 +294,39 @@ def test_the_sensed_pitch_is_against_gravity(env):
         np.testing.assert_allclose(pitch, float(floor) + math.radians(degrees), atol=1e-5)
 
 
+def test_the_contact_slope_reads_the_slope_from_the_first_instant(env):
+    """With ``contact_slope`` the slope estimate comes from the stance feet's contact
+    normals: the walker standing on the suite's slopes reads each slope from its start,
+    where the touchdown estimate reads 0 until a foot lands, and keeps it while it
+    stands; the term alone, without a balance term to read it, is an error."""
+    from jaxdmp_envs import robustness
+
+    p, loop = _plan_and_loop(walker.ROBOT)
+    q0 = jnp.asarray(walker.STAND, jnp.float32)
+    g = float(np.linalg.norm(env.mj_model.opt.gravity))
+
+    @jax.jit
+    def sensed(gravity):  # (contact estimate at the start, after a step; touchdown's)
+        m = robustness.apply(env.sys, robustness.nominal(env.mj_model)._replace(gravity=gravity))
+        d0 = robustness.start(env, m, q0)
+        on = feedback._Sensing(env, m, loop.balance, loop.dt, jnp.float32, from_contacts=True)
+        felt = on.start(d0)
+        down = feedback.foot_distances(env, d0, m) < feedback.DOWN
+        later = on.update(felt._replace(slope=jnp.zeros(())), d0, down, down, down & False)
+        plain = feedback._Sensing(env, m, loop.balance, loop.dt, jnp.float32).start(d0)
+        return felt.slope, later.slope, plain.slope
+
+    for degrees in (0.0, 6.0, -3.0):
+        start, later, plain = sensed(jnp.asarray(robustness.slope_gravity(g, degrees)))
+        np.testing.assert_allclose(start, math.radians(degrees), atol=1e-5)
+        np.testing.assert_allclose(later, feedback.CONTACT_SLOPE_RATE * math.radians(degrees),
+                                   atol=1e-5)  # one control step's share, from 0
+        assert float(plain) == 0.0
+    assert feedback.canonical("contact_slope,lean,posture") == "posture,lean,contact_slope"
+    with pytest.raises(ValueError, match="combine it with one of posture"):
+        feedback.parse_feedback("phase_coupling,contact_slope")
+
+
 def test_the_slope_shift_moves_every_joint_by_its_gain_and_the_slope():
     """``slope_shift`` adds, to the other balance terms, each DMP DoF's goal shift
     ``k_slope[j] slope`` from the slope estimate; the walker's gains are its four

@@ -282,7 +282,8 @@ def test_script_sets_learned_gains_by_hand(tmp_path, script):
 def test_a_specialist_trains_on_one_named_condition(tmp_path, script, env):
     """``robustness.named`` finds a suite condition by its label, with the model it runs
     on; ``scripts/train_condition.py`` trains a gait on it alone and writes a run that
-    ``scripts/robustness.py`` reads."""
+    ``scripts/robustness.py`` reads. It hands back its champion, the last mean that met
+    the walking criterion on every condition, and the final mean when none did."""
     s = walker.ROBOT.suite
     c, model = robustness.named(env, s, "+6 deg")
     assert model is None
@@ -298,6 +299,17 @@ def test_a_specialist_trains_on_one_named_condition(tmp_path, script, env):
     r = json.loads((out / "result.json").read_text())
     assert r["condition"] == "+6 deg" and r["rollouts"] == 8 and np.isfinite(r["cost"])
     assert r["metrics"]["stable_time_s"] <= 0.3 + 1e-6
+    assert (r["reported"], r["reported_generation"]) == ("mean", 2)  # 0.3 s walks nowhere
+    assert r["met_by_condition"] == [False] and not r["meets_criterion_there"]
+    walks = tmp_path / "walks"  # the hand-tuned gait, barely moved, walks on flat ground
+    assert script("train_condition").main(["--env", "walker", "--condition", "nominal",
+                                           "--t-max", "3", "--popsize", "4", "--sigma",
+                                           "0.001", "--generations", "2", "--out",
+                                           str(walks)]) == 0
+    r_walks = json.loads((walks / "result.json").read_text())
+    assert (r_walks["reported"], r_walks["reported_generation"]) == ("champion", 2)
+    assert r_walks["met_by_condition"] == [True] and r_walks["meets_criterion_there"]
+    assert trained.meets_there(str(walks)) and not trained.meets_there(str(out))
     w = trained.load_params(str(out), "walker")
     assert w.shape == np.shape(walker.hand_tuned_weights())
     with pytest.raises(ValueError, match="is a run of 'walker', not 'quadruped'"):
@@ -305,9 +317,11 @@ def test_a_specialist_trains_on_one_named_condition(tmp_path, script, env):
     # a speed cap far above any speed charges nothing: the same run, cost for cost
     assert r["speed_cap"] is None
     assert script("train_condition").main(flags[:-1] + [str(tmp_path / "capped"),
-                                                         "--speed-cap", "1e6"]) == 0
+                                                         "--speed-cap", "1e6",
+                                                         "--report", "mean"]) == 0
     capped = json.loads((tmp_path / "capped" / "result.json").read_text())
     assert capped["speed_cap"] == 1e6 and capped["cost"] == r["cost"]
+    assert capped["reported"] == "mean"
     with pytest.raises(SystemExit) as e:
         script("train_condition").main(flags[:-1] + [str(tmp_path / "x"), "--speed-cap", "0"])
     assert e.value.code == 2
@@ -545,19 +559,22 @@ def test_train_seeds_starts_each_seed_from_its_own_run(script):
     assert ts.init_for("runs/walker-x6/seed0", 3) == "runs/walker-x6/seed0"
 
 
-def test_script_schedules_each_gait_with_its_slope_runs(tmp_path):
+def test_script_schedules_each_gait_with_its_slope_runs(tmp_path, script):
     """``--uphill`` and ``--downhill`` (``trained.schedules``) pair each gait with a run
     trained on a slope (its slope read from the run's condition); a count that differs
     from the gaits', a run off the slopes or on the other direction's slope, is an
-    error."""
+    error. A gait's entry None runs its flat gait in that direction, and
+    ``--meeting-specialists`` (``trained.meeting``) puts None for each run that missed
+    the criterion on its own condition."""
 
-    def run(name, condition, gains=True):
+    def run(name, condition, gains=True, meets=True):
         d = tmp_path / name
         d.mkdir()
         w = np.full((2, 8), len(name), np.float32)
         arrays = dict(weights=w, gains=np.zeros(7, np.float32)) if gains else dict(params=w)
         np.savez(d / "best_params.npz", **arrays)
-        (d / "result.json").write_text(json.dumps({"env": "walker", "condition": condition}))
+        (d / "result.json").write_text(json.dumps(
+            {"env": "walker", "condition": condition, "meets_criterion_there": meets}))
         return str(d)
 
     flat = [dict(weights=np.zeros((2, 8), np.float32), gains=np.zeros(7, np.float32))] * 2
@@ -577,6 +594,23 @@ def test_script_schedules_each_gait_with_its_slope_runs(tmp_path):
         trained.schedules(flat, [run("mu", "mu 0.5")] * 2, None, "walker")
     with pytest.raises(ValueError, match="no feedback gains"):
         trained.schedules(flat, [run("bare", "+6 deg", gains=False)] * 2, None, "walker")
+    fell = run("fell", "+6 deg", meets=False)
+    assert trained.meeting([up, fell]) == [up, None] and trained.meeting(None) is None
+    mixed = trained.schedules(flat, [up, None], [None, down], "walker")
+    np.testing.assert_array_equal(mixed[0]["up"]["weights"], np.full((2, 8), 2.0))
+    np.testing.assert_array_equal(mixed[1]["up"]["weights"], flat[1]["weights"])
+    np.testing.assert_array_equal(mixed[0]["down"]["weights"], flat[0]["weights"])
+    np.testing.assert_array_equal(mixed[1]["down"]["weights"], np.full((2, 8), 5.0))
+    w = tmp_path / "flat"
+    w.mkdir()
+    np.savez(w / "best_params.npz", **flat[0])
+    (w / "result.json").write_text(json.dumps({"env": "walker"}))
+    with pytest.raises(ValueError, match="not a run of scripts/train_condition.py"):
+        trained.meets_there(str(w))
+    with pytest.raises(SystemExit) as e:
+        script("robustness").main(["--env", "walker", "--feedback", "posture,placement",
+                                   "--params", str(w), "--meeting-specialists"])
+    assert e.value.code == 2
 
 
 def test_required_friction_reads_the_ground_force(tmp_path, script):

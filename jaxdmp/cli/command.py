@@ -110,9 +110,11 @@ def parse_args(argv=None) -> argparse.Namespace:
                          "towards the stepping's), posture (the stance hips servo the "
                          "trunk's pitch), placement (the swing hips follow the trunk's "
                          "offset and velocity), lean (into the ground's slope), "
-                         "slope_shift (every joint's goal follows the slope) and slip "
-                         "(shorter, slower steps while the feet slide); the "
-                         "balance terms' gains are learned with the weights")
+                         "slope_shift (every joint's goal follows the slope), slip "
+                         "(shorter, slower steps while the feet slide) and, with a "
+                         "balance term, contact_slope (the slope sensed from the stance "
+                         "feet's contact normals); the balance terms' gains are learned "
+                         "with the weights")
     ap.add_argument("--randomize", action="store_true",
                     help="train the robots under random pushes, slopes, masses, friction "
                          "and rough ground, one draw per generation (MJX; the robustness "

@@ -33,8 +33,9 @@ Provided:
   the hip joints' goals: :class:`Posture` (the stance hips servo the trunk's pitch),
   :class:`FootPlacement` (the swing hips follow the trunk's offset from the stance feet
   and its velocity) and :class:`SlopeLean` with :func:`slope_lean_target` (the pitch
-  target follows a low-passed estimate of the ground's slope, :func:`ground_slope`,
-  :func:`low_pass`), :class:`SlopeShift`, which moves every joint's goal with the
+  target follows a low-passed estimate of the ground's slope, :func:`ground_slope` at
+  each touchdown or :func:`normal_slope` at each stance foot, :func:`low_pass`),
+  :class:`SlopeShift`, which moves every joint's goal with the
   slope, each by its own gain, and :class:`SlipResponse`, shorter and slower steps
   while the stance feet slip (:func:`contact_slip`);
 * :class:`Sum`: several couplings as one pytree, their terms added.
@@ -346,6 +347,18 @@ def ground_slope(points: Array, up: Array, forward: Array, weight: Array,
     slope = jnp.arctan2(hl - hs, jnp.where(valid, ds, 1.0))
     slope = jnp.arctan(jnp.tan(slope))  # a step backwards measures the same slope
     return jnp.where(valid, slope, 0.0), valid
+
+
+def normal_slope(normal: Array, up: Array, forward: Array) -> Array:
+    """The slope (..., ) rad, positive uphill along ``forward``, of the ground whose
+    normal is ``normal`` (..., 3), of either sign (a contact's, as MuJoCo reports it):
+    ``atan2(-n . forward, n . up)`` with ``n`` turned to point up. ``up`` (..., 3) is the
+    unit vector against gravity and ``forward`` (..., 3) a unit vector perpendicular to
+    it; the normal's sideways part does not count. A foot's contact normal is what a
+    sole with a known curvature gives from its centre of pressure: the ground's slope
+    under the foot while it stands, not only at a touchdown."""
+    n = jnp.where(jnp.sum(normal * up, -1, keepdims=True) < 0, -normal, normal)
+    return jnp.arctan2(-jnp.sum(n * forward, -1), jnp.sum(n * up, -1))
 
 
 def low_pass(estimate: Array, measured: Array, valid: Array, rate: Array | float) -> Array:
