@@ -214,23 +214,31 @@ class Loop:
         return x["weights"], x["gains"] * scales
 
 
-def slope_schedule(flat, up=None, down=None, up_slope: float = 0.1, down_slope: float = -0.1
-                   ) -> dict:
+def slope_schedule(flat, up=None, down=None, up_slope: float = 0.1, down_slope: float = -0.1,
+                   dead_band: float = 0.0) -> dict:
     """A slope-scheduled gait's parameters: the gait's own (``flat``, ``{"weights",
     "gains"}``) and those it runs on an uphill slope of ``up_slope`` rad (> 0) and a
     downhill one of ``down_slope`` rad (< 0); ``None`` for either: the flat gait's, so that
-    direction is not scheduled. Arrays may carry leading batch axes (one per gait). See
-    :func:`scheduled_params`. ValueError for a slope of the wrong sign."""
+    direction is not scheduled. ``dead_band`` rad (>= 0, below both slopes' size): the
+    flat gait runs alone while the estimate is within it (:func:`scheduled_params`).
+    Arrays may carry leading batch axes (one per gait). ValueError for a slope of the
+    wrong sign, or a dead band out of range."""
     if not up_slope > 0 or not down_slope < 0:
         raise ValueError(f"a slope schedule needs up_slope > 0 and down_slope < 0 rad; got "
                          f"{up_slope} and {down_slope}")
+    if not 0.0 <= dead_band < min(up_slope, -down_slope):
+        raise ValueError(f"a slope schedule's dead band must be >= 0 rad and below both "
+                         f"slopes' size; got {dead_band} for {up_slope} and {down_slope}")
     if not (isinstance(flat, dict) and "gains" in flat):
         raise ValueError("a slope schedule blends gaits with balance terms ({weights, gains})")
     batch = np.shape(flat["gains"])[:-1]
-    return dict(weights=flat["weights"], gains=flat["gains"],
-                up=flat if up is None else up, down=flat if down is None else down,
-                up_slope=np.full(batch, up_slope, np.float32),
-                down_slope=np.full(batch, down_slope, np.float32))
+    x = dict(weights=flat["weights"], gains=flat["gains"],
+             up=flat if up is None else up, down=flat if down is None else down,
+             up_slope=np.full(batch, up_slope, np.float32),
+             down_slope=np.full(batch, down_slope, np.float32))
+    if dead_band > 0:  # (none: the schedule without the key, as it always ran)
+        x["dead_band"] = np.full(batch, dead_band, np.float32)
+    return x
 
 
 def is_scheduled(x) -> bool:
@@ -244,12 +252,20 @@ def scheduled_params(loop: Loop, x: dict, slope: jax.Array) -> tuple[jax.Array, 
     clip(slope / down_slope, 0, 1)`` (at most one is non-zero),
     ``p = p_flat + a (p_up - p_flat) + b (p_down - p_flat)`` for the weights and for the
     gains alike. At slope 0 it is the flat gait, from ``up_slope`` up the uphill gait and
-    from ``down_slope`` down the downhill one."""
+    from ``down_slope`` down the downhill one. With a dead band ``d`` (``x["dead_band"]``),
+    ``a = clip((slope - d) / (up_slope - d), 0, 1)`` and ``b = clip((slope + d) /
+    (down_slope + d), 0, 1)``: the flat gait alone while ``|slope| <= d``, the estimate's
+    noise on flat ground."""
     w0, g0 = loop.split(x)
     wu, gu = loop.split(x["up"])
     wd, gd = loop.split(x["down"])
-    a = jnp.clip(slope / x["up_slope"], 0.0, 1.0).astype(w0.dtype)
-    b = jnp.clip(slope / x["down_slope"], 0.0, 1.0).astype(w0.dtype)
+    if "dead_band" in x:
+        d = x["dead_band"]
+        a = jnp.clip((slope - d) / (x["up_slope"] - d), 0.0, 1.0).astype(w0.dtype)
+        b = jnp.clip((slope + d) / (x["down_slope"] + d), 0.0, 1.0).astype(w0.dtype)
+    else:
+        a = jnp.clip(slope / x["up_slope"], 0.0, 1.0).astype(w0.dtype)
+        b = jnp.clip(slope / x["down_slope"], 0.0, 1.0).astype(w0.dtype)
     return w0 + a * (wu - w0) + b * (wd - w0), g0 + a * (gu - g0) + b * (gd - g0)
 
 

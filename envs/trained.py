@@ -104,13 +104,15 @@ def meeting(runs: list[str] | None) -> list[str | None] | None:
 
 
 def schedules(loaded: list, uphill: list[str | None] | None,
-              downhill: list[str | None] | None, env_name: str) -> list:
+              downhill: list[str | None] | None, env_name: str,
+              dead_band: float = 0.0) -> list:
     """The gaits ``loaded`` (:func:`load_params`'s, each with balance gains) scheduled on
     the slope with their ``uphill`` and ``downhill`` runs (one per gait, in order; None,
     for the list or for one gait's entry: that direction not scheduled, the flat gait runs
-    there; :func:`load_slope_gait`), or as they are when neither is given. ValueError for a
-    count that differs from the gaits', a run that is not on a slope of the direction it
-    is given for, or gaits without gains."""
+    there; :func:`load_slope_gait`), or as they are when neither is given; ``dead_band``
+    rad: :func:`jaxdmp_envs.feedback.slope_schedule`'s. ValueError for a count that
+    differs from the gaits', a run that is not on a slope of the direction it is given
+    for, gaits without gains, or a dead band out of range."""
     if uphill is None and downhill is None:
         return loaded
     out = []
@@ -126,5 +128,6 @@ def schedules(loaded: list, uphill: list[str | None] | None,
             bad = uphill[k] if not ups[1] > 0 else downhill[k]
             raise ValueError(f"{bad}: an --uphill run must be on a slope up (+ deg) and a "
                              f"--downhill run on one down (- deg)")
-        out.append(closed_loop.slope_schedule(flat, ups[0], downs[0], ups[1], downs[1]))
+        out.append(closed_loop.slope_schedule(flat, ups[0], downs[0], ups[1], downs[1],
+                                              dead_band))
     return out

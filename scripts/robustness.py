@@ -28,7 +28,9 @@ on flat ground, blended with its uphill or downhill run's as the slope estimate
 approaches that run's slope. With ``--meeting-specialists``, only the runs that met the
 walking criterion on their own condition (``meets_criterion_there`` in their
 ``result.json``) are used; in the other gaits' directions the flat gait runs, and the
-JSON's ``uphill`` and ``downhill`` hold ``null`` there.
+JSON's ``uphill`` and ``downhill`` hold ``null`` there. ``--dead-band DEG`` runs the
+flat gait alone while the slope estimate is within DEG degrees of 0 (the blend starts
+there; :func:`jaxdmp_envs.feedback.scheduled_params`).
 
 ``--criterion`` also checks each gait against its robot's walking criterion on the
 nominal model, as training checks it (the gait's terms from the nominal start and, where
@@ -290,6 +292,9 @@ def main(argv=None) -> int:
                     help="schedule a direction only with an --uphill or --downhill run that "
                          "met the walking criterion on its own condition; the flat gait "
                          "runs in the others")
+    ap.add_argument("--dead-band", type=float, default=0.0, metavar="DEG",
+                    help="with --uphill or --downhill: the flat gait runs alone while the "
+                         "slope estimate is within this many degrees of 0 (default 0)")
     ap.add_argument("--criterion", action="store_true",
                     help="also check each gait against the walking criterion on the nominal "
                          "model (JSON key criterion)")
@@ -315,6 +320,8 @@ def main(argv=None) -> int:
     if feedback_module.gains_of(args.feedback) != () and not all(isinstance(x, dict)
                                                                   for x in loaded):
         ap.error(f"feedback {args.feedback} learns gains: give runs trained with it")
+    if args.dead_band != 0.0 and args.uphill is None and args.downhill is None:
+        ap.error("--dead-band is the slope schedule's: give --uphill or --downhill runs")
     if args.meeting_specialists and args.uphill is None and args.downhill is None:
         ap.error("--meeting-specialists selects among --uphill and --downhill runs: give some")
     try:
@@ -323,7 +330,8 @@ def main(argv=None) -> int:
                 args.downhill)
             print(f"scheduled with the specialists that met the criterion there: uphill "
                   f"{args.uphill}, downhill {args.downhill}")
-        loaded = trained.schedules(loaded, args.uphill, args.downhill, env_name)
+        loaded = trained.schedules(loaded, args.uphill, args.downhill, env_name,
+                                   float(np.deg2rad(args.dead_band)))
     except ValueError as e:
         ap.error(str(e))
     weights = jax.tree.map(lambda *a: np.stack(a), *loaded)
@@ -354,7 +362,8 @@ def main(argv=None) -> int:
         print(f"walking criterion on the nominal model: met by {sum(checked['met'])} of "
               f"{len(loaded)} gaits ({checked['met']})")
     result = dict(env=env_name, robot=args.robot, feedback=args.feedback, params=args.params,
-                  uphill=args.uphill, downhill=args.downhill, criterion=checked,
+                  uphill=args.uphill, downhill=args.downhill,
+                  dead_band_deg=args.dead_band, criterion=checked,
                   t_max=args.t_max, gains_set=set_gains, start_speed_mps=args.start_speed,
                   wall_s=time.perf_counter() - t0, **s,
                   per_gait=dict(survived=r["survived"].tolist(),

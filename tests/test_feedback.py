@@ -454,8 +454,9 @@ def test_balance_tasks_learn_the_gains_and_bad_input_is_one_line(tmp_path, capsy
 
 def test_a_slope_schedule_blends_the_gaits_by_the_slope_estimate(env, loops):
     """``scheduled_params`` is the flat gait at slope 0, the uphill or downhill gait from
-    their slopes on, and the linear blend between; a schedule of the gait with itself
-    runs the gait's own episode (to float rounding); bad schedules are errors."""
+    their slopes on, and the linear blend between (with a dead band, from its edge); a
+    schedule of the gait with itself runs the gait's own episode (to float rounding); bad
+    schedules are errors."""
     p, loop = _plan_and_loop(walker.ROBOT, "posture,placement,lean")
     scales = np.array([g.scale for g in loop.balance.gains], np.float32)
     flat = dict(weights=np.asarray(p.x0, np.float32),
@@ -470,6 +471,18 @@ def test_a_slope_schedule_blends_the_gaits_by_the_slope_estimate(env, loops):
         np.testing.assert_allclose(w, flat["weights"] + 0.2 * a - 0.4 * b, atol=1e-6)
         np.testing.assert_allclose(g, (flat["gains"] + 1.0 * a - 2.0 * b) * scales,
                                    atol=1e-6)
+    # a dead band d: the flat gait within it, then the blend from there to the slopes
+    xd = jax.tree.map(jnp.asarray, feedback.slope_schedule(flat, up, down, 0.1, -0.05, 0.02))
+    assert "dead_band" not in x and float(xd["dead_band"]) == pytest.approx(0.02)
+    for slope, a, b in ((0.02, 0, 0), (-0.02, 0, 0), (0.06, 0.5, 0), (0.1, 1, 0),
+                        (-0.035, 0, 0.5), (-0.05, 0, 1)):
+        w, g = feedback.scheduled_params(loop, xd, jnp.asarray(slope, jnp.float32))
+        np.testing.assert_allclose(w, flat["weights"] + 0.2 * a - 0.4 * b, atol=1e-6)
+        np.testing.assert_allclose(g, (flat["gains"] + 1.0 * a - 2.0 * b) * scales,
+                                   atol=1e-6)
+    for band in (-0.01, 0.05):
+        with pytest.raises(ValueError, match="dead band must be >= 0"):
+            feedback.slope_schedule(flat, up, down, 0.1, -0.05, band)
     run = jax.jit(lambda x: feedback.episode(env, env.sys, loop, x, N)[1])
     # the same gait, its parameters made inside the scan: float rounding apart (4e-7 rad)
     np.testing.assert_allclose(run(feedback.slope_schedule(flat)), run(flat), atol=1e-5)

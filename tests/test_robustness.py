@@ -596,6 +596,8 @@ def test_script_schedules_each_gait_with_its_slope_runs(tmp_path, script):
         trained.schedules(flat, [run("bare", "+6 deg", gains=False)] * 2, None, "walker")
     fell = run("fell", "+6 deg", meets=False)
     assert trained.meeting([up, fell]) == [up, None] and trained.meeting(None) is None
+    banded = trained.schedules(flat, [up, up], None, "walker", 0.01)
+    assert banded[0]["dead_band"] == pytest.approx(0.01)
     mixed = trained.schedules(flat, [up, None], [None, down], "walker")
     np.testing.assert_array_equal(mixed[0]["up"]["weights"], np.full((2, 8), 2.0))
     np.testing.assert_array_equal(mixed[1]["up"]["weights"], flat[1]["weights"])
@@ -607,10 +609,11 @@ def test_script_schedules_each_gait_with_its_slope_runs(tmp_path, script):
     (w / "result.json").write_text(json.dumps({"env": "walker"}))
     with pytest.raises(ValueError, match="not a run of scripts/train_condition.py"):
         trained.meets_there(str(w))
-    with pytest.raises(SystemExit) as e:
-        script("robustness").main(["--env", "walker", "--feedback", "posture,placement",
-                                   "--params", str(w), "--meeting-specialists"])
-    assert e.value.code == 2
+    for flag in (["--meeting-specialists"], ["--dead-band", "1"]):
+        with pytest.raises(SystemExit) as e:
+            script("robustness").main(["--env", "walker", "--feedback", "posture,placement",
+                                       "--params", str(w)] + flag)
+        assert e.value.code == 2
 
 
 def test_required_friction_reads_the_ground_force(tmp_path, script):
