@@ -236,7 +236,7 @@ def slope_schedule(flat, up=None, down=None, up_slope: float = 0.1, down_slope: 
              up=flat if up is None else up, down=flat if down is None else down,
              up_slope=np.full(batch, up_slope, np.float32),
              down_slope=np.full(batch, down_slope, np.float32))
-    if dead_band > 0:  # (none: the schedule without the key, as it always ran)
+    if dead_band > 0:  # (none: no key, so the schedules of gaits without one keep their shape)
         x["dead_band"] = np.full(batch, dead_band, np.float32)
     return x
 
@@ -259,13 +259,9 @@ def scheduled_params(loop: Loop, x: dict, slope: jax.Array) -> tuple[jax.Array, 
     w0, g0 = loop.split(x)
     wu, gu = loop.split(x["up"])
     wd, gd = loop.split(x["down"])
-    if "dead_band" in x:
-        d = x["dead_band"]
-        a = jnp.clip((slope - d) / (x["up_slope"] - d), 0.0, 1.0).astype(w0.dtype)
-        b = jnp.clip((slope + d) / (x["down_slope"] + d), 0.0, 1.0).astype(w0.dtype)
-    else:
-        a = jnp.clip(slope / x["up_slope"], 0.0, 1.0).astype(w0.dtype)
-        b = jnp.clip(slope / x["down_slope"], 0.0, 1.0).astype(w0.dtype)
+    d = x.get("dead_band", 0.0)  # none: 0, and the blend is slope / up_slope exactly
+    a = jnp.clip((slope - d) / (x["up_slope"] - d), 0.0, 1.0).astype(w0.dtype)
+    b = jnp.clip((slope + d) / (x["down_slope"] + d), 0.0, 1.0).astype(w0.dtype)
     return w0 + a * (wu - w0) + b * (wd - w0), g0 + a * (gu - g0) + b * (gd - g0)
 
 

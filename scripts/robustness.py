@@ -326,8 +326,8 @@ def main(argv=None) -> int:
         ap.error("--meeting-specialists selects among --uphill and --downhill runs: give some")
     try:
         if args.meeting_specialists:  # a specialist that missed its own condition: dropped
-            args.uphill, args.downhill = trained.meeting(args.uphill), trained.meeting(
-                args.downhill)
+            args.uphill = trained.meeting(args.uphill)
+            args.downhill = trained.meeting(args.downhill)
             print(f"scheduled with the specialists that met the criterion there: uphill "
                   f"{args.uphill}, downhill {args.downhill}")
         loaded = trained.schedules(loaded, args.uphill, args.downhill, env_name,
