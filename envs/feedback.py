@@ -394,7 +394,8 @@ def foot_distances(env: common.GaitEnv, d: mjx.Data, m: mjx.Model | None = None
 
 def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
             n_steps: int, c: robustness.Condition | None = None, trunk: int = 1,
-            root_vx: jax.Array | float = 0.0, record: Callable | None = None):
+            root_vx: jax.Array | float = 0.0, record: Callable | None = None,
+            estimates: bool = False):
     """One closed-loop episode of ``n_steps`` control steps on the MJX model ``sys``
     under condition ``c`` (default: the model as it is; ``trunk``: the id of the body
     that its push acts on), from ``env.reset_to(q0,
@@ -406,13 +407,18 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
     Returns ``(Episode, targets (n + 1, nu) rad, phase (n + 1,) rad, touchdown (n + 1,
     n_feet) bool)``: the phase after each step's feedback, and the touchdowns it saw.
     With ``record(d) -> pytree`` of an ``mjx.Data``, what it returned at each instant,
-    stacked (n + 1, ...), comes fifth.
+    stacked (n + 1, ...), comes fifth. With ``estimates`` (balance terms only), the slope
+    estimate (n + 1,) rad comes last: the one that step ``i`` reads at ``i``, and after
+    the last step at ``n``.
     """
     terms = loop.terms
     c = robustness.nominal(env.mj_model) if c is None else c
     m = robustness.apply(sys, c)
     schedule = weights if is_scheduled(weights) else None
     balance = loop.balance is not None and any(t in BALANCE for t in terms)
+    if estimates and not balance:
+        raise ValueError("the slope estimate is a balance feedback's "
+                         f"({', '.join(BALANCE)}); got {loop.feedback!r}")
     if schedule is not None and not balance:
         raise ValueError("a slope schedule needs the slope estimate of a feedback with "
                          f"balance terms ({', '.join(BALANCE)}); got {loop.feedback!r}")
@@ -472,7 +478,9 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
         if slipping:
             carry += (sense.slip(slip_state, before, d, h),)
         out = (common.snapshot(d), q, s.phase, td)
-        return carry, out if record is None else out + (record(d),)
+        if record is not None:
+            out += (record(d),)
+        return carry, out + ((carry[5].slope,) if estimates else ())
 
     carry0 = (d0, s0, contact0, s0.phase, jnp.asarray(False))
     if balance:
@@ -483,6 +491,8 @@ def episode(env: common.GaitEnv, sys: mjx.Model, loop: Loop, weights,
     first = (common.snapshot(d0), q0, s0.phase, jnp.zeros_like(contact0))
     if record is not None:
         first += (record(d0),)
+    if estimates:
+        first += (felt0.slope,)
     return common.stack_instants(first, outs)
 
 

@@ -243,16 +243,23 @@ def suite(env: common.GaitEnv, s: RobotSuite) -> tuple[list[tuple[str, str]], Co
     return names, stack(flat), rough_names, stack(rough), tm
 
 
-def named(env: common.GaitEnv, s: RobotSuite, label: str
+def named(env: common.GaitEnv, s: RobotSuite, label: str, any_slope: bool = False
           ) -> tuple[Condition, mujoco.MjModel | None]:
     """The suite's condition labelled ``label`` (as :func:`suite` names it: "+6 deg",
     "mu 0.5", "2 cm, ground 0") and the rough-ground model it runs on (None: the robot's
-    own model). ValueError, listing the suite's labels, for an unknown one."""
+    own model). With ``any_slope``, a slope label that is not the suite's ("+4.5 deg")
+    names that slope, made as the suite makes its own: a slope off the suite, to train
+    on. ValueError, listing the suite's labels, for an unknown one."""
     flat_names, flat, rough_names, rough, terrain = suite(env, s)
     for names, batch, model in ((flat_names, flat, None), (rough_names, rough, terrain)):
         found = [i for i, (_, name) in enumerate(names) if name == label]
         if found:
             return jax.tree.map(lambda a, i=found[0]: np.asarray(a[i]), batch), model
+    degrees = slope_of(label)
+    if any_slope and degrees is not None:
+        m = env.mj_model
+        g = float(np.linalg.norm(m.opt.gravity))
+        return nominal(m)._replace(gravity=slope_gravity(g, degrees)), None
     labels = [name for _, name in flat_names + rough_names]
     raise ValueError(f"no condition {label!r}; the suite's: {', '.join(labels)}")
 

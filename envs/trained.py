@@ -105,17 +105,22 @@ def meeting(runs: list[str] | None) -> list[str | None] | None:
 
 def schedules(loaded: list, uphill: list[str | None] | None,
               downhill: list[str | None] | None, env_name: str,
-              dead_band: float = 0.0) -> list:
+              dead_band: float | list[float] = 0.0) -> list:
     """The gaits ``loaded`` (:func:`load_params`'s, each with balance gains) scheduled on
     the slope with their ``uphill`` and ``downhill`` runs (one per gait, in order; None,
     for the list or for one gait's entry: that direction not scheduled, the flat gait runs
     there; :func:`load_slope_gait`), or as they are when neither is given; ``dead_band``
-    rad: :func:`jaxdmp_envs.feedback.slope_schedule`'s. ValueError for a count that
-    differs from the gaits', a run that is not on a slope of the direction it is given
-    for, gaits without gains, or a dead band out of range."""
+    rad: :func:`jaxdmp_envs.feedback.slope_schedule`'s, one for all or one per gait
+    (:func:`nominal_dead_bands`). ValueError for a count that differs from the gaits', a
+    run that is not on a slope of the direction it is given for, gaits without gains, or a
+    dead band out of range."""
     if uphill is None and downhill is None:
         return loaded
+    bands = list(dead_band) if isinstance(dead_band, list | tuple) else [dead_band] * len(loaded)
     out = []
+    if len(bands) != len(loaded):
+        raise ValueError(f"one dead band for all gaits or one per gait ({len(loaded)}); got "
+                         f"{len(bands)}")
     for name, runs in (("--uphill", uphill), ("--downhill", downhill)):
         if runs is not None and len(runs) != len(loaded):
             raise ValueError(f"{name} takes one run per --params gait ({len(loaded)}); "
@@ -129,5 +134,49 @@ def schedules(loaded: list, uphill: list[str | None] | None,
             raise ValueError(f"{bad}: an --uphill run must be on a slope up (+ deg) and a "
                              f"--downhill run on one down (- deg)")
         out.append(closed_loop.slope_schedule(flat, ups[0], downs[0], ups[1], downs[1],
-                                              dead_band))
+                                              float(bands[k])))
     return out
+
+
+def parse_dead_band(text: str) -> float | str:
+    """A dead band as the scripts take it: degrees (a finite number >= 0), or "nominal"
+    (:func:`nominal_dead_bands`). ValueError otherwise."""
+    if text == "nominal":
+        return text
+    try:
+        degrees = float(text)
+    except ValueError:
+        raise ValueError(f"a dead band is degrees or 'nominal'; got {text!r}") from None
+    if not (np.isfinite(degrees) and degrees >= 0):
+        raise ValueError(f"a dead band is a finite number of degrees >= 0; got {text!r}")
+    return degrees
+
+
+def nominal_dead_bands(env_name: str, feedback: str, loaded: list, t_max: float = 10.0,
+                       robot_file: str | None = None) -> list[float]:
+    """Per gait of ``loaded`` (:func:`load_params`'s, with balance gains), the largest
+    ``|slope estimate|`` (rad) that it reads closed loop (``feedback``) on its robot's
+    nominal model, over the walking criterion's episodes of ``t_max`` s (the nominal
+    start and, for a robot with pushed starts, the pushed ones): the smallest dead band
+    with which a slope schedule runs the flat gait unchanged in every episode the
+    criterion checks, the estimate's noise floor on the ground the gait was trained
+    for. It reads the nominal model only, none of the robustness suite's conditions.
+    Each gait's band is computed alone, so a gait gets the same band in a training run of
+    its own and beside others in an evaluation."""
+    import jax
+    import jax.numpy as jnp
+
+    r, p, loop = gait(env_name, feedback, robot_file, t_max)
+    env, n = p.env, p.cfg.n_steps
+    trunk = robustness.body_id(env.mj_model, r.suite.trunk)
+    starts = [round(float(v), 6) for v in np.asarray(gait_tasks.starts(p.push))]
+
+    def per_gait(w):
+        return jnp.max(jnp.stack([jnp.max(jnp.abs(closed_loop.episode(
+            env, env.sys, loop, w, n, None, trunk, vx, estimates=True)[-1]))
+            for vx in starts]))
+
+    run = jax.jit(jax.vmap(per_gait))  # each gait alone, a batch of one: its band does not
+    # depend on the gaits beside it (a batch's rounding would move its chaotic episodes)
+    return [float(np.asarray(run(jax.tree.map(lambda v: jnp.asarray(v)[None], x)))[0])
+            for x in loaded]

@@ -30,7 +30,10 @@ walking criterion on their own condition (``meets_criterion_there`` in their
 ``result.json``) are used; in the other gaits' directions the flat gait runs, and the
 JSON's ``uphill`` and ``downhill`` hold ``null`` there. ``--dead-band DEG`` runs the
 flat gait alone while the slope estimate is within DEG degrees of 0 (the blend starts
-there; :func:`jaxdmp_envs.feedback.scheduled_params`).
+there; :func:`jaxdmp_envs.feedback.scheduled_params`). ``--dead-band nominal`` gives each
+gait its own band, the largest slope estimate its flat gait reads in the walking
+criterion's episodes on the nominal model (:func:`jaxdmp_envs.trained.nominal_dead_bands`):
+a band set on the training model alone, none of the suite's conditions.
 
 ``--criterion`` also checks each gait against its robot's walking criterion on the
 nominal model, as training checks it (the gait's terms from the nominal start and, where
@@ -292,9 +295,11 @@ def main(argv=None) -> int:
                     help="schedule a direction only with an --uphill or --downhill run that "
                          "met the walking criterion on its own condition; the flat gait "
                          "runs in the others")
-    ap.add_argument("--dead-band", type=float, default=0.0, metavar="DEG",
+    ap.add_argument("--dead-band", default="0", metavar="DEG|nominal",
                     help="with --uphill or --downhill: the flat gait runs alone while the "
-                         "slope estimate is within this many degrees of 0 (default 0)")
+                         "slope estimate is within this many degrees of 0 (default 0); "
+                         "nominal: per gait, the largest estimate its flat gait reads in the "
+                         "criterion's episodes on the nominal model")
     ap.add_argument("--criterion", action="store_true",
                     help="also check each gait against the walking criterion on the nominal "
                          "model (JSON key criterion)")
@@ -320,6 +325,10 @@ def main(argv=None) -> int:
     if feedback_module.gains_of(args.feedback) != () and not all(isinstance(x, dict)
                                                                   for x in loaded):
         ap.error(f"feedback {args.feedback} learns gains: give runs trained with it")
+    try:
+        args.dead_band = trained.parse_dead_band(args.dead_band)
+    except ValueError as exc:
+        ap.error(str(exc))
     if args.dead_band != 0.0 and args.uphill is None and args.downhill is None:
         ap.error("--dead-band is the slope schedule's: give --uphill or --downhill runs")
     if args.meeting_specialists and args.uphill is None and args.downhill is None:
@@ -330,8 +339,18 @@ def main(argv=None) -> int:
             args.downhill = trained.meeting(args.downhill)
             print(f"scheduled with the specialists that met the criterion there: uphill "
                   f"{args.uphill}, downhill {args.downhill}")
-        loaded = trained.schedules(loaded, args.uphill, args.downhill, env_name,
-                                   float(np.deg2rad(args.dead_band)))
+        if args.dead_band == "nominal":  # per gait, from the nominal model alone
+            if not all(isinstance(x, dict) for x in loaded):
+                raise ValueError("a slope schedule blends gaits with balance terms "
+                                 "({weights, gains})")
+            band = trained.nominal_dead_bands(env_name, args.feedback, loaded, args.t_max,
+                                              args.robot)
+            args.dead_band = [float(np.rad2deg(b)) for b in band]
+            print("dead bands from the nominal model, degrees: "
+                  + ", ".join(f"{b:.3f}" for b in args.dead_band))
+        else:
+            band = float(np.deg2rad(args.dead_band))
+        loaded = trained.schedules(loaded, args.uphill, args.downhill, env_name, band)
     except ValueError as e:
         ap.error(str(e))
     weights = jax.tree.map(lambda *a: np.stack(a), *loaded)

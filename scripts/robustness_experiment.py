@@ -8,7 +8,9 @@
 
 Each ``--result LABEL=FILE`` is a JSON written by ``scripts/robustness.py`` (one robot's
 gaits over the suite); the results of both robots may be mixed, and each robot gets a
-panel of the plot. ``--runs LABEL=DIR[,DIR...]`` (optional) points at the
+panel of the plot. ``LABEL=FILE,FILE...`` pools the gaits of several such JSONs (seeds
+run in batches) into one variant: its survival per condition is over all their gaits.
+``--runs LABEL=DIR[,DIR...]`` (optional) points at the
 ``train_seeds.py`` folders that trained that label's gaits (their ``seed*/result.json``,
 whose env picks the robot), for the rollouts at which each seed met the nominal
 criterion, which gait each run handed back (its champion, or without one its final mean)
@@ -55,6 +57,37 @@ def robot(env: str) -> str:
     return "walker" if env.startswith("walker") else "quadruped"
 
 
+def pooled(paths: list[str]) -> dict:
+    """The ``scripts/robustness.py`` JSON of ``paths`` as one: for several, their gaits
+    pooled (each condition's survival over all of them, each group's the mean of its
+    conditions', overall the mean over every gait and condition). SystemExit for files
+    of other robots, feedbacks or conditions."""
+    loaded = []
+    for path in paths:
+        with open(path) as f:
+            loaded.append(json.load(f))
+    if len(loaded) == 1:
+        return loaded[0]
+    first = loaded[0]
+    for path, r in zip(paths[1:], loaded[1:], strict=True):
+        if ((r["env"], r["feedback"], [(c["group"], c["condition"]) for c in r["conditions"]])
+                != (first["env"], first["feedback"],
+                    [(c["group"], c["condition"]) for c in first["conditions"]])):
+            raise SystemExit(f"robustness_experiment.py: {path} is not of {paths[0]}'s robot, "
+                             f"feedback and conditions: it cannot be pooled with it")
+    gaits = [len(r["per_gait_survival"]) for r in loaded]
+    rows = [dict(group=c["group"], condition=c["condition"],
+                 survival=float(np.average([r["conditions"][i]["survival"] for r in loaded],
+                                           weights=gaits)))
+            for i, c in enumerate(first["conditions"])]
+    groups = list(dict.fromkeys(row["group"] for row in rows))
+    per_gait = [v for r in loaded for v in r["per_gait_survival"]]
+    return dict(env=first["env"], feedback=first["feedback"], conditions=rows,
+                per_gait_survival=per_gait, overall_survival=float(np.mean(per_gait)),
+                survival_by_group={g: float(np.mean([row["survival"] for row in rows
+                                                     if row["group"] == g])) for g in groups})
+
+
 def collect(results: list[tuple[str, str]], runs: list[tuple[str, str]]) -> dict:
     """{robot: {label: summary}} from the suite results; each summary's
     ``criterion_rollouts`` (per seed, None: never met) from the runs of its label and
@@ -65,8 +98,7 @@ def collect(results: list[tuple[str, str]], runs: list[tuple[str, str]]) -> dict
             trained.setdefault((robot(r["env"]), label), []).append(r)
     out: dict = {}
     for label, path in results:
-        with open(path) as f:
-            r = json.load(f)
+        r = pooled(path.split(","))
         rows = r["conditions"]
         entry = dict(file=path, feedback=r["feedback"], n_gaits=len(r["per_gait_survival"]),
                      overall_survival=r["overall_survival"],

@@ -10,7 +10,8 @@ there if it had to do nothing else (a specialist, beside the generalists that
 
 CMA-ES (:func:`jaxdmp.minimize`, lambda ``--popsize``, sigma ``--sigma``) minimizes the
 robot's cost of the episode under the condition (:func:`jaxdmp_envs.robustness.named`,
-labelled as ``scripts/robustness.py`` prints it; with several, the mean of their
+labelled as ``scripts/robustness.py`` prints it, or a slope off the suite such as
+"+4.5 deg", so that the suite's own slopes stay held out; with several, the mean of their
 episodes' costs), plus ``--fall-penalty`` for each that falls and, with ``--speed-cap``,
 what speed above the cap was credited (as ``jaxdmp-train --speed-cap`` charges it), from
 the task's start or a run's parameters (``--init``). Each generation's mean is checked
@@ -29,8 +30,10 @@ with the candidate, whose slope is the steepest of the ``--condition`` slopes (u
 downhill, all of one sign), so that the candidate learns to take over from RUN's gait
 as the slope estimate grows, not only to walk on the slope from the start. Several
 ``--condition`` labels average their costs ("+3 deg" "+6 deg": the halfway blend too).
-``--init`` defaults to RUN. ``scripts/robustness.py --uphill OUT`` (or ``--downhill``)
-reads the result.
+``--init`` defaults to RUN. ``--dead-band DEG`` (or ``nominal``: the band
+:func:`jaxdmp_envs.trained.nominal_dead_bands` gives RUN's gait) trains inside the
+schedule with that dead band, as ``scripts/robustness.py --dead-band`` runs it.
+``scripts/robustness.py --uphill OUT`` (or ``--downhill``) reads the result.
 
     python scripts/train_condition.py --env walker --feedback posture,placement,lean \
         --scheduled-from runs/walker-balance-lean-x6/seed0 --condition "+3 deg" "+6 deg" \
@@ -79,12 +82,20 @@ def scheduled(args, env, r) -> tuple[str, object]:
                          f"{args.condition}")
     k = int(np.argmax(np.abs(slopes)))
     theta = float(np.deg2rad(slopes[k]))
+    if args.dead_band == "nominal":
+        band = trained.nominal_dead_bands(args.env, args.feedback, [flat], args.t_max)[0]
+    else:
+        band = float(np.deg2rad(args.dead_band))
+    if not band < abs(theta):
+        raise ValueError(f"a dead band of {np.rad2deg(band):.3f} degrees is not below the "
+                         f"slope's {abs(slopes[k])}")
+    args.dead_band_deg = float(np.rad2deg(band))
     flat = jax.tree.map(jnp.asarray, flat)
 
     def schedule(x):
         if theta > 0:
-            return feedback_module.slope_schedule(flat, up=x, up_slope=theta)
-        return feedback_module.slope_schedule(flat, down=x, down_slope=theta)
+            return feedback_module.slope_schedule(flat, up=x, up_slope=theta, dead_band=band)
+        return feedback_module.slope_schedule(flat, down=x, down_slope=theta, dead_band=band)
 
     return args.condition[k], schedule
 
@@ -97,6 +108,9 @@ def main(argv=None) -> int:
                     help='suite labels, e.g. "+6 deg" (several: their mean cost)')
     ap.add_argument("--scheduled-from", default=None, metavar="RUN",
                     help="train the gait that RUN's gait is scheduled with on the slopes")
+    ap.add_argument("--dead-band", default="0", metavar="DEG|nominal",
+                    help="with --scheduled-from: the schedule's dead band, degrees, or "
+                         "nominal (the band the flat gait reads on the nominal model)")
     ap.add_argument("--init", default=None, help="a run's best_params.npz or its folder")
     ap.add_argument("--generations", type=int, default=60)
     ap.add_argument("--popsize", type=int, default=12)
@@ -116,6 +130,13 @@ def main(argv=None) -> int:
 
     if args.speed_cap is not None and not args.speed_cap > 0:
         ap.error(f"--speed-cap must be > 0 m/s; got {args.speed_cap}")
+    try:
+        args.dead_band = trained.parse_dead_band(args.dead_band)
+    except ValueError as exc:
+        ap.error(str(exc))
+    if args.dead_band != 0.0 and args.scheduled_from is None:
+        ap.error("--dead-band is the slope schedule's: give --scheduled-from")
+    args.dead_band_deg = None
     if args.scheduled_from is not None and args.init is None:
         args.init = args.scheduled_from
     options = {k: v for k, v in (("feedback", args.feedback), ("init", args.init))
@@ -126,7 +147,7 @@ def main(argv=None) -> int:
     named = []
     for label in args.condition:
         try:
-            c, terrain = robustness.named(env, r.suite, label)
+            c, terrain = robustness.named(env, r.suite, label, any_slope=True)
         except ValueError as e:
             raise SystemExit(f"train_condition.py: {e}") from None
         named.append((jax.tree.map(jnp.asarray, c),
@@ -174,6 +195,7 @@ def main(argv=None) -> int:
     met = [bool(p.ok(mi)) for mi in ms]
     result = dict(env=args.env, feedback=args.feedback, condition=condition,
                   conditions=args.condition, scheduled_from=args.scheduled_from,
+                  dead_band_deg=args.dead_band_deg,
                   init=args.init, popsize=args.popsize, sigma=args.sigma,
                   generations=args.generations, fall_penalty=args.fall_penalty,
                   speed_cap=args.speed_cap,

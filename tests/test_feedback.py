@@ -486,6 +486,19 @@ def test_a_slope_schedule_blends_the_gaits_by_the_slope_estimate(env, loops):
     run = jax.jit(lambda x: feedback.episode(env, env.sys, loop, x, N)[1])
     # the same gait, its parameters made inside the scan: float rounding apart (4e-7 rad)
     np.testing.assert_allclose(run(feedback.slope_schedule(flat)), run(flat), atol=1e-5)
+    # the estimates the flat gait reads: 0 before a touchdown; a band over all of them
+    # leaves it unchanged, and without the band its schedule blends in the other gaits
+    est = jax.jit(lambda x: feedback.episode(env, env.sys, loop, x, N, estimates=True))(flat)
+    slope = np.asarray(est[-1])
+    assert slope.shape == (N + 1,) and slope[0] == 0.0 and np.abs(slope).max() > 1e-4
+    np.testing.assert_array_equal(est[1], run(flat))  # the episode itself unchanged
+    band = float(np.abs(slope).max())
+    assert band < 0.1
+    np.testing.assert_allclose(run(feedback.slope_schedule(flat, up, down, 0.1, -0.1, band)),
+                               run(flat), atol=1e-5)
+    assert np.abs(run(feedback.slope_schedule(flat, up, down, 0.1, -0.1)) - run(flat)).max() > 1e-3
+    with pytest.raises(ValueError, match="the slope estimate is a balance feedback's"):
+        feedback.episode(env, env.sys, loops["phase_reset"], flat["weights"], N, estimates=True)
     with pytest.raises(ValueError, match="up_slope > 0 and down_slope < 0"):
         feedback.slope_schedule(flat, up, down, -0.1, -0.05)
     with pytest.raises(ValueError, match="balance terms"):

@@ -205,6 +205,17 @@ def test_script_reports_survival_per_condition(tmp_path, script):
         "--result", f"a={out}", f"b={out}", "--out", str(both),
         "--plot", str(tmp_path / "b.png"), "--plot-only", "b"]) == 0
     assert (tmp_path / "b.png").stat().st_size > 0
+    # seeds run in batches pool into one variant; results of other conditions do not
+    assert script("robustness_experiment").main([
+        "--result", f"a={out}", f"ab={out},{out}", "--out", str(both)]) == 0
+    e = json.loads(both.read_text())["walker"]
+    assert e["ab"]["n_gaits"] == 2 * e["a"]["n_gaits"]
+    assert e["ab"]["per_gait_survival"] == e["a"]["per_gait_survival"] * 2
+    for k in ("overall_survival", "survival_by_condition", "survival_by_group"):
+        assert e["ab"][k] == pytest.approx(e["a"][k])
+    with pytest.raises(SystemExit, match="cannot be pooled"):
+        script("robustness_experiment").main(["--result", f"a={out},{running}", "--out",
+                                              str(both)])
     with pytest.raises(SystemExit, match="names no --result"):
         script("robustness_experiment").main(["--result", f"a={out}", "--out", str(both),
                                               "--plot", str(tmp_path / "c.png"),
@@ -292,6 +303,18 @@ def test_a_specialist_trains_on_one_named_condition(tmp_path, script, env):
     assert model is not None and c.hfield.shape == (model.nhfielddata,)
     with pytest.raises(ValueError, match="no condition 'mu 9'.*mu 0.5"):
         robustness.named(env, s, "mu 9")
+    # a slope off the suite, to train on, is made as the suite makes its own
+    with pytest.raises(ValueError, match="no condition '\\+4.5 deg'"):
+        robustness.named(env, s, "+4.5 deg")
+    off, model = robustness.named(env, s, "+4.5 deg", any_slope=True)
+    assert model is None
+    np.testing.assert_allclose(off.gravity, robustness.slope_gravity(9.81, 4.5), rtol=1e-5)
+    same = robustness.named(env, s, "+6.0 deg", any_slope=True)[0]
+    for a, b in zip(same, robustness.named(env, s, "+6 deg")[0], strict=True):
+        np.testing.assert_array_equal(a, b)
+        assert a.dtype == b.dtype
+    with pytest.raises(ValueError, match="no condition 'mu 9'"):
+        robustness.named(env, s, "mu 9", any_slope=True)
     out = tmp_path / "up"
     flags = ["--env", "walker", "--condition", "+6 deg", "--t-max", "0.3", "--popsize", "4",
              "--generations", "2", "--out", str(out)]
@@ -326,7 +349,7 @@ def test_a_specialist_trains_on_one_named_condition(tmp_path, script, env):
         script("train_condition").main(flags[:-1] + [str(tmp_path / "x"), "--speed-cap", "0"])
     assert e.value.code == 2
     with pytest.raises(SystemExit, match="no condition"):
-        script("train_condition").main(flags[:2] + ["--condition", "+7 deg", "--out",
+        script("train_condition").main(flags[:2] + ["--condition", "mu 9", "--out",
                                                      str(tmp_path / "x")])
 
 
@@ -351,9 +374,20 @@ def test_a_slope_gait_trains_inside_the_schedule(tmp_path, script):
     assert r["scheduled_from"] == str(flat) and r["init"] == str(flat)
     x, slope = trained.load_slope_gait(str(out), "walker")
     assert slope == pytest.approx(np.deg2rad(6.0)) and x["gains"].shape == (7,)
+    assert r["dead_band_deg"] == 0.0
     with pytest.raises(SystemExit, match="slopes of one sign"):
         script("train_condition").main(flags + ["--condition", "+3 deg", "-6 deg", "--out",
                                                 str(tmp_path / "x")])
+    with pytest.raises(SystemExit, match="not below the slope's"):
+        script("train_condition").main(flags + ["--condition", "+3 deg", "--dead-band", "3",
+                                                "--out", str(tmp_path / "x")])
+    rest = ["--out", str(tmp_path / "x"), "--condition", "+3 deg"]
+    for bad in (flags + rest + ["--dead-band", "wide"],  # and a band without a schedule:
+                ["--env", "walker", "--feedback", "posture,placement", "--dead-band", "1"]
+                + rest):
+        with pytest.raises(SystemExit) as e:
+            script("train_condition").main(bad)
+        assert e.value.code == 2
 
 
 def test_random_conditions_stay_in_the_suites_ranges(env):
@@ -598,6 +632,10 @@ def test_script_schedules_each_gait_with_its_slope_runs(tmp_path, script):
     assert trained.meeting([up, fell]) == [up, None] and trained.meeting(None) is None
     banded = trained.schedules(flat, [up, up], None, "walker", 0.01)
     assert banded[0]["dead_band"] == pytest.approx(0.01)
+    each = trained.schedules(flat, [up, up], None, "walker", [0.01, 0.02])  # one per gait
+    assert [float(x["dead_band"]) for x in each] == pytest.approx([0.01, 0.02])
+    with pytest.raises(ValueError, match="one dead band for all gaits or one per gait"):
+        trained.schedules(flat, [up, up], None, "walker", [0.01])
     mixed = trained.schedules(flat, [up, None], [None, down], "walker")
     np.testing.assert_array_equal(mixed[0]["up"]["weights"], np.full((2, 8), 2.0))
     np.testing.assert_array_equal(mixed[1]["up"]["weights"], flat[1]["weights"])
@@ -609,11 +647,37 @@ def test_script_schedules_each_gait_with_its_slope_runs(tmp_path, script):
     (w / "result.json").write_text(json.dumps({"env": "walker"}))
     with pytest.raises(ValueError, match="not a run of scripts/train_condition.py"):
         trained.meets_there(str(w))
-    for flag in (["--meeting-specialists"], ["--dead-band", "1"]):
+    for flag in (["--meeting-specialists"], ["--dead-band", "1"], ["--dead-band", "nominal"],
+                 ["--dead-band", "wide"], ["--dead-band", "nan"]):
         with pytest.raises(SystemExit) as e:
             script("robustness").main(["--env", "walker", "--feedback", "posture,placement",
                                        "--params", str(w)] + flag)
         assert e.value.code == 2
+
+
+def test_nominal_dead_bands_cover_the_criterions_episodes():
+    """``trained.nominal_dead_bands``: per gait, the largest slope estimate its closed
+    loop reads on the nominal model over the criterion's starts (at rest and pushed),
+    each start's episode as ``feedback.episode`` runs it."""
+    from jaxdmp_envs import feedback
+    from jaxdmp_envs import task as gait_tasks
+
+    terms, t = "posture,placement,lean", 0.5
+    r, p, loop = trained.gait("walker", terms, None, t)
+    n_gains = len(loop.balance.gains)
+    gaits = [dict(weights=np.asarray(p.x0, np.float32), gains=np.full(n_gains, g, np.float32))
+             for g in (0.0, 0.2)]
+    bands = trained.nominal_dead_bands("walker", terms, gaits, t)
+    starts = np.asarray(gait_tasks.starts(p.push))
+    assert len(starts) == 5 and len(bands) == 2
+    trunk = robustness.body_id(p.env.mj_model, r.suite.trunk)
+    each = jax.jit(jax.vmap(lambda w, vx: feedback.episode(
+        p.env, p.env.sys, loop, w, p.cfg.n_steps, None, trunk, vx, estimates=True)[-1],
+        in_axes=(None, 0)))
+    for g, band in zip(gaits, bands, strict=True):
+        slope = np.abs(np.asarray(each(jax.tree.map(jnp.asarray, g), jnp.asarray(starts))))
+        assert 0 < band < 0.1
+        np.testing.assert_allclose(band, slope.max(), rtol=1e-5)
 
 
 def test_required_friction_reads_the_ground_force(tmp_path, script):
