@@ -50,6 +50,11 @@ small-matrix kernels, instead of up to ``jaxdmp.cpu.lapack.SMALL_ORDER`` (12): 1
 the quadruped's factorizations in them too, so that with ``--dot-macs 12000`` its Newton
 loop calls no library routine.
 
+``--rolled-order N``: the fused step with factorizations and triangular solves of order
+up to N as loops over their columns and rows (``fori_loop``, each step over the whole
+matrix) instead of unrolled, so that the program stays small (row ``fused_rolled_N``;
+18 covers the quadruped's).
+
 ``--lapack``: the ``fused`` step with jaxlib's LAPACK calls for its Cholesky
 factorizations and triangular solves (row ``lapack``), instead of the small-matrix
 kernels; its states agree to float rounding, not bit for bit.
@@ -128,6 +133,71 @@ def _newton_scan_solve():
     return namespace["solve"]
 
 
+def _cholesky_rolled(a):
+    """:func:`jaxdmp.cpu.lapack.cholesky` as a ``fori_loop`` over the n columns instead
+    of unrolled: each step updates the whole n x n matrix (zeros outside the trailing
+    block), so the program is small."""
+    n = a.shape[-1]
+    idx = jnp.arange(n)
+
+    def body(j, carry):
+        at, u = carry  # row j of at: column j of a; u: the factor's transpose
+        r = jax.lax.dynamic_index_in_dim(at, j, axis=-2, keepdims=False)
+        d = jnp.sqrt(jax.lax.dynamic_index_in_dim(r, j, axis=-1, keepdims=True))
+        c = jnp.where(idx > j, r / d, jnp.zeros((), a.dtype))
+        u = jax.lax.dynamic_update_index_in_dim(u, jnp.where(idx == j, d, c), j, axis=-2)
+        return at - c[..., :, None] * c[..., None, :], u
+
+    _, u = jax.lax.fori_loop(0, n, body, (jnp.swapaxes(a, -1, -2), jnp.zeros_like(a)))
+    out = jnp.swapaxes(u, -1, -2)
+    return jnp.where(jnp.all(jnp.isfinite(out), axis=(-2, -1), keepdims=True), out, jnp.nan)
+
+
+def _triangular_solve_rolled(a, b, *, left_side, lower, transpose_a, conjugate_a,
+                             unit_diagonal):
+    """:func:`jaxdmp.cpu.lapack.triangular_solve` as a ``fori_loop`` over the rows."""
+    if conjugate_a:
+        a = jnp.conj(a)
+    if transpose_a:
+        a, lower = jnp.swapaxes(a, -1, -2), not lower
+    if not left_side:
+        a, b, lower = jnp.swapaxes(a, -1, -2), jnp.swapaxes(b, -1, -2), not lower
+    m = a.shape[-1]
+    idx = jnp.arange(m)
+
+    def body(step, x):
+        i = step if lower else m - 1 - step
+        row = jax.lax.dynamic_index_in_dim(a, i, axis=-2, keepdims=False)
+        coef = jnp.where((idx < i) if lower else (idx > i), row, jnp.zeros((), a.dtype))
+        r = jax.lax.dynamic_index_in_dim(b, i, axis=-2, keepdims=False)
+        r = r - jnp.sum(coef[..., :, None] * x, axis=-2)
+        if not unit_diagonal:
+            r = r / jax.lax.dynamic_index_in_dim(row, i, axis=-1, keepdims=True)
+        return jax.lax.dynamic_update_index_in_dim(x, r, i, axis=-2)
+
+    x = jax.lax.fori_loop(0, m, body, jnp.zeros_like(b))
+    return x if left_side else jnp.swapaxes(x, -1, -2)
+
+
+@contextlib.contextmanager
+def _rolled_kernels(order: int):
+    """Lower factorizations and solves of order up to ``order`` as the rolled loops
+    above instead of the unrolled small-matrix kernels (or LAPACK)."""
+    saved = lapack.SMALL_ORDER, dict(lapack._SMALL_IMPL)
+    lapack.SMALL_ORDER = order
+    lapack._SMALL_IMPL.update({lapack._linalg.cholesky_p: _cholesky_rolled,
+                               lapack._linalg.triangular_solve_p: _triangular_solve_rolled})
+    jax.clear_caches()
+    try:
+        with scope():
+            yield
+    finally:
+        lapack.SMALL_ORDER = saved[0]
+        lapack._SMALL_IMPL.clear()
+        lapack._SMALL_IMPL.update(saved[1])
+        jax.clear_caches()
+
+
 @contextlib.contextmanager
 def loop_form(form: str | None):
     """Trace MJX's solver with its loops written as ``form`` (None: as MJX has them)."""
@@ -137,6 +207,10 @@ def loop_form(form: str | None):
         return
     if form == "fused":
         with scope():
+            yield
+        return
+    if form is not None and form.startswith("fused_rolled_"):
+        with _rolled_kernels(int(form.split("_")[-1])):
             yield
         return
     if form is not None and form.startswith("fused_macs_"):  # dots up to N as loop code
@@ -224,7 +298,7 @@ def _steps_fn(m: mujoco.MjModel, kinematics: bool, chunk: int, form=None):
 
 def profile(env_name: str, popsize: int, steps: int, repeats: int,
             loop_forms: bool = False, chunks=(), with_lapack: bool = False,
-            with_fused: bool = False, dot_macs=()) -> list[dict]:
+            with_fused: bool = False, dot_macs=(), rolled=()) -> list[dict]:
     rows = []
     chunk = gait_tasks.EVAL_BATCH
     cases = [(v, None, chunk) for v in ("full", "solver_1_1", "no_constraints", "kinematics")]
@@ -232,6 +306,7 @@ def profile(env_name: str, popsize: int, steps: int, repeats: int,
     cases += [("full", "lapack", chunk)] if with_lapack else []
     cases += [("full", form, chunk) for form in ("fused", *FUSED_PARTS)] if with_fused else []
     cases += [("full", f"fused_macs_{n}", chunk) for n in dot_macs]
+    cases += [("full", f"fused_rolled_{n}", chunk) for n in rolled]
     cases += [("full", None, c) for c in chunks if c != chunk]
     inputs, (s0, ctrl64) = _population(env_name, popsize, steps)
     args = tuple(jnp.asarray(a) for a in inputs)
@@ -281,6 +356,9 @@ def main(argv=None) -> int:
     ap.add_argument("--dot-macs", type=int, nargs="*", default=[],
                     help="also time the fused step with dots of up to each of these many "
                          "multiply-adds per member as loop code (rows fused_macs_N)")
+    ap.add_argument("--rolled-order", type=int, nargs="*", default=[],
+                    help="also time the fused step with factorizations and solves of order "
+                         "up to each N as rolled loops (rows fused_rolled_N)")
     ap.add_argument("--small-order", type=int, default=None, metavar="N",
                     help="lower factorizations and solves of order up to N to the small-"
                          f"matrix kernels in the scoped rows (default {lapack.SMALL_ORDER})")
@@ -291,7 +369,8 @@ def main(argv=None) -> int:
             ap.error(f"--small-order must be at least 1; got {args.small_order}")
         lapack.SMALL_ORDER = args.small_order
     rows = profile(args.env, args.popsize, args.steps, args.repeats, args.loop_forms,
-                   args.chunks, args.lapack, args.fused, args.dot_macs)
+                   args.chunks, args.lapack, args.fused, args.dot_macs,
+                   args.rolled_order)
     full = rows[0]["us_per_step"]
     print(f"{args.env}, population {args.popsize}, {args.steps} steps, one CPU device")
     print("variant          steps/s   us/step   share of full   same states")

@@ -185,3 +185,39 @@ def test_vmap_and_grad_through_sub_batches():
     d = jnp.zeros_like(h).at[:, 0, 0].set(eps)
     fd = (jax.vmap(total)(h + d) - jax.vmap(total)(h - d)) / (2 * eps)
     np.testing.assert_allclose(g[:, 0, 0], fd, rtol=5e-2, atol=1e-5)
+
+
+def test_the_profiles_rolled_kernels_agree_with_lapack(script, monkeypatch):
+    """``scripts/profile_step.py --rolled-order``: the quadruped's 18 x 18 factorizations
+    and solves as loops over columns and rows, in place of LAPACK's calls."""
+    from pathlib import Path
+
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "scripts"))
+    ps = script("profile_step")  # it imports bench_rollouts from its folder
+    n = 18
+    h = _spd((5,), n)
+    junk = h + jnp.triu(jnp.full((n, n), 100.0), 1)  # the upper triangle is not read
+    a = jax.random.normal(jax.random.key(1), (4, n, n)) + 4 * jnp.eye(n)
+    chol = scoped(lambda x: linalg.cholesky(x, symmetrize_input=False))
+    ref_chol, ref_solve = _lapack(chol, h), _lapack(_solve, h)
+    refs = {}
+    for flags in itertools.product([True, False], repeat=4):
+        lt = jnp.tril(a) if flags[1] else jnp.triu(a)
+        b = jax.random.normal(jax.random.key(2), (4, n, 3) if flags[0] else (4, 3, n))
+        solve = functools.partial(linalg.triangular_solve, left_side=flags[0], lower=flags[1],
+                                  transpose_a=flags[2], unit_diagonal=flags[3])
+        refs[flags] = (solve, lt, b, _lapack(solve, lt, b))
+    with ps._rolled_kernels(n):
+        assert _calls(_solve, h) == []  # no LAPACK call left
+        ours = np.asarray(jax.jit(chol)(h))
+        assert np.array_equal(ours, np.asarray(jax.jit(chol)(junk)))
+        bad = np.asarray(jax.jit(chol)(h.at[2].set(-jnp.eye(n))))
+        np.testing.assert_allclose(jax.jit(scoped(_solve))(h), ref_solve, rtol=1e-4, atol=1e-6)
+        solved = {f: np.asarray(jax.jit(scoped(s))(lt, b)) for f, (s, lt, b, _) in refs.items()}
+    assert len(_calls(_solve, h)) == 3  # restored on leaving
+    np.testing.assert_allclose(ours, ref_chol, rtol=2e-5, atol=2e-5)
+    assert np.array_equal(ours, np.tril(ours))
+    assert np.isnan(bad[2][np.tril_indices(n)]).all()
+    assert np.isfinite(np.delete(bad, 2, axis=0)).all()
+    for f, (_, _, _, ref) in refs.items():
+        np.testing.assert_allclose(solved[f], ref, rtol=1e-4, atol=1e-4, err_msg=str(f))
