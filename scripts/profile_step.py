@@ -182,7 +182,8 @@ def _triangular_solve_rolled(a, b, *, left_side, lower, transpose_a, conjugate_a
 @contextlib.contextmanager
 def _rolled_kernels(order: int):
     """Lower factorizations and solves of order up to ``order`` as the rolled loops
-    above instead of the unrolled small-matrix kernels (or LAPACK)."""
+    above, and larger ones as LAPACK's calls (in place of the small-matrix kernels'
+    bound, :data:`jaxdmp.cpu.lapack.SMALL_ORDER`)."""
     saved = lapack.SMALL_ORDER, dict(lapack._SMALL_IMPL)
     lapack.SMALL_ORDER = order
     lapack._SMALL_IMPL.update({lapack._linalg.cholesky_p: _cholesky_rolled,
@@ -368,6 +369,8 @@ def main(argv=None) -> int:
         if args.small_order < 1:
             ap.error(f"--small-order must be at least 1; got {args.small_order}")
         lapack.SMALL_ORDER = args.small_order
+    if any(n < 1 for n in args.rolled_order):
+        ap.error(f"--rolled-order must be at least 1; got {args.rolled_order}")
     rows = profile(args.env, args.popsize, args.steps, args.repeats, args.loop_forms,
                    args.chunks, args.lapack, args.fused, args.dot_macs,
                    args.rolled_order)
