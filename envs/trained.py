@@ -152,6 +152,19 @@ def parse_dead_band(text: str) -> float | str:
     return degrees
 
 
+def dead_bands(dead_band: float | str, env_name: str, feedback: str, loaded: list,
+               t_max: float = 10.0, robot_file: str | None = None) -> list[float]:
+    """The slope schedule's dead band (rad) for each gait of ``loaded``, from a
+    :func:`parse_dead_band` value: ``dead_band`` degrees for every gait, or "nominal":
+    :func:`nominal_dead_bands`. ValueError for "nominal" and gaits without balance
+    gains."""
+    if dead_band != "nominal":
+        return [float(np.deg2rad(dead_band))] * len(loaded)
+    if not all(isinstance(x, dict) for x in loaded):
+        raise ValueError("a slope schedule blends gaits with balance terms ({weights, gains})")
+    return nominal_dead_bands(env_name, feedback, loaded, t_max, robot_file)
+
+
 def nominal_dead_bands(env_name: str, feedback: str, loaded: list, t_max: float = 10.0,
                        robot_file: str | None = None) -> list[float]:
     """Per gait of ``loaded`` (:func:`load_params`'s, with balance gains), the largest

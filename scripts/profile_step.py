@@ -156,12 +156,8 @@ def _cholesky_rolled(a):
 def _triangular_solve_rolled(a, b, *, left_side, lower, transpose_a, conjugate_a,
                              unit_diagonal):
     """:func:`jaxdmp.cpu.lapack.triangular_solve` as a ``fori_loop`` over the rows."""
-    if conjugate_a:
-        a = jnp.conj(a)
-    if transpose_a:
-        a, lower = jnp.swapaxes(a, -1, -2), not lower
-    if not left_side:
-        a, b, lower = jnp.swapaxes(a, -1, -2), jnp.swapaxes(b, -1, -2), not lower
+    a, b, lower = lapack.left_sided(a, b, left_side=left_side, lower=lower,
+                                    transpose_a=transpose_a, conjugate_a=conjugate_a)
     m = a.shape[-1]
     idx = jnp.arange(m)
 

@@ -339,17 +339,12 @@ def main(argv=None) -> int:
             args.downhill = trained.meeting(args.downhill)
             print(f"scheduled with the specialists that met the criterion there: uphill "
                   f"{args.uphill}, downhill {args.downhill}")
+        band = trained.dead_bands(args.dead_band, env_name, args.feedback, loaded,
+                                  args.t_max, args.robot)
         if args.dead_band == "nominal":  # per gait, from the nominal model alone
-            if not all(isinstance(x, dict) for x in loaded):
-                raise ValueError("a slope schedule blends gaits with balance terms "
-                                 "({weights, gains})")
-            band = trained.nominal_dead_bands(env_name, args.feedback, loaded, args.t_max,
-                                              args.robot)
             args.dead_band = [float(np.rad2deg(b)) for b in band]
             print("dead bands from the nominal model, degrees: "
                   + ", ".join(f"{b:.3f}" for b in args.dead_band))
-        else:
-            band = float(np.deg2rad(args.dead_band))
         loaded = trained.schedules(loaded, args.uphill, args.downhill, env_name, band)
     except ValueError as e:
         ap.error(str(e))

@@ -82,10 +82,7 @@ def scheduled(args, env, r) -> tuple[str, object]:
                          f"{args.condition}")
     k = int(np.argmax(np.abs(slopes)))
     theta = float(np.deg2rad(slopes[k]))
-    if args.dead_band == "nominal":
-        band = trained.nominal_dead_bands(args.env, args.feedback, [flat], args.t_max)[0]
-    else:
-        band = float(np.deg2rad(args.dead_band))
+    band = trained.dead_bands(args.dead_band, args.env, args.feedback, [flat], args.t_max)[0]
     if not band < abs(theta):
         raise ValueError(f"a dead band of {np.rad2deg(band):.3f} degrees is not below the "
                          f"slope's {abs(slopes[k])}")

@@ -655,6 +655,17 @@ def test_script_schedules_each_gait_with_its_slope_runs(tmp_path, script):
         assert e.value.code == 2
 
 
+def test_dead_bands_in_degrees_or_from_the_nominal_model():
+    """``trained.dead_bands``: degrees give every gait the same band in rad; "nominal"
+    asks for gaits with balance gains before any episode runs."""
+    gaits = [{"weights": np.zeros(3), "gains": np.zeros(2)}] * 3
+    assert trained.dead_bands(1.5, "walker", "posture,lean", gaits) == [
+        pytest.approx(np.deg2rad(1.5))] * 3
+    assert trained.dead_bands(0.0, "walker", "posture,lean", gaits) == [0.0] * 3
+    with pytest.raises(ValueError, match="balance terms"):
+        trained.dead_bands("nominal", "walker", "posture,lean", [np.zeros(3)])
+
+
 def test_nominal_dead_bands_cover_the_criterions_episodes():
     """``trained.nominal_dead_bands``: per gait, the largest slope estimate its closed
     loop reads on the nominal model over the criterion's starts (at rest and pushed),

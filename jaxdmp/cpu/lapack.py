@@ -95,6 +95,20 @@ def cholesky(a: jnp.ndarray) -> jnp.ndarray:
     return jnp.where(ok, out, jnp.nan)
 
 
+def left_sided(a: jnp.ndarray, b: jnp.ndarray, *, left_side: bool, lower: bool,
+               transpose_a: bool, conjugate_a: bool) -> tuple[jnp.ndarray, jnp.ndarray, bool]:
+    """``(a', b', lower')`` with ``a' x = b'`` the same system as ``triangular_solve``'s
+    (``x`` transposed when not ``left_side``): the (conjugate) transpose applied and the
+    right-sided form turned into a left-sided one."""
+    if conjugate_a:
+        a = jnp.conj(a)
+    if transpose_a:
+        a, lower = jnp.swapaxes(a, -1, -2), not lower
+    if not left_side:  # x a = b  <=>  a^T x^T = b^T
+        a, b, lower = jnp.swapaxes(a, -1, -2), jnp.swapaxes(b, -1, -2), not lower
+    return a, b, lower
+
+
 def triangular_solve(a: jnp.ndarray, b: jnp.ndarray, *, left_side: bool, lower: bool,
                      transpose_a: bool, conjugate_a: bool,
                      unit_diagonal: bool) -> jnp.ndarray:
@@ -102,12 +116,8 @@ def triangular_solve(a: jnp.ndarray, b: jnp.ndarray, *, left_side: bool, lower: 
     triangular ``a`` (..., m, m): solves ``op(a) x = b`` for ``b`` (..., m, k) when
     ``left_side``, ``x op(a) = b`` for ``b`` (..., k, m) otherwise, where ``op`` is the
     (conjugate) transpose if ``transpose_a``. Reads only ``a``'s triangle."""
-    if conjugate_a:
-        a = jnp.conj(a)
-    if transpose_a:
-        a, lower = jnp.swapaxes(a, -1, -2), not lower
-    if not left_side:  # x a = b  <=>  a^T x^T = b^T
-        a, b, lower = jnp.swapaxes(a, -1, -2), jnp.swapaxes(b, -1, -2), not lower
+    a, b, lower = left_sided(a, b, left_side=left_side, lower=lower,
+                             transpose_a=transpose_a, conjugate_a=conjugate_a)
     m = a.shape[-1]
     rows: list = [None] * m
     order = range(m) if lower else range(m - 1, -1, -1)
