@@ -58,6 +58,21 @@ matrix) instead of unrolled, so that the program stays small (row ``fused_rolled
 ``--lapack``: the ``fused`` step with jaxlib's LAPACK calls for its Cholesky
 factorizations and triangular solves (row ``lapack``), instead of the small-matrix
 kernels; its states agree to float rounding, not bit for bit.
+
+``--cg N``: the step with MuJoCo's other solver, conjugate gradients (CG; no Hessian and
+no factorization in its loop), at most N iterations of the tuned line search's at most
+8 steps: rows ``cg_N`` (XLA's lowering), ``cg_N_fused`` (as the episodes lower it) and
+``native_cg_N`` (C MuJoCo with the same options). Its states are not the Newton
+solver's.
+
+``--warp``: MuJoCo Warp's step (``mujoco_warp``, ``pip install mujoco-warp``) on Warp's
+CPU device, the whole population as its worlds, the servo targets set before each step
+(row ``warp``).
+
+Every row but ``kinematics`` has ``qpos_dev``: the median over the members of the
+largest |qpos - qpos_ref| after the last step (rad and m), where ``qpos_ref`` is C
+MuJoCo's with the model file's own solver options (the reference that the tuned model
+is tested against).
 """
 
 from __future__ import annotations
@@ -94,8 +109,14 @@ FUSED_PARTS = {"fused_dots": "dots", "fused_sums": "sums", "small_kernels": None
 
 
 def _model(env_name: str, variant: str) -> mujoco.MjModel:
-    env = walker.Walker() if env_name == "walker" else quadruped.Quadruped()
-    m = env.mj_model
+    """The environment's model: tuned (``full``), or as ``variant`` changes it
+    (``reference``: the file's own solver options; ``cg_N``: the CG solver with at most
+    N iterations)."""
+    env_class = walker.Walker if env_name == "walker" else quadruped.Quadruped
+    m = env_class(tuned=variant != "reference").mj_model
+    if variant.startswith("cg_"):
+        m.opt.solver = mujoco.mjtSolver.mjSOL_CG
+        m.opt.iterations = int(variant.split("_")[1])
     if variant == "solver_1_1":
         m.opt.iterations, m.opt.ls_iterations = 1, 1
     if variant == "no_constraints":
@@ -293,12 +314,45 @@ def _steps_fn(m: mujoco.MjModel, kinematics: bool, chunk: int, form=None):
     return traced
 
 
+def _warp_fn(m: mujoco.MjModel, q0: np.ndarray, qd0: np.ndarray, ctrl: np.ndarray):
+    """A call that runs the population's steps with MuJoCo Warp on its CPU device, from
+    (q0 (pop, nq), qd0 (pop, nv)) with the targets ``ctrl`` (pop, steps, nu), and
+    returns the final qpos (pop, nq)."""
+    try:
+        import warp as wp
+    except ImportError:
+        raise SystemExit("--warp needs MuJoCo Warp: pip install mujoco-warp") from None
+    wp.config.log_level = wp.LOG_WARNING  # no line per compiled module
+    import mujoco_warp as mjw
+
+    with wp.ScopedDevice("cpu"):
+        mw = mjw.put_model(m)  # its solver stops at the tuned iterations, as MJX's does
+        mw.opt.warn_overflow &= ~(mjw.OverflowType.ITERATIONS | mjw.OverflowType.LS_ITERATIONS)
+        dw = mjw.put_data(m, mujoco.MjData(m), nworld=len(q0))
+
+    def run():
+        with wp.ScopedDevice("cpu"):
+            dw.qpos.assign(q0)
+            dw.qvel.assign(qd0)
+            dw.qacc_warmstart.zero_()
+            dw.time.zero_()
+            for t in range(ctrl.shape[1]):
+                dw.ctrl.assign(ctrl[:, t])
+                mjw.step(mw, dw)
+            wp.synchronize()
+            return dw.qpos.numpy()
+
+    return run
+
+
 def profile(env_name: str, popsize: int, steps: int, repeats: int,
             loop_forms: bool = False, chunks=(), with_lapack: bool = False,
-            with_fused: bool = False, dot_macs=(), rolled=()) -> list[dict]:
+            with_fused: bool = False, dot_macs=(), rolled=(), cg=(),
+            with_warp: bool = False) -> list[dict]:
     rows = []
     chunk = gait_tasks.EVAL_BATCH
     cases = [(v, None, chunk) for v in ("full", "solver_1_1", "no_constraints", "kinematics")]
+    cases += [(f"cg_{n}", form, chunk) for n in cg for form in (None, "fused")]
     cases += [("full", form, chunk) for form in (LOOP_FORMS if loop_forms else ())]
     cases += [("full", "lapack", chunk)] if with_lapack else []
     cases += [("full", form, chunk) for form in ("fused", *FUSED_PARTS)] if with_fused else []
@@ -312,26 +366,45 @@ def profile(env_name: str, popsize: int, steps: int, repeats: int,
         m = _model(env_name, "full" if variant == "kinematics" else variant)
         fns.append(functools.partial(_steps_fn(m, variant == "kinematics", c, form), *args))
         outs.append(np.asarray(jax.block_until_ready(fns[-1]())))  # compile, warm up
-    m = _model(env_name, "full")
-    datas = [mujoco.MjData(m) for _ in range(os.cpu_count() or 1)]
-    fns.append(lambda: mujoco.rollout.rollout(m, datas, s0, ctrl64))
-    fns[-1]()
+    natives = ["full", *(f"cg_{n}" for n in cg)]  # C MuJoCo's rows, after MJX's
+    threads = os.cpu_count() or 1
+    for variant in natives:
+        m = _model(env_name, variant)
+        fns.append(functools.partial(mujoco.rollout.rollout, m,
+                                     [mujoco.MjData(m) for _ in range(threads)], s0, ctrl64))
+        outs.append(fns[-1]()[0][:, -1, 1:1 + m.nq])  # the state after the last step
+    if with_warp:
+        fns.append(_warp_fn(_model(env_name, "full"), *inputs))
+        outs.append(fns[-1]())
+    ref = _model(env_name, "reference")
+    ref_state, _ = mujoco.rollout.rollout(ref, [mujoco.MjData(ref) for _ in range(threads)],
+                                          s0, ctrl64)
+    ref_qpos = ref_state[:, -1, 1:1 + ref.nq]
     best = [np.inf] * len(fns)
     for _ in range(repeats):  # in turn, so that a slow spell falls on every variant alike
         for i, fn in enumerate(fns):
             t0 = time.perf_counter()
             jax.block_until_ready(fn())
             best[i] = min(best[i], time.perf_counter() - t0)
-    for (variant, form, c), t, out in zip(cases, best[:-1], outs, strict=True):
-        name = form or (variant if c == chunk else f"full_chunk_{c}")
-        row = dict(env=env_name, variant=name, popsize=popsize, steps=steps, chunk=c,
+    names = []
+    for variant, form, c in cases:
+        if variant == "full":
+            names.append(form or ("full" if c == chunk else f"full_chunk_{c}"))
+        else:
+            names.append(f"{variant}_{form}" if form else variant)
+    names += ["native" if v == "full" else f"native_{v}" for v in natives]
+    names += ["warp"] if with_warp else []
+    for i, (name, t, out) in enumerate(zip(names, best, outs, strict=True)):
+        row = dict(env=env_name, variant=name, popsize=popsize, steps=steps,
                    steps_per_s=popsize * steps / t, us_per_step=1e6 * t / (popsize * steps))
-        if variant == "full" and (form is not None or c != chunk):
-            row["same_as_full"] = bool(np.array_equal(out, outs[0]))
+        if i < len(cases):
+            variant, form, c = cases[i]
+            row["chunk"] = c
+            if variant == "full" and (form is not None or c != chunk):
+                row["same_as_full"] = bool(np.array_equal(out, outs[0]))
+        if name != "kinematics":
+            row["qpos_dev"] = float(np.median(np.max(np.abs(out - ref_qpos), axis=-1)))
         rows.append(row)
-    rows.append(dict(env=env_name, variant="native", popsize=popsize, steps=steps,
-                     steps_per_s=popsize * steps / best[-1],
-                     us_per_step=1e6 * best[-1] / (popsize * steps)))
     return rows
 
 
@@ -359,6 +432,12 @@ def main(argv=None) -> int:
     ap.add_argument("--small-order", type=int, default=None, metavar="N",
                     help="lower factorizations and solves of order up to N to the small-"
                          f"matrix kernels in the scoped rows (default {lapack.SMALL_ORDER})")
+    ap.add_argument("--cg", type=int, nargs="*", default=[], metavar="N",
+                    help="also time the step with the CG solver of at most N iterations, "
+                         "on MJX (both lowerings) and in C MuJoCo (rows cg_N)")
+    ap.add_argument("--warp", action="store_true",
+                    help="also time MuJoCo Warp's step on its CPU device (pip install "
+                         "mujoco-warp)")
     ap.add_argument("--out", default="profile_step.json")
     args = ap.parse_args(argv)
     if args.small_order is not None:
@@ -367,16 +446,19 @@ def main(argv=None) -> int:
         lapack.SMALL_ORDER = args.small_order
     if any(n < 1 for n in args.rolled_order):
         ap.error(f"--rolled-order must be at least 1; got {args.rolled_order}")
+    if any(n < 1 for n in args.cg):
+        ap.error(f"--cg must be at least 1; got {args.cg}")
     rows = profile(args.env, args.popsize, args.steps, args.repeats, args.loop_forms,
                    args.chunks, args.lapack, args.fused, args.dot_macs,
-                   args.rolled_order)
+                   args.rolled_order, args.cg, args.warp)
     full = rows[0]["us_per_step"]
     print(f"{args.env}, population {args.popsize}, {args.steps} steps, one CPU device")
-    print("variant          steps/s   us/step   share of full   same states")
+    print("variant          steps/s   us/step   share of full   same states   qpos_dev")
     for r in rows:
         same = {True: "yes", False: "NO"}.get(r.get("same_as_full"), "")
+        dev = f"{r['qpos_dev']:.1e}" if "qpos_dev" in r else ""
         print(f"{r['variant']:15s} {r['steps_per_s']:9.0f} {r['us_per_step']:8.2f} "
-              f"{r['us_per_step'] / full:8.2f}        {same}")
+              f"{r['us_per_step'] / full:8.2f}        {same:11s}   {dev}")
     with open(args.out, "w") as f:
         json.dump(dict(rows=rows, small_order=lapack.SMALL_ORDER,
                        dot_macs=fused.SMALL_DOT_MACS), f, indent=2)

@@ -114,3 +114,58 @@ def test_the_gpu_check_runs_on_the_cpu(tmp_path):
     assert train["env"] == "walker" and train["popsize"] == 16 and train["generations"] == 1
     assert nat["backend"] == "native" and nat["steps_per_s"] > 0
     assert r["mjx_over_native"]["walker"] == pytest.approx(mjx["steps_per_s"] / nat["steps_per_s"])
+
+
+@pytest.fixture(scope="module")
+def profile_step():
+    """``scripts/profile_step.py`` (it imports bench_rollouts from its folder), and a
+    walker population of 4 members over 6 physics steps: (MJX's inputs, C MuJoCo's)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("example_profile_step",
+                                                  SCRIPT.with_name("profile_step.py"))
+    ps = importlib.util.module_from_spec(spec)
+    sys.path.insert(0, str(SCRIPT.parent))
+    try:
+        spec.loader.exec_module(ps)
+    finally:
+        sys.path.remove(str(SCRIPT.parent))
+    return ps, ps._population("walker", 4, 6)
+
+
+def _c_final_qpos(m, s0, ctrl):
+    import mujoco
+    import mujoco.rollout
+
+    state, _ = mujoco.rollout.rollout(m, mujoco.MjData(m), s0, ctrl)
+    return state[:, -1, 1:1 + m.nq]
+
+
+def test_the_step_profiles_cg_rows_run_mujocos_cg_solver(profile_step):
+    """``profile_step.py --cg N``: MJX's step with the CG solver of at most N iterations
+    (and the tuned line search) follows C MuJoCo's with the same options, not the Newton
+    solver's; ``reference`` is the file's own options."""
+    import jax.numpy as jnp
+    import mujoco
+
+    ps, (inputs, (s0, ctrl)) = profile_step
+    cg, newton = ps._model("walker", "cg_2"), ps._model("walker", "full")
+    assert (cg.opt.solver, cg.opt.iterations, cg.opt.ls_iterations) == (
+        mujoco.mjtSolver.mjSOL_CG, 2, newton.opt.ls_iterations)
+    ref = ps._model("walker", "reference")
+    assert (ref.opt.iterations, ref.opt.ls_iterations) == (100, 50)  # MuJoCo's defaults
+    ours = np.asarray(ps._steps_fn(cg, False, 32)(*(jnp.asarray(a) for a in inputs)))
+    np.testing.assert_allclose(ours, _c_final_qpos(cg, s0, ctrl), atol=2e-5)
+    assert np.abs(ours - _c_final_qpos(newton, s0, ctrl)).max() > 1e-4
+
+
+def test_the_step_profiles_warp_row_follows_c_mujoco(profile_step):
+    """``profile_step.py --warp``: MuJoCo Warp's steps on its CPU device start every call
+    from the population's starts, and follow C MuJoCo's."""
+    pytest.importorskip("mujoco_warp")
+    ps, (inputs, (s0, ctrl)) = profile_step
+    m = ps._model("walker", "full")
+    run = ps._warp_fn(m, *inputs)
+    first = run()
+    np.testing.assert_array_equal(run(), first)
+    np.testing.assert_allclose(first, _c_final_qpos(m, s0, ctrl), atol=2e-5)
