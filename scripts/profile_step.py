@@ -314,6 +314,12 @@ def _steps_fn(m: mujoco.MjModel, kinematics: bool, chunk: int, form=None):
     return traced
 
 
+def final_qpos(m: mujoco.MjModel, state: np.ndarray) -> np.ndarray:
+    """The qpos (pop, nq) after the last step of ``mujoco.rollout``'s states (pop, steps,
+    nstate) of the full physics (time, then qpos)."""
+    return state[:, -1, 1:1 + m.nq]
+
+
 def _warp_fn(m: mujoco.MjModel, q0: np.ndarray, qd0: np.ndarray, ctrl: np.ndarray):
     """A call that runs the population's steps with MuJoCo Warp on its CPU device, from
     (q0 (pop, nq), qd0 (pop, nv)) with the targets ``ctrl`` (pop, steps, nu), and
@@ -361,48 +367,42 @@ def profile(env_name: str, popsize: int, steps: int, repeats: int,
     cases += [("full", None, c) for c in chunks if c != chunk]
     inputs, (s0, ctrl64) = _population(env_name, popsize, steps)
     args = tuple(jnp.asarray(a) for a in inputs)
-    fns, outs = [], []
+    runs = []  # (the row's name and chunk, the call, its final qpos (pop, nq))
     for variant, form, c in cases:
         m = _model(env_name, "full" if variant == "kinematics" else variant)
-        fns.append(functools.partial(_steps_fn(m, variant == "kinematics", c, form), *args))
-        outs.append(np.asarray(jax.block_until_ready(fns[-1]())))  # compile, warm up
-    natives = ["full", *(f"cg_{n}" for n in cg)]  # C MuJoCo's rows, after MJX's
+        fn = functools.partial(_steps_fn(m, variant == "kinematics", c, form), *args)
+        if variant != "full":
+            name = f"{variant}_{form}" if form else variant
+        else:
+            name = form or ("full" if c == chunk else f"full_chunk_{c}")
+        fields = dict(variant=name, chunk=c)
+        out = np.asarray(jax.block_until_ready(fn()))  # compile, warm up
+        if variant == "full" and (form is not None or c != chunk):
+            fields["same_as_full"] = bool(np.array_equal(out, runs[0][2]))
+        runs.append((fields, fn, out))
     threads = os.cpu_count() or 1
-    for variant in natives:
+    for variant in ["full", *(f"cg_{n}" for n in cg)]:  # C MuJoCo's rows, after MJX's
         m = _model(env_name, variant)
-        fns.append(functools.partial(mujoco.rollout.rollout, m,
-                                     [mujoco.MjData(m) for _ in range(threads)], s0, ctrl64))
-        outs.append(fns[-1]()[0][:, -1, 1:1 + m.nq])  # the state after the last step
+        fn = functools.partial(mujoco.rollout.rollout, m,
+                               [mujoco.MjData(m) for _ in range(threads)], s0, ctrl64)
+        name = "native" if variant == "full" else f"native_{variant}"
+        runs.append((dict(variant=name), fn, final_qpos(m, fn()[0])))
     if with_warp:
-        fns.append(_warp_fn(_model(env_name, "full"), *inputs))
-        outs.append(fns[-1]())
+        fn = _warp_fn(_model(env_name, "full"), *inputs)
+        runs.append((dict(variant="warp"), fn, fn()))
     ref = _model(env_name, "reference")
-    ref_state, _ = mujoco.rollout.rollout(ref, [mujoco.MjData(ref) for _ in range(threads)],
-                                          s0, ctrl64)
-    ref_qpos = ref_state[:, -1, 1:1 + ref.nq]
-    best = [np.inf] * len(fns)
+    ref_qpos = final_qpos(ref, mujoco.rollout.rollout(
+        ref, [mujoco.MjData(ref) for _ in range(threads)], s0, ctrl64)[0])
+    best = [np.inf] * len(runs)
     for _ in range(repeats):  # in turn, so that a slow spell falls on every variant alike
-        for i, fn in enumerate(fns):
+        for i, (_, fn, _) in enumerate(runs):
             t0 = time.perf_counter()
             jax.block_until_ready(fn())
             best[i] = min(best[i], time.perf_counter() - t0)
-    names = []
-    for variant, form, c in cases:
-        if variant == "full":
-            names.append(form or ("full" if c == chunk else f"full_chunk_{c}"))
-        else:
-            names.append(f"{variant}_{form}" if form else variant)
-    names += ["native" if v == "full" else f"native_{v}" for v in natives]
-    names += ["warp"] if with_warp else []
-    for i, (name, t, out) in enumerate(zip(names, best, outs, strict=True)):
-        row = dict(env=env_name, variant=name, popsize=popsize, steps=steps,
+    for (fields, _, out), t in zip(runs, best, strict=True):
+        row = dict(env=env_name, **fields, popsize=popsize, steps=steps,
                    steps_per_s=popsize * steps / t, us_per_step=1e6 * t / (popsize * steps))
-        if i < len(cases):
-            variant, form, c = cases[i]
-            row["chunk"] = c
-            if variant == "full" and (form is not None or c != chunk):
-                row["same_as_full"] = bool(np.array_equal(out, outs[0]))
-        if name != "kinematics":
+        if row["variant"] != "kinematics":
             row["qpos_dev"] = float(np.median(np.max(np.abs(out - ref_qpos), axis=-1)))
         rows.append(row)
     return rows

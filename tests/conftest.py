@@ -63,9 +63,10 @@ def x64():
         yield
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def script():
-    """``script(name)``: the module of ``scripts/NAME.py`` (the runnable examples)."""
+    """``script(name)``: the module of ``scripts/NAME.py`` (the runnable examples), loaded
+    anew at each call."""
     import importlib.util
     from pathlib import Path
 

@@ -117,28 +117,22 @@ def test_the_gpu_check_runs_on_the_cpu(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def profile_step():
+def profile_step(script):
     """``scripts/profile_step.py`` (it imports bench_rollouts from its folder), and a
     walker population of 4 members over 6 physics steps: (MJX's inputs, C MuJoCo's)."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("example_profile_step",
-                                                  SCRIPT.with_name("profile_step.py"))
-    ps = importlib.util.module_from_spec(spec)
     sys.path.insert(0, str(SCRIPT.parent))
     try:
-        spec.loader.exec_module(ps)
+        ps = script("profile_step")
     finally:
         sys.path.remove(str(SCRIPT.parent))
     return ps, ps._population("walker", 4, 6)
 
 
-def _c_final_qpos(m, s0, ctrl):
+def _c_final_qpos(ps, m, s0, ctrl):
     import mujoco
     import mujoco.rollout
 
-    state, _ = mujoco.rollout.rollout(m, mujoco.MjData(m), s0, ctrl)
-    return state[:, -1, 1:1 + m.nq]
+    return ps.final_qpos(m, mujoco.rollout.rollout(m, mujoco.MjData(m), s0, ctrl)[0])
 
 
 def test_the_step_profiles_cg_rows_run_mujocos_cg_solver(profile_step):
@@ -155,8 +149,8 @@ def test_the_step_profiles_cg_rows_run_mujocos_cg_solver(profile_step):
     ref = ps._model("walker", "reference")
     assert (ref.opt.iterations, ref.opt.ls_iterations) == (100, 50)  # MuJoCo's defaults
     ours = np.asarray(ps._steps_fn(cg, False, 32)(*(jnp.asarray(a) for a in inputs)))
-    np.testing.assert_allclose(ours, _c_final_qpos(cg, s0, ctrl), atol=2e-5)
-    assert np.abs(ours - _c_final_qpos(newton, s0, ctrl)).max() > 1e-4
+    np.testing.assert_allclose(ours, _c_final_qpos(ps, cg, s0, ctrl), atol=2e-5)
+    assert np.abs(ours - _c_final_qpos(ps, newton, s0, ctrl)).max() > 1e-4
 
 
 def test_the_step_profiles_warp_row_follows_c_mujoco(profile_step):
@@ -168,4 +162,4 @@ def test_the_step_profiles_warp_row_follows_c_mujoco(profile_step):
     run = ps._warp_fn(m, *inputs)
     first = run()
     np.testing.assert_array_equal(run(), first)
-    np.testing.assert_allclose(first, _c_final_qpos(m, s0, ctrl), atol=2e-5)
+    np.testing.assert_allclose(first, _c_final_qpos(ps, m, s0, ctrl), atol=2e-5)
