@@ -378,11 +378,20 @@ def evaluate(env: common.GaitEnv, run, conditions: Condition, t_max: float
     :func:`jaxdmp_envs.feedback.episode`) under each of a batch of ``conditions``:
     returns ``survived`` (batch,) bool (no fall in the ``t_max`` s episode),
     ``speed_mps`` and ``distance_m`` (batch,) (:func:`jaxdmp_envs.common.gait_metrics`'s,
-    along the floor or slope)."""
+    along the floor or slope), and ``late_speed_mps`` (batch,): the root's forward speed
+    over the episode's second half, m/s (``(x(T) - x(T / 2)) / (T / 2)``, along the floor
+    or slope; read it where the episode ``survived``: it counts no fall), which tells a
+    gait that walks on from one that stands, stalls or is carried backwards."""
 
     def one(c):
-        m = common.gait_metrics(env.record(run(c)), env.dt, t_max)
-        return dict(survived=~m["fell"], speed_mps=m["speed_mps"], distance_m=m["distance_m"])
+        rec = env.record(run(c))
+        m = common.gait_metrics(rec, env.dt, t_max)
+        x = rec.qpos[:, 0]
+        n = x.shape[0] - 1
+        half = n // 2
+        late = (x[n] - x[half]) / ((n - half) * env.dt)
+        return dict(survived=~m["fell"], speed_mps=m["speed_mps"], distance_m=m["distance_m"],
+                    late_speed_mps=late)
 
     return jax.vmap(one)(conditions)
 

@@ -17,9 +17,17 @@ a ``.npy`` of the weights. Every gait runs every condition of
 gait) or, with ``--feedback``, closed loop (:mod:`jaxdmp_envs.feedback`), in one vmapped
 call per model: the robot's own (nominal, pushes, slopes, masses,
 frictions) and its rough-ground model. It prints a table (per condition: the fraction
-of the gaits that did not fall in the episode, their mean speed and distance), the
-survival per group of conditions and overall, and writes them as JSON; the overall
-survival, over every gait and condition, is under ``overall_survival``.
+of the gaits that did not fall in the episode, the fraction that still walked, their
+mean speed and distance), the survival and walking per group of conditions and overall,
+and writes them as JSON; over every gait and condition, ``overall_survival`` and
+``overall_walking``.
+
+Survival counts an episode that does not fall, whatever the robot does: standing still,
+or carried backwards down a slope, survives. Walking counts an episode that does not
+fall and whose root still advances over the episode's second half (from 5 s of 10, after
+every push) at ``--walking-speed`` m/s or more along the floor or slope; by default half
+the speed that the robot's walking criterion asks for (the walker 0.2 m/s, the quadruped
+0.09 m/s).
 
 ``--uphill RUN ...`` and ``--downhill RUN ...`` (one run per ``--params`` gait, in the
 same order, each trained on one slope by ``scripts/train_condition.py``) run each gait
@@ -72,6 +80,7 @@ from jaxdmp_envs import task as gait_tasks
 from mujoco import mjx
 
 ENVS = trained.ENVS
+WALKING_FRACTION = 0.5  # of the criterion's speed: the least late speed of a walking episode
 
 
 def select(names: list, batch, groups: set | None):
@@ -127,13 +136,18 @@ def parse_gains(items: list[str] | None) -> dict[str, float]:
 def run_suite(env_name: str, weights: np.ndarray, t_max: float = 10.0,
               feedback: str = "none", groups: set | None = None,
               robot_file: str | None = None, gains: dict[str, float] | None = None,
-              start_speed: float = 0.0) -> dict:
+              start_speed: float = 0.0, walking_speed: float | None = None) -> dict:
     """Every gait of ``weights`` (G, ...) over the suite (or its ``groups``), open loop
     or closed loop (``feedback``): per condition (C,) the group, the label and, per gait
-    (G, C), survived, speed and distance. ``robot_file``: see :func:`robot`; ``gains``:
-    learned gains set by hand (:func:`with_gains`); ``start_speed``: the robot's forward
-    speed at the start, m/s (0: from rest, as the suite runs)."""
+    (G, C), survived, walking, speed, distance and late speed (the second half's, m/s).
+    ``robot_file``: see :func:`robot`; ``gains``: learned gains set by hand
+    (:func:`with_gains`); ``start_speed``: the robot's forward speed at the start, m/s
+    (0: from rest, as the suite runs); ``walking_speed``: m/s, the least late speed of a
+    walking episode (None: half the robot's criterion speed), returned as
+    ``walking_speed_mps``."""
     r, p, loop = trained.gait(env_name, feedback, robot_file, t_max)
+    if walking_speed is None:
+        walking_speed = WALKING_FRACTION * p.speed
     weights = with_gains(weights, loop, gains)
     env = p.env
     flat_names, flat, rough_names, rough, terrain = robustness.suite(env, r.suite)
@@ -160,7 +174,15 @@ def run_suite(env_name: str, weights: np.ndarray, t_max: float = 10.0,
             names += chosen[0]
             parts.append(batch(model(), chosen[1]))
     out = {k: np.concatenate([p[k] for p in parts], axis=1) for k in parts[0]}
-    return dict(groups=[g for g, _ in names], labels=[label for _, label in names], **out)
+    out["walking"] = walks(out["survived"], out["late_speed_mps"], walking_speed)
+    return dict(groups=[g for g, _ in names], labels=[label for _, label in names],
+                walking_speed_mps=float(walking_speed), **out)
+
+
+def walks(survived: np.ndarray, late_speed: np.ndarray, walking_speed: float) -> np.ndarray:
+    """Walking episodes: those that ``survived`` and whose late speed (m/s, the
+    episode's second half) is at least ``walking_speed``. Same shape as ``survived``."""
+    return np.asarray(survived, bool) & (np.asarray(late_speed) >= walking_speed)
 
 
 def criterion(env_name: str, weights, t_max: float = 10.0, feedback: str = "none",
@@ -241,31 +263,43 @@ def render_condition(env_name: str, weights, condition: str, out: str, t_max: fl
 
 
 def summarize(r: dict) -> dict:
-    survived = r["survived"]
+    """Per condition, per group of conditions and overall: the survival and the walking
+    (fractions of the gaits' episodes), and each condition's mean speed and distance."""
+    survived, walking = r["survived"], r["walking"]
     rows = [dict(group=g, condition=c, survival=float(np.mean(survived[:, i])),
+                 walking=float(np.mean(walking[:, i])),
                  speed_mps=float(np.mean(r["speed_mps"][:, i])),
                  distance_m=float(np.mean(r["distance_m"][:, i])))
             for i, (g, c) in enumerate(zip(r["groups"], r["labels"], strict=True))]
     groups = list(dict.fromkeys(r["groups"]))
-    by_group = {g: float(np.mean([row["survival"] for row in rows if row["group"] == g]))
+
+    def by_group(key):
+        return {g: float(np.mean([row[key] for row in rows if row["group"] == g]))
                 for g in groups}
-    return dict(conditions=rows, survival_by_group=by_group,
+
+    return dict(conditions=rows, survival_by_group=by_group("survival"),
                 overall_survival=float(np.mean(survived)),
-                per_gait_survival=np.mean(survived, axis=1).tolist())
+                per_gait_survival=np.mean(survived, axis=1).tolist(),
+                walking_speed_mps=r["walking_speed_mps"], walking_by_group=by_group("walking"),
+                overall_walking=float(np.mean(walking)),
+                per_gait_walking=np.mean(walking, axis=1).tolist())
 
 
 def table(s: dict, n_gaits: int) -> str:
-    lines = [f"| group | condition | survival ({n_gaits} gaits) | speed (m/s) | distance (m) |",
-             "|---|---|---|---|---|"]
+    lines = [f"| group | condition | survival ({n_gaits} gaits) | walking | speed (m/s) | "
+             "distance (m) |",
+             "|---|---|---|---|---|---|"]
     for row in s["conditions"]:
         lines.append(f"| {row['group']} | {row['condition']} | {row['survival']:.2f} | "
-                     f"{row['speed_mps']:.2f} | {row['distance_m']:.2f} |")
+                     f"{row['walking']:.2f} | {row['speed_mps']:.2f} | "
+                     f"{row['distance_m']:.2f} |")
     lines.append("")
-    lines.append("| group | survival |")
-    lines.append("|---|---|")
+    lines.append(f"| group | survival | walking (at least {s['walking_speed_mps']:.2f} m/s "
+                 "in the second half) |")
+    lines.append("|---|---|---|")
     for g, v in s["survival_by_group"].items():
-        lines.append(f"| {g} | {v:.2f} |")
-    lines.append(f"| overall | {s['overall_survival']:.3f} |")
+        lines.append(f"| {g} | {v:.2f} | {s['walking_by_group'][g]:.2f} |")
+    lines.append(f"| overall | {s['overall_survival']:.3f} | {s['overall_walking']:.3f} |")
     return "\n".join(lines)
 
 
@@ -306,6 +340,9 @@ def main(argv=None) -> int:
     ap.add_argument("--start-speed", type=float, default=0.0, metavar="MPS",
                     help="start every episode with the robot moving forward at this speed, "
                          "m/s, instead of from rest (a diagnostic: the suite starts at 0)")
+    ap.add_argument("--walking-speed", type=float, default=None, metavar="MPS",
+                    help="the least forward speed over an episode's second half, m/s, of a "
+                         "walking episode (default: half the robot's criterion speed)")
     ap.add_argument("--gain", action="append", default=None, metavar="NAME=VALUE",
                     help="run the gaits with this learned feedback gain set to VALUE (its "
                          "units), the rest as trained; repeatable")
@@ -317,6 +354,8 @@ def main(argv=None) -> int:
         ap.error(str(exc))
     if not np.isfinite(args.start_speed):
         ap.error(f"--start-speed must be a finite speed in m/s; got {args.start_speed}")
+    if args.walking_speed is not None and not np.isfinite(args.walking_speed):
+        ap.error(f"--walking-speed must be a finite speed in m/s; got {args.walking_speed}")
     env_name = "robot" if args.robot else args.env
     try:
         loaded = [trained.load_params(p, env_name) for p in args.params]
@@ -365,7 +404,7 @@ def main(argv=None) -> int:
         ap.error(f"unknown groups {sorted(groups - known)}; known: {', '.join(sorted(known))}")
     try:
         r = run_suite(env_name, weights, args.t_max, args.feedback, groups, args.robot,
-                      set_gains, args.start_speed)
+                      set_gains, args.start_speed, args.walking_speed)
     except GainError as exc:
         ap.error(str(exc))
     s = summarize(r)
@@ -381,8 +420,10 @@ def main(argv=None) -> int:
                   t_max=args.t_max, gains_set=set_gains, start_speed_mps=args.start_speed,
                   wall_s=time.perf_counter() - t0, **s,
                   per_gait=dict(survived=r["survived"].tolist(),
+                                walking=r["walking"].tolist(),
                                 speed_mps=r["speed_mps"].tolist(),
-                                distance_m=r["distance_m"].tolist()))
+                                distance_m=r["distance_m"].tolist(),
+                                late_speed_mps=r["late_speed_mps"].tolist()))
     with open(args.out, "w") as f:
         json.dump(result, f, indent=1)
     print(f"wrote {args.out}")

@@ -15,9 +15,12 @@ run in batches) into one variant: its survival per condition is over all their g
 whose env picks the robot), for the rollouts at which each seed met the nominal
 criterion, which gait each run handed back (its champion, or without one its final mean)
 and whether that gait meets the nominal criterion. Prints a markdown table (survival by
-group, overall, nominal criterion) and writes JSON with, per robot and label,
-``overall_survival``, ``survival_by_group``, ``survival_by_condition``,
-``criterion_rollouts``, ``reported`` and ``reported_meets_criterion``.
+group, overall, walking overall, nominal criterion) and writes JSON with, per robot and
+label, ``overall_survival``, ``survival_by_group``, ``survival_by_condition``,
+``criterion_rollouts``, ``reported`` and ``reported_meets_criterion``, and, from results
+that have them, ``overall_walking``, ``walking_by_group``, ``walking_by_condition`` and
+``per_gait_walking`` (survival counts every episode that does not fall; walking only
+those whose robot still advances: ``scripts/robustness.py``).
 """
 
 from __future__ import annotations
@@ -76,16 +79,25 @@ def pooled(paths: list[str]) -> dict:
             raise SystemExit(f"robustness_experiment.py: {path} is not of {paths[0]}'s robot, "
                              f"feedback and conditions: it cannot be pooled with it")
     gaits = [len(r["per_gait_survival"]) for r in loaded]
+    if len({r.get("walking_speed_mps") for r in loaded}) > 1:
+        raise SystemExit(f"robustness_experiment.py: {', '.join(paths)} count walking at "
+                         "different speeds (or some not at all): they cannot be pooled")
+    measures = ("survival", "walking") if "overall_walking" in first else ("survival",)
     rows = [dict(group=c["group"], condition=c["condition"],
-                 survival=float(np.average([r["conditions"][i]["survival"] for r in loaded],
-                                           weights=gaits)))
+                 **{k: float(np.average([r["conditions"][i][k] for r in loaded],
+                                        weights=gaits)) for k in measures})
             for i, c in enumerate(first["conditions"])]
     groups = list(dict.fromkeys(row["group"] for row in rows))
-    per_gait = [v for r in loaded for v in r["per_gait_survival"]]
-    return dict(env=first["env"], feedback=first["feedback"], conditions=rows,
-                per_gait_survival=per_gait, overall_survival=float(np.mean(per_gait)),
-                survival_by_group={g: float(np.mean([row["survival"] for row in rows
-                                                     if row["group"] == g])) for g in groups})
+    out = dict(env=first["env"], feedback=first["feedback"], conditions=rows)
+    for k in measures:
+        per_gait = [v for r in loaded for v in r[f"per_gait_{k}"]]
+        out.update({f"per_gait_{k}": per_gait, f"overall_{k}": float(np.mean(per_gait)),
+                    f"{k}_by_group": {g: float(np.mean([row[k] for row in rows
+                                                        if row["group"] == g]))
+                                      for g in groups}})
+    if "walking" in measures:
+        out["walking_speed_mps"] = first["walking_speed_mps"]
+    return out
 
 
 def collect(results: list[tuple[str, str]], runs: list[tuple[str, str]]) -> dict:
@@ -106,6 +118,12 @@ def collect(results: list[tuple[str, str]], runs: list[tuple[str, str]]) -> dict
                      survival_by_group=r["survival_by_group"],
                      conditions=[f"{row['group']}: {row['condition']}" for row in rows],
                      survival_by_condition=[row["survival"] for row in rows])
+        if "overall_walking" in r:
+            entry.update(overall_walking=r["overall_walking"],
+                         walking_by_group=r["walking_by_group"],
+                         walking_by_condition=[row["walking"] for row in rows],
+                         per_gait_walking=r["per_gait_walking"],
+                         walking_speed_mps=r["walking_speed_mps"])
         if (robot(r["env"]), label) in trained:
             runs_ = trained[robot(r["env"]), label]
             entry["criterion_rollouts"] = [t["criterion_rollouts"] for t in runs_]
@@ -120,9 +138,9 @@ def table(out: dict) -> str:
     for name, by_label in out.items():
         groups = list(next(iter(by_label.values()))["survival_by_group"])
         lines += [f"{name}:", "",
-                  "| gaits | " + " | ".join(groups) + " | overall | per seed | "
+                  "| gaits | " + " | ".join(groups) + " | overall | per seed | walking | "
                   "nominal criterion first met (rollouts) | handed-back gaits that meet it |",
-                  "|---" * (len(groups) + 5) + "|"]
+                  "|---" * (len(groups) + 6) + "|"]
         for label, e in by_label.items():
             seeds = ", ".join(f"{v:.2f}" for v in e["per_gait_survival"])
             crit = e.get("criterion_rollouts")
@@ -130,9 +148,12 @@ def table(out: dict) -> str:
                                                       for c in crit)
             meets = e.get("reported_meets_criterion")
             meets = "-" if meets is None else f"{sum(map(bool, meets))} of {len(meets)}"
+            walking = e.get("overall_walking")
+            walking = "-" if walking is None else f"{walking:.3f}"
             lines.append(f"| {label} | " + " | ".join(f"{e['survival_by_group'][g]:.2f}"
                                                      for g in groups)
-                         + f" | {e['overall_survival']:.3f} | {seeds} | {crit} | {meets} |")
+                         + f" | {e['overall_survival']:.3f} | {seeds} | {walking} | {crit} | "
+                         f"{meets} |")
         lines.append("")
     return "\n".join(lines)
 

@@ -81,6 +81,44 @@ def test_nominal_condition_is_the_tasks_episode(env, episodes):
     np.testing.assert_allclose(gait.sensordata[0], ref.sensordata, atol=1e-4)
 
 
+def test_late_speed_tells_walking_from_standing_and_going_back(env, episodes, script):
+    """The suite's late speed is the root's mean forward speed over the episode's second
+    half: exactly ``v`` for a root that moves at ``v`` m/s (the standing robot's record
+    with its root's x set to ``v t``). An episode walks when it survives at a late speed
+    of at least the walking speed: the robot standing on the floor survives the second
+    but does not walk (it rocks back on its arc feet), nor does one going backwards, nor
+    one that fell (standing on a 6 degree slope). The hand-tuned gait advances."""
+    _, gait, still = episodes
+    t_max = N * env.dt
+    walks = script("robustness").walks
+
+    def measured(eps, k=4):
+        eps = jax.tree.map(jnp.asarray, eps)
+        pick = lambda i: jax.tree.map(lambda a: a[i], eps)  # noqa: E731
+        return jax.tree.map(np.asarray, robustness.evaluate(env, pick, jnp.arange(k), t_max))
+
+    m = measured(still)
+    assert m["survived"][0] and m["late_speed_mps"][0] < 0.0
+    assert not m["survived"][3]
+    assert not walks(m["survived"], m["late_speed_mps"], 0.2)[[0, 3]].any()
+    speeds = np.array([0.5, 0.0, -0.3], np.float32)
+    t = np.arange(N + 1, dtype=np.float32) * np.float32(env.dt)
+    qpos = np.repeat(still.qpos[:1], 3, axis=0)
+    qpos[:, :, 0] = speeds[:, None] * t
+    moved = still._replace(qpos=qpos, sensordata=np.repeat(still.sensordata[:1], 3, axis=0),
+                           ok=np.repeat(still.ok[:1], 3, axis=0))
+    m = measured(moved, 3)
+    assert m["survived"].all()
+    np.testing.assert_allclose(m["late_speed_mps"], speeds, atol=1e-5)
+    np.testing.assert_array_equal(walks(m["survived"], m["late_speed_mps"], 0.2),
+                                  [True, False, False])
+    g = measured(gait, 1)
+    x = gait.qpos[0, :, 0]
+    np.testing.assert_allclose(g["late_speed_mps"][0], (x[N] - x[N // 2]) / (t_max / 2),
+                               rtol=1e-5)
+    assert g["survived"][0] and g["late_speed_mps"][0] > 0.0
+
+
 def test_push_slope_and_mass_follow_newton_without_friction(env, conditions, episodes):
     """With sliding feet on a flat floor, the horizontal forces on the robot are the
     push (or gravity's component along a slope) and Coulomb friction, so the centre
@@ -169,6 +207,20 @@ def test_script_reports_survival_per_condition(tmp_path, script):
     assert r["per_gait"]["distance_m"][0] == r["per_gait"]["distance_m"][1]
     assert set(r["survival_by_group"]) == {"nominal", "slope"}
     assert r["start_speed_mps"] == 0.0
+    # walking: the episodes that survived and still advance, at half the criterion's speed
+    assert r["walking_speed_mps"] == pytest.approx(0.5 * walker.CRITERION.speed)
+    survived, walking = (np.asarray(r["per_gait"][k]) for k in ("survived", "walking"))
+    late = np.asarray(r["per_gait"]["late_speed_mps"])
+    np.testing.assert_array_equal(walking, survived & (late >= r["walking_speed_mps"]))
+    assert r["overall_walking"] == pytest.approx(walking.mean())
+    assert r["walking_by_group"]["slope"] == pytest.approx(walking[:, 1:].mean())
+    anywhere = tmp_path / "anywhere.json"  # a speed no episode falls short of: walking = survival
+    assert script("robustness").main(["--env", "walker", "--params", str(w), "--groups",
+                                      "nominal,slope", "--out", str(anywhere), "--t-max", "0.5",
+                                      "--walking-speed", "-100"]) == 0
+    anywhere = json.loads(anywhere.read_text())
+    assert anywhere["per_gait"]["walking"] == anywhere["per_gait"]["survived"]
+    assert anywhere["overall_walking"] == anywhere["overall_survival"]
     # a running start: the same episodes from 0.5 m/s forward carry the robot further
     running = tmp_path / "running.json"
     assert script("robustness").main(["--env", "walker", "--params", str(w), "--groups",
@@ -177,10 +229,11 @@ def test_script_reports_survival_per_condition(tmp_path, script):
     moving = json.loads(running.read_text())
     assert moving["start_speed_mps"] == 0.5
     assert moving["per_gait"]["distance_m"][0][0] > r["per_gait"]["distance_m"][0][0] + 0.1
-    with pytest.raises(SystemExit) as e:
-        script("robustness").main(["--env", "walker", "--params", str(w), "--start-speed",
-                                   "nan", "--out", str(running)])
-    assert e.value.code == 2
+    for flag in ("--start-speed", "--walking-speed"):
+        with pytest.raises(SystemExit) as e:
+            script("robustness").main(["--env", "walker", "--params", str(w), flag, "nan",
+                                       "--out", str(running)])
+        assert e.value.code == 2
     # the experiment's table and plot compare such results side by side
     run = tmp_path / "seeds"
     for seed, hit in ((0, 120), (1, None)):
@@ -199,6 +252,8 @@ def test_script_reports_survival_per_condition(tmp_path, script):
     assert e["a"]["reported_meets_criterion"] == [True, False] * 2
     assert e["b"]["survival_by_condition"] == [c["survival"] for c in r["conditions"]]
     assert e["a"]["overall_survival"] == r["overall_survival"]
+    assert e["a"]["overall_walking"] == r["overall_walking"]
+    assert e["b"]["walking_by_condition"] == [c["walking"] for c in r["conditions"]]
     assert (tmp_path / "plot.png").stat().st_size > 0
     # the plot may show some of the variants; one that names none is an error
     assert script("robustness_experiment").main([
@@ -211,11 +266,16 @@ def test_script_reports_survival_per_condition(tmp_path, script):
     e = json.loads(both.read_text())["walker"]
     assert e["ab"]["n_gaits"] == 2 * e["a"]["n_gaits"]
     assert e["ab"]["per_gait_survival"] == e["a"]["per_gait_survival"] * 2
-    for k in ("overall_survival", "survival_by_condition", "survival_by_group"):
+    for k in ("overall_survival", "survival_by_condition", "survival_by_group",
+              "overall_walking", "walking_by_condition", "walking_by_group"):
         assert e["ab"][k] == pytest.approx(e["a"][k])
+    assert e["ab"]["per_gait_walking"] == e["a"]["per_gait_walking"] * 2
     with pytest.raises(SystemExit, match="cannot be pooled"):
         script("robustness_experiment").main(["--result", f"a={out},{running}", "--out",
                                               str(both)])
+    with pytest.raises(SystemExit, match="cannot be pooled"):  # walking counted otherwise
+        script("robustness_experiment").main(["--result", f"a={out},{tmp_path / 'anywhere.json'}",
+                                              "--out", str(both)])
     with pytest.raises(SystemExit, match="names no --result"):
         script("robustness_experiment").main(["--result", f"a={out}", "--out", str(both),
                                               "--plot", str(tmp_path / "c.png"),
