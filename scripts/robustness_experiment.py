@@ -60,6 +60,14 @@ def robot(env: str) -> str:
     return "walker" if env.startswith("walker") else "quadruped"
 
 
+MEASURES = ("survival", "walking")  # what a scripts/robustness.py JSON counts per episode
+
+
+def measures_of(r: dict) -> tuple[str, ...]:
+    """The :data:`MEASURES` that a suite result holds (walking: results that count it)."""
+    return tuple(k for k in MEASURES if f"overall_{k}" in r)
+
+
 def pooled(paths: list[str]) -> dict:
     """The ``scripts/robustness.py`` JSON of ``paths`` as one: for several, their gaits
     pooled (each condition's survival over all of them, each group's the mean of its
@@ -82,7 +90,7 @@ def pooled(paths: list[str]) -> dict:
     if len({r.get("walking_speed_mps") for r in loaded}) > 1:
         raise SystemExit(f"robustness_experiment.py: {', '.join(paths)} count walking at "
                          "different speeds (or some not at all): they cannot be pooled")
-    measures = ("survival", "walking") if "overall_walking" in first else ("survival",)
+    measures = measures_of(first)
     rows = [dict(group=c["group"], condition=c["condition"],
                  **{k: float(np.average([r["conditions"][i][k] for r in loaded],
                                         weights=gaits)) for k in measures})
@@ -113,17 +121,13 @@ def collect(results: list[tuple[str, str]], runs: list[tuple[str, str]]) -> dict
         r = pooled(path.split(","))
         rows = r["conditions"]
         entry = dict(file=path, feedback=r["feedback"], n_gaits=len(r["per_gait_survival"]),
-                     overall_survival=r["overall_survival"],
-                     per_gait_survival=r["per_gait_survival"],
-                     survival_by_group=r["survival_by_group"],
-                     conditions=[f"{row['group']}: {row['condition']}" for row in rows],
-                     survival_by_condition=[row["survival"] for row in rows])
-        if "overall_walking" in r:
-            entry.update(overall_walking=r["overall_walking"],
-                         walking_by_group=r["walking_by_group"],
-                         walking_by_condition=[row["walking"] for row in rows],
-                         per_gait_walking=r["per_gait_walking"],
-                         walking_speed_mps=r["walking_speed_mps"])
+                     conditions=[f"{row['group']}: {row['condition']}" for row in rows])
+        for k in measures_of(r):
+            entry.update({f"overall_{k}": r[f"overall_{k}"], f"per_gait_{k}": r[f"per_gait_{k}"],
+                          f"{k}_by_group": r[f"{k}_by_group"],
+                          f"{k}_by_condition": [row[k] for row in rows]})
+        if "walking_speed_mps" in r:
+            entry["walking_speed_mps"] = r["walking_speed_mps"]
         if (robot(r["env"]), label) in trained:
             runs_ = trained[robot(r["env"]), label]
             entry["criterion_rollouts"] = [t["criterion_rollouts"] for t in runs_]
