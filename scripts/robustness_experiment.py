@@ -20,7 +20,8 @@ label, ``overall_survival``, ``survival_by_group``, ``survival_by_condition``,
 ``criterion_rollouts``, ``reported`` and ``reported_meets_criterion``, and, from results
 that have them, ``overall_walking``, ``walking_by_group``, ``walking_by_condition`` and
 ``per_gait_walking`` (survival counts every episode that does not fall; walking only
-those whose robot still advances: ``scripts/robustness.py``).
+those whose robot still advances: ``scripts/robustness.py``). In the plot, a bar's solid
+part is walking and its hatched part the episodes that survive without walking.
 """
 
 from __future__ import annotations
@@ -162,9 +163,11 @@ def table(out: dict) -> str:
     return "\n".join(lines)
 
 
-def plot(out: dict, path: str, only: list[str] | None = None) -> None:
+def plot(out: dict, path: str, only: list[str] | None = None):
     """The survival-by-condition bars of every robot's variants (those labelled in
-    ``only``, if given), one panel per robot."""
+    ``only``, if given), one panel per robot. For results that count walking, each bar's
+    solid part is the walking episodes and its hatched part those that survive without
+    walking. Returns the matplotlib figure, written to ``path``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -188,8 +191,18 @@ def plot(out: dict, path: str, only: list[str] | None = None) -> None:
             e = by_label[label]
             if e["conditions"] != conditions:
                 raise SystemExit(f"robustness_experiment.py: {e['file']} ran other conditions")
-            ax.bar(x + (k - (len(labels) - 1) / 2) * width, e["survival_by_condition"], width,
-                   label=f"{label} (overall {e['overall_survival']:.3f})")
+            at = x + (k - (len(labels) - 1) / 2) * width
+            if "walking_by_condition" not in e:
+                ax.bar(at, e["survival_by_condition"], width,
+                       label=f"{label} (overall {e['overall_survival']:.3f})")
+                continue
+            # the walking part solid, the episodes that survive without walking hatched
+            bars = ax.bar(at, e["walking_by_condition"], width,
+                          label=f"{label} (survival {e['overall_survival']:.3f}, "
+                                f"walking {e['overall_walking']:.3f})")
+            ax.bar(at, np.subtract(e["survival_by_condition"], e["walking_by_condition"]),
+                   width, bottom=e["walking_by_condition"], color=bars.patches[0].get_facecolor(),
+                   alpha=0.35, hatch="///", lw=0)
         ax.set_xticks(x, [c.split(": ", 1)[1] for c in conditions], rotation=70, fontsize=7,
                       ha="right")
         ax.set_ylim(0, 1.05)
@@ -201,10 +214,13 @@ def plot(out: dict, path: str, only: list[str] | None = None) -> None:
         for i in range(1, len(groups)):  # a line between the suite's groups
             if groups[i] != groups[i - 1]:
                 ax.axvline(i - 0.5, color="0.7", lw=0.6)
-    fig.suptitle("survival of 10 s episodes by condition, over each variant's seeds", x=0.02,
-                 ha="left", fontsize=10)
+    walking = any("walking_by_condition" in e for by in out.values() for e in by.values())
+    fig.suptitle("survival of 10 s episodes by condition, over each variant's seeds"
+                 + ("; solid: walking, hatched: survived without walking" if walking else ""),
+                 x=0.02, ha="left", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    return fig
 
 
 def main(argv=None) -> int:

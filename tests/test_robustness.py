@@ -255,6 +255,21 @@ def test_script_reports_survival_per_condition(tmp_path, script):
     assert e["a"]["overall_walking"] == r["overall_walking"]
     assert e["b"]["walking_by_condition"] == [c["walking"] for c in r["conditions"]]
     assert (tmp_path / "plot.png").stat().st_size > 0
+    # each bar: walking solid, the episodes that survive without walking hatched above it;
+    # a result that does not count walking (written before it was counted): survival alone
+    legacy = tmp_path / "legacy.json"
+    legacy.write_text(json.dumps({k: v for k, v in r.items() if "walking" not in k}))
+    experiment = script("robustness_experiment")
+    fig = experiment.plot(experiment.collect([("a", str(out)), ("old", str(legacy))], []),
+                          str(tmp_path / "walking.png"))
+    walked, rest, old = fig.axes[0].containers
+    survival = [c["survival"] for c in r["conditions"]]
+    walking = [c["walking"] for c in r["conditions"]]
+    assert [b.get_height() for b in walked] == pytest.approx(walking)
+    assert [b.get_y() for b in rest] == pytest.approx(walking)
+    assert [b.get_y() + b.get_height() for b in rest] == pytest.approx(survival)
+    assert [b.get_height() for b in old] == pytest.approx(survival)
+    assert rest[0].get_hatch() and not walked[0].get_hatch() and not old[0].get_hatch()
     # the plot may show some of the variants; one that names none is an error
     assert script("robustness_experiment").main([
         "--result", f"a={out}", f"b={out}", "--out", str(both),
