@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import warnings
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -56,6 +57,24 @@ def load_mj_model(xml: str | Path, tuned: bool = True) -> mujoco.MjModel:
     if tuned:
         tune(model)
     return model
+
+
+def put_model(model: mujoco.MjModel, hint: str = "") -> mjx.Model:
+    """The MJX model of ``model`` on this process's device (MJX's default,
+    ``jax.devices()[0]``, is process 0's in a multi-process run, where other processes
+    can't read it).
+
+    Raises
+    ------
+    jaxdmp.tasks.TaskFilesError : MJX cannot simulate the model (a pair of geoms it has
+        no collision for, a margin on a heightfield...): MJX's reason, then ``hint``
+    """
+    try:
+        with jax.ensure_compile_time_eval():  # concrete arrays, even when asked in a trace
+            return mjx.put_model(model, device=jax.local_devices()[0])
+    except NotImplementedError as exc:
+        raise TaskFilesError(f"MJX cannot simulate this model: {str(exc).rstrip('.')}"
+                             + (f"; {hint}" if hint else "")) from None
 
 
 def tune(model: mujoco.MjModel) -> mujoco.MjModel:
@@ -112,9 +131,6 @@ class GaitEnv(Env):
         self.mj_model = self.load_model(tuned)
         # what makes one environment's programs differ from another's (Task.cache_key)
         self.cache_key = (type(self).__name__, tuned, n_frames, reset_noise_scale)
-        # the MJX model, on this process's device (MJX's default, jax.devices()[0], is
-        # process 0's in a multi-process run, where other processes can't read it)
-        self.sys = mjx.put_model(self.mj_model, device=jax.local_devices()[0])
         self._n_frames = n_frames
         self._noise = reset_noise_scale
         m = self.mj_model
@@ -202,7 +218,8 @@ class GaitEnv(Env):
         and the lowest foot on the floor."""
         q_joints = jnp.asarray(q_joints, self.dtype)
         qpos = self._qpos0.at[self.joint_qpos].set(q_joints)
-        data = mjx.kinematics(self.sys, mjx.make_data(self.sys).replace(qpos=qpos))
+        m = self.kinematics_sys
+        data = mjx.kinematics(m, mjx.make_data(m).replace(qpos=qpos))
         return qpos.at[self.height_qpos].add(-jnp.min(self.foot_bottoms(data)))
 
     def foot_bottoms(self, data: mjx.Data) -> jax.Array:
@@ -216,7 +233,7 @@ class GaitEnv(Env):
 
     def initial_qvel(self, root_vx: jax.Array | float = 0.0) -> jax.Array:
         """At rest but for a forward velocity ``root_vx`` m/s of the root: (nv,)."""
-        return jnp.zeros(self.sys.nv).at[0].set(root_vx)
+        return jnp.zeros(self.mj_model.nv).at[0].set(root_vx)
 
     def reset_to(self, q_joints: jax.Array, root_vx: float = 0.0) -> State:
         """Deterministic reset: :meth:`initial_qpos` at rest except for a forward
@@ -241,12 +258,34 @@ class GaitEnv(Env):
     @property
     def observation_size(self) -> int:
         """Static (Brax's default would run an un-jitted reset to find out)."""
-        return self.sys.nq - self.height_qpos + self.sys.nv
+        return self.mj_model.nq - self.height_qpos + self.mj_model.nv
 
     def _obs(self, ps) -> jax.Array:
         return jnp.concatenate([ps.qpos[self.height_qpos:], ps.qvel])
 
     # -- what an episode records ---------------------------------------------------
+    @functools.cached_property
+    def sys(self) -> mjx.Model:
+        """The MJX model (:func:`put_model`), made when first asked for: the native
+        backend never needs it. TaskFilesError where MJX cannot simulate the model."""
+        return put_model(self.mj_model, self.mjx_hint)
+
+    @functools.cached_property
+    def kinematics_sys(self) -> mjx.Model:
+        """An MJX model for the kinematics alone (the native backend's start poses):
+        :attr:`sys`, or, where MJX cannot simulate the model's contacts, the model with
+        no geom colliding by contype and conaffinity (the kinematics read neither)."""
+        try:
+            return self.sys
+        except TaskFilesError:
+            m = copy.deepcopy(self.mj_model)
+            m.geom_contype[:] = 0
+            m.geom_conaffinity[:] = 0
+            return put_model(m, self.mjx_hint)
+
+    #: what :attr:`sys`'s error suggests where MJX cannot simulate the model
+    mjx_hint = "run it on C MuJoCo (--physics native)"
+
     def sensor(self, sensordata: jax.Array, name: str) -> jax.Array:
         """The named MJCF sensor's values from ``sensordata`` (..., nsensordata)."""
         adr, dim = self._sensors[name]
@@ -416,10 +455,35 @@ def render_frames(mj_model: mujoco.MjModel, qpos: np.ndarray, size=(360, 480),
     return list(iter_frames(mj_model, qpos, size, camera, context))
 
 
+def drawn(mj_model: mujoco.MjModel) -> mujoco.MjModel:
+    """The model as the videos draw it. Public robot files put their collision geoms in
+    group 3, which MuJoCo hides by default, beside visual meshes in group 2. Where the
+    robot has no such visual geoms (drawn and colliding with nothing), a copy with its
+    hidden geoms (groups 3-5) in group 0, so that a file without meshes shows its links;
+    where it has them, a copy that draws only the links that show no geom at all; the
+    model itself where nothing of the robot is hidden. Groups act on the drawing alone,
+    not on the physics."""
+    on = np.asarray(mujoco.MjvOption().geomgroup, bool)  # MuJoCo's default groups
+    robot = mj_model.geom_bodyid > 0
+    shows = on[np.clip(mj_model.geom_group, 0, len(on) - 1)]
+    hidden = robot & ~shows
+    visual = robot & shows & (mj_model.geom_contype == 0) & (mj_model.geom_conaffinity == 0)
+    if visual.any():  # only the links that show nothing
+        bare = ~np.isin(mj_model.geom_bodyid, mj_model.geom_bodyid[robot & shows])
+        hidden &= bare
+    if not hidden.any():
+        return mj_model
+    m = copy.deepcopy(mj_model)
+    m.geom_group[hidden] = 0
+    return m
+
+
 def iter_frames(mj_model: mujoco.MjModel, qpos: np.ndarray, size=(360, 480),
                 camera: str = "side", context=None):
     """:func:`render_frames` one frame at a time, as each is rendered (a generator: its
-    OpenGL context lives in the thread that iterates it, until the last frame)."""
+    OpenGL context lives in the thread that iterates it, until the last frame), of the
+    model as :func:`drawn` gives it."""
+    mj_model = drawn(mj_model)
     if context is None:
         context, why = opengl.context_class()
         if context is None:

@@ -60,8 +60,7 @@ class GaitController(NamedTuple):
         run_dir = Path(run_dir)
         r = json.loads((run_dir / "result.json").read_text())
         if r.get("robot"):
-            robot = Robot.from_mjcf(r["robot"], feet=r.get("feet"), gait=r.get("gait"),
-                                    period=r.get("period"))
+            robot = Robot.from_record(r)
         elif r["env"] == "dog":
             robot = Robot.from_mjcf(DOG_XML)
         else:

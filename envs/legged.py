@@ -78,6 +78,12 @@ class LeggedEnv(common.GaitEnv):
     def load_model(self, tuned: bool) -> mujoco.MjModel:
         return self._model
 
+    @property
+    def mjx_hint(self) -> str:
+        own = ("--contacts floor leaves out the collisions between the robot's own bodies, "
+               "or " if self.robot.contacts == "file" else "")
+        return f"{own}--physics native runs it on C MuJoCo"
+
     def spec(self) -> mujoco.MjSpec:
         return self.robot.spec()
 

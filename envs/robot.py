@@ -4,10 +4,12 @@
 The file is the kind that public robot models ship (MuJoCo Menagerie's, for
 example): a free-joint root (or a planar slide-slide-hinge root), position servos
 written as ``<position>`` or as ``<general>`` with an affine bias, a ``home``
-keyframe, meshes for looks only or none, and no sensors. The user's file is never
-edited: :meth:`Robot.model` compiles it through :class:`mujoco.MjSpec` and adds what
-the gait metrics read (foot, trunk and centre-of-mass sensors), a floor where the
-file has none, a light and a side camera that follows the robot.
+keyframe, meshes for looks only or none, sensors of its own or none, and collision
+geoms on any link. The user's file is never edited: :meth:`Robot.model` compiles it
+through :class:`mujoco.MjSpec` and adds what the gait metrics read (foot, trunk and
+centre-of-mass sensors), a floor where the file has none, a light and a side camera
+that follows the robot, and leaves out the collisions that :attr:`Robot.contacts` does
+not keep.
 
 Loading checks the file and says in one line what is wrong: :class:`RobotFileError`
 (a :class:`jaxdmp.tasks.TaskFilesError`, exit 3 in ``jaxdmp-train``) for a file that
@@ -37,6 +39,10 @@ MAX_TILT = 0.8  # rad: fallen when the trunk's up axis tilts further from vertic
 GROUND_TOLERANCE = 0.005  # m: a foot this close to the floor in the stand pose touches it
 FROUDE_PERIOD = 2.5  # a gait cycle of FROUDE_PERIOD * sqrt(leg length / g) s
 GRAVITY = 9.81  # m/s^2
+# what of the robot collides (Robot.contacts): the file's collisions; each of its
+# geoms with the world (the floor, terrain) but none with another of its bodies; or
+# only its feet, with the world
+CONTACTS = ("file", "floor", "feet")
 
 # The phase of each leg in each gait, in cycles, by the leg's place: F(ore)/H(ind),
 # L(eft)/R(ight); a biped's legs are L and R.
@@ -90,6 +96,12 @@ class Robot:
     prepared : the file already carries the sensors, floor and camera that the robot's
         environment reads (the project's walker and quadruped): :meth:`model` compiles
         it as it is
+    contacts : what collides in :meth:`model` (:data:`CONTACTS`): "file", the file's
+        collisions; "floor", each of the robot's collision geoms with the world's (the
+        floor, terrain) but none between two of its bodies; "feet", only the feet, with
+        the world's geoms. MJX checks every candidate pair at every step, so a file
+        with collision geoms on every link runs much faster with "floor"
+        (docs/robots.md)
     """
 
     name: str
@@ -116,6 +128,7 @@ class Robot:
     push: float = 0.0
     planner: Callable | None = None
     prepared: bool = False
+    contacts: str = "file"
 
     @property
     def phase(self) -> np.ndarray:
@@ -126,8 +139,9 @@ class Robot:
     @property
     def cache_key(self) -> tuple:
         """What makes this robot's programs differ from another's."""
-        return (self.name, self.digest, self.feet, self.trunk, self.keyframe, self.gait,
-                self.period)
+        key = (self.name, self.digest, self.feet, self.trunk, self.keyframe, self.gait,
+               self.period)
+        return key if self.contacts == "file" else key + (self.contacts,)
 
     def spec(self) -> mujoco.MjSpec:
         """The file's :class:`mujoco.MjSpec` with what the metrics read added: a framepos
@@ -135,12 +149,15 @@ class Robot:
         position and axes, the root subtree's centre
         of mass; a floor, a light and a ``side`` camera where the file has none; and
         each foot's contact with the floor as an explicit pair (:func:`_foot_pairs`), so
-        that a condition can set its friction. A ``prepared`` robot's file as it is."""
+        that a condition can set its friction; and, for :attr:`contacts` other than
+        "file", the collisions it leaves out (:func:`_limit_contacts`). A ``prepared``
+        robot's file as it is."""
         spec = _read_spec(self.path)
         if self.prepared:
             return spec
         floor = _add_scene(spec, self.trunk, self.leg_length)
         _foot_pairs(spec, self.feet, floor)
+        _limit_contacts(spec, self.contacts, self.feet)
         axes = (("x", mujoco.mjtSensor.mjSENS_FRAMEXAXIS),
                 ("y", mujoco.mjtSensor.mjSENS_FRAMEYAXIS),
                 ("z", mujoco.mjtSensor.mjSENS_FRAMEZAXIS))
@@ -174,12 +191,15 @@ class Robot:
         """A copy with ``changes`` (for example another ``gait`` or ``period``)."""
         if "gait" in changes:
             check_gait(changes["gait"], len(self.feet))
+        if "contacts" in changes:
+            check_contacts(changes["contacts"], self.prepared)
         return dataclasses.replace(self, **changes)
 
     @classmethod
     def from_mjcf(cls, path: str | Path, *, feet: tuple[str, ...] | str | None = None,
                   trunk: str | None = None, keyframe: str = "home", gait: str | None = None,
-                  period: float | None = None, name: str | None = None) -> Robot:
+                  period: float | None = None, name: str | None = None,
+                  contacts: str = "file") -> Robot:
         """Read a legged robot from an MJCF file in the public conventions (see the
         module's docstring) and check that it can stand.
 
@@ -195,15 +215,19 @@ class Robot:
         period : s, one gait cycle; default by Froude similarity from the leg length,
             ``FROUDE_PERIOD * sqrt(L / g)``
         name : default: the file's stem
+        contacts : what collides (:attr:`contacts`, one of :data:`CONTACTS`)
 
         Raises
         ------
         RobotFileError : the file does not load, has no free or planar root, no
             actuators or torque motors instead of servos, no such keyframe, feet that do
-            not touch the ground standing, or the robot falls standing still
+            not touch the ground standing, or the robot falls standing still (with
+            ``contacts``' collisions)
         ValueError : named feet or trunk that are not in the file, a gait the robot's
-            number of legs does not have, a period that is not positive
+            number of legs does not have, a period that is not positive, an unknown
+            ``contacts``
         """
+        check_contacts(contacts, prepared=False)
         path = Path(path)
         m = _compile(_read_spec(path), path)
         _root(m, path)
@@ -214,8 +238,28 @@ class Robot:
         mujoco.mj_kinematics(m, d)
         robot = cls._from_pose(path, m, d, feet=feet, trunk=trunk, keyframe=keyframe,
                                gait=gait, period=period, name=name)
+        robot = dataclasses.replace(robot, contacts=contacts)
         _check_stands(robot)
         return robot
+
+    @classmethod
+    def from_record(cls, record: dict, path: str | Path | None = None,
+                    contacts: str | None = None) -> Robot:
+        """The robot that a ``jaxdmp-train --robot`` run learned on, from its
+        ``result.json`` (``record``): the recorded file read with the run's feet, gait,
+        period and contacts. ``path``: read this file instead (it must hold the same
+        bytes); ``contacts``: another choice than the run's. ValueError for a record of
+        no robot file, or a file whose bytes are not those the run learned on."""
+        if not record.get("robot"):
+            raise ValueError(f"the run is of --env {record.get('env')!r}, not of a robot "
+                             "from its file (--robot)")
+        path = Path(record["robot"] if path is None else path)
+        if path.is_file() and record.get("robot_sha256") not in (None, _digest(path)):
+            raise ValueError(f"{path} is not the file the run learned on (its SHA-256 "
+                             f"differs from the run's {record['robot_sha256'][:12]}...)")
+        return cls.from_mjcf(path, feet=record.get("feet"), gait=record.get("gait"),
+                             period=record.get("period"),
+                             contacts=contacts or record.get("contacts", "file"))
 
     @classmethod
     def _from_pose(cls, path: Path, m: mujoco.MjModel, d: mujoco.MjData, *, feet, trunk,
@@ -376,6 +420,13 @@ def suite_for(trunk: str, root: str, leg_length: float, period: float) -> RobotS
         correlation=round(0.375 * leg_length, 4),
         extent=(-1.0, 20.0, max(1.0, round(5.0 * leg_length, 2))),
         cell=round(min(0.05, max(0.02, 0.125 * leg_length)), 3), planar=root == "planar")
+
+
+def check_contacts(contacts: str, prepared: bool) -> None:
+    if contacts not in CONTACTS:
+        raise ValueError(f"contacts must be one of {', '.join(CONTACTS)}; got {contacts!r}")
+    if prepared and contacts != "file":
+        raise ValueError("the project's walker and quadruped run their files' contacts")
 
 
 def check_gait(gait: str, n_legs: int) -> None:
@@ -648,6 +699,38 @@ def _foot_pairs(spec: mujoco.MjSpec, feet, floor: str) -> None:
                       solref=[float(x) for x in solref], solimp=[float(x) for x in solimp],
                       margin=float(max(m.geom_margin[g], m.geom_margin[f])),
                       gap=float(max(m.geom_gap[g], m.geom_gap[f])))
+
+
+def _limit_contacts(spec: mujoco.MjSpec, contacts: str, feet) -> None:
+    """Leave out the collisions that ``contacts`` does not keep (:data:`CONTACTS`):
+    for "floor" and "feet", an ``<exclude>`` of every two of the robot's bodies (those
+    below the root joint's body, which included) and no explicit pair between two of its
+    geoms; for "feet", also no contype or conaffinity on its other geoms, nor explicit
+    pairs of theirs. The world's geoms (the floor, terrain) keep theirs."""
+    if contacts == "file":
+        return
+    m = spec.compile()
+    root = int(m.jnt_bodyid[0])
+    robot = [b for b in range(1, m.nbody) if _below(m, b, root)]
+    bodies = spec.bodies  # in the compiled model's order
+    for b in robot:
+        if not bodies[b].name:  # an exclude names its bodies
+            bodies[b].name = f"{SENSOR_PREFIX}body{b}"
+    names = [bodies[b].name for b in robot]
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            spec.add_exclude(bodyname1=a, bodyname2=b)
+    own = {g for g in range(m.ngeom) if int(m.geom_bodyid[g]) in set(robot)}
+    keep = own if contacts == "floor" else {
+        mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f) for f in feet}
+    geoms = spec.geoms  # in the compiled model's order
+    for g in own - keep:
+        geoms[g].contype = geoms[g].conaffinity = 0
+    for p in list(spec.pairs):
+        ids = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
+               for n in (p.geomname1, p.geomname2)}
+        if ids <= own or ids & (own - keep):
+            spec.delete(p)
 
 
 def _check_stands(robot: Robot) -> None:

@@ -295,7 +295,7 @@ def rough_run(env: common.GaitEnv, s: RobotSuite, on) -> tuple[mujoco.MjModel, o
     and ``run(weights) -> on(weights, sys, condition, trunk)``, jitted, the episode on
     that ground (``on`` as :func:`jaxdmp_envs.feedback.recorded` makes it)."""
     tm, c, trunk = rough_ground(env, s)
-    sys = mjx.put_model(tm, device=jax.local_devices()[0])
+    sys = common.put_model(tm, env.mjx_hint)
     return shown(tm), jax.jit(lambda w: on(w, sys, jax.tree.map(jnp.asarray, c), trunk))
 
 
@@ -509,7 +509,7 @@ def randomized(env: common.GaitEnv, s: RobotSuite, t_max: float,
     condition and the trunk's body id. ``key`` must be the same for a whole population
     (common random numbers); the two models are then a ``lax.cond``, and only one runs."""
     terrain = terrain_model(env, s)
-    terrain_sys = mjx.put_model(terrain, device=jax.local_devices()[0])
+    terrain_sys = common.put_model(terrain, env.mjx_hint)
     trunk = body_id(env.mj_model, s.trunk)
 
     def run(key, on):

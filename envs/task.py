@@ -219,6 +219,7 @@ def gait_task(robot: Robot, *, gait: str | None = None, init: str | None = None,
 
     episodes = None
     if physics == "mjx":
+        _ = env.sys  # MJX's model now, so that one MJX cannot simulate fails in one line
         if pushed:
             def evaluate(w, root_vx=0.0):
                 return p.score(*run_episode(w, root_vx))
@@ -406,17 +407,18 @@ def read_csv(path: str | Path) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]
 
 
 def robot_task(robot: str = "", gait: str | None = None, feet: str | None = None,
-               period: float | None = None, physics: str = "mjx", t_max: float = 10.0,
+               period: float | None = None, contacts: str = "file", physics: str = "mjx",
+               t_max: float = 10.0,
                tuned: bool = False, feedback: str = "none", randomize: bool = False,
                init: str | None = None, conditions: int = 1, fall_penalty: float = 0.0,
                speed_cap: float | None = None, friction_cap: float | None = None,
                condition_weights: dict[str, float] | None = None) -> Task:
     """The task of the robot in the MJCF file ``robot`` (``jaxdmp-train --robot PATH``):
     :meth:`jaxdmp_envs.robot.Robot.from_mjcf` with ``feet`` (comma-separated geom names),
-    ``gait`` and ``period``, then :func:`gait_task`."""
+    ``gait``, ``period`` and ``contacts``, then :func:`gait_task`."""
     if not robot:
         raise ValueError("name the robot's MJCF file: --robot PATH.xml")
-    r = Robot.from_mjcf(robot, feet=feet, gait=gait, period=period)
+    r = Robot.from_mjcf(robot, feet=feet, gait=gait, period=period, contacts=contacts)
     return gait_task(r, physics=physics, t_max=t_max, tuned=tuned, feedback=feedback,
                      randomize=randomize, init=init, conditions=conditions,
                      fall_penalty=fall_penalty, speed_cap=speed_cap,

@@ -22,14 +22,17 @@ from jaxdmp_envs.robot import GaitPlan, Robot
 ENVS = ("walker", "walker_report", "quadruped", "quadruped_full", "dog")
 
 
-def gait(env_name: str, feedback: str = "none", robot_file: str | None = None,
+def gait(env_name: str, feedback: str = "none", robot_file: str | Robot | None = None,
          t_max: float = 10.0) -> tuple[Robot, GaitPlan, closed_loop.Loop | None]:
     """``(robot, plan, loop or None)``: the robot's description (its suite), its gait's
     plan (:func:`jaxdmp_envs.task.plan_of`, episodes of ``t_max`` s) and, for a
     ``feedback`` other than "none", the closed-loop gait. ``robot_file``: a robot from its
-    MJCF (the file's solver options, as ``jaxdmp-train --robot`` trains it); ``env_name``
-    "dog": the project's dog (tuned)."""
-    if robot_file is not None:
+    MJCF (the file's solver options, as ``jaxdmp-train --robot`` trains it), as a path
+    (read with the defaults of :meth:`Robot.from_mjcf`) or as the :class:`Robot` read
+    (:func:`robot_of_runs`); ``env_name`` "dog": the project's dog (tuned)."""
+    if isinstance(robot_file, Robot):
+        r, options = robot_file, {}
+    elif robot_file is not None:
         r, options = Robot.from_mjcf(robot_file), {}
     elif env_name == "dog":
         r, options = Robot.from_mjcf(gait_tasks.DOG_XML), {"tuned": True}
@@ -44,6 +47,30 @@ def gait(env_name: str, feedback: str = "none", robot_file: str | None = None,
         return r, p, None
     return r, p, closed_loop.with_balance(p.loop(closed_loop.canonical(feedback)), p.env, r,
                                           p.x0)
+
+
+def robot_of_runs(robot_file: str, paths: list[str], contacts: str | None = None) -> Robot:
+    """The robot in ``robot_file`` as the runs among ``paths`` (run directories; other
+    paths, ``.npz`` or ``.npy`` files, say nothing of it) learned on: the feet, gait,
+    period and contacts of their ``result.json`` (:meth:`Robot.from_record`), or the
+    file's defaults where no path is a run. ``contacts``: another choice than the runs'.
+    ValueError where the runs were trained with different options, or on other bytes
+    than the file's."""
+    records = []
+    for path in paths:
+        if os.path.isdir(path):
+            with open(os.path.join(path, "result.json")) as f:
+                records.append((path, json.load(f)))
+    if not records:
+        return Robot.from_mjcf(robot_file, contacts=contacts or "file")
+    options = ("robot_sha256", "feet", "gait", "period", "contacts")
+    first_path, first = records[0]
+    for path, r in records[1:]:
+        differ = [k for k in options if r.get(k) != first.get(k)]
+        if differ:
+            raise ValueError(f"{path} and {first_path} were trained with different "
+                             f"{', '.join(differ)}: evaluate them apart")
+    return Robot.from_record(first, path=robot_file, contacts=contacts)
 
 
 def load_params(path: str, env_name: str):
@@ -153,7 +180,7 @@ def parse_dead_band(text: str) -> float | str:
 
 
 def dead_bands(dead_band: float | str, env_name: str, feedback: str, loaded: list,
-               t_max: float = 10.0, robot_file: str | None = None) -> list[float]:
+               t_max: float = 10.0, robot_file: str | Robot | None = None) -> list[float]:
     """The slope schedule's dead band (rad) for each gait of ``loaded``, from a
     :func:`parse_dead_band` value: ``dead_band`` degrees for every gait, or "nominal":
     :func:`nominal_dead_bands`. ValueError for "nominal" and gaits without balance
@@ -166,7 +193,7 @@ def dead_bands(dead_band: float | str, env_name: str, feedback: str, loaded: lis
 
 
 def nominal_dead_bands(env_name: str, feedback: str, loaded: list, t_max: float = 10.0,
-                       robot_file: str | None = None) -> list[float]:
+                       robot_file: str | Robot | None = None) -> list[float]:
     """Per gait of ``loaded`` (:func:`load_params`'s, with balance gains), the largest
     ``|slope estimate|`` (rad) that it reads closed loop (``feedback``) on its robot's
     nominal model, over the walking criterion's episodes of ``t_max`` s (the nominal

@@ -5,7 +5,8 @@
     python scripts/bench_rollouts.py --envs walker quadruped --robot envs/assets/dog.xml --pops 256
 
 For the walker and the quadruped (trot), or a legged robot from its file (``--robot
-PATH``, the file's solver options as ``jaxdmp-train --robot`` trains it; with ``--envs``
+PATH``, the file's solver options as ``jaxdmp-train --robot`` trains it, and its
+``--contacts``; with ``--envs``
 too, after them, in the same run), and each population size, the training task's
 cost of a whole population (the initial gait plus noise: DMP targets, physics,
 metrics and cost, from the same initial states) runs through
@@ -125,13 +126,14 @@ def raw_inputs(mj: mujoco.MjModel, p, n_frames: int) -> tuple[np.ndarray, np.nda
     return s0, ctrl
 
 
-def _setups(seconds, names, robot_file=None):
+def _setups(seconds, names, robot_file=None, contacts="file"):
     """(name, make_task(physics) -> Task, env): each robot's task from its description
     (:func:`jaxdmp_envs.task.gait_task`), for the robots ``names``, then the one in
-    ``robot_file`` (if any); only those are built."""
+    ``robot_file`` (if any, with ``contacts``, as ``jaxdmp-train --contacts``); only
+    those are built."""
     robots = [r for r in (walker.ROBOT, quadruped.ROBOT) if r.name in names]
     if robot_file is not None:
-        robots.append(Robot.from_mjcf(robot_file))
+        robots.append(Robot.from_mjcf(robot_file, contacts=contacts))
     return [(r.name, functools.partial(lambda r, physics: gait_tasks.gait_task(
         r, t_max=seconds, physics=physics), r), gait_tasks.plan_of(r, t_max=seconds).env)
         for r in robots]
@@ -300,6 +302,8 @@ def main(argv=None) -> int:
     ap.add_argument("--robot", default=None, metavar="PATH.xml",
                     help="a legged robot from its MJCF file: instead of the default "
                          "robots, or after those that --envs names")
+    ap.add_argument("--contacts", default="file", choices=("file", "floor", "feet"),
+                    help="with --robot: what collides (as jaxdmp-train --contacts)")
     ap.add_argument("--seconds", type=float, default=2.0, help="simulated seconds per episode")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--no-shard", action="store_true", help="evaluate on one device")
@@ -314,6 +318,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.envs is None:
         args.envs = [] if args.robot is not None else ["walker", "quadruped"]
+    if args.contacts != "file" and args.robot is None:
+        ap.error("--contacts is a robot file's choice: give --robot")
     if args.startup_only:
         out = dict(startup=startup_times())
         with open(args.out, "w") as f:
@@ -326,7 +332,7 @@ def main(argv=None) -> int:
     print(f"{jax.devices()[0].platform}: population over {devices} device(s), {threads} native "
           f"threads, {args.seconds} s episodes (5 ms physics steps)")
     rows = []
-    for name, make_task, env in _setups(args.seconds, args.envs, args.robot):
+    for name, make_task, env in _setups(args.seconds, args.envs, args.robot, args.contacts):
         rows += bench_env(name, make_task, env, args.pops, args.repeats, threads, mesh,
                           args.seconds, args.lapack, args.mjx_chunks, args.library_ops)
 
@@ -334,7 +340,7 @@ def main(argv=None) -> int:
     main_robot = "walker" if "walker" in robots else robots[0]
     out = dict(rows=rows, threads=threads, devices=devices, platform=jax.devices()[0].platform,
                solver=common.TUNED_OPTIONS, episode_seconds=args.seconds,
-               **ratio_keys(rows, robots, main_robot))
+               contacts=args.contacts, **ratio_keys(rows, robots, main_robot))
     if args.startup:
         out["startup"] = startup_times()
     with open(args.out, "w") as f:

@@ -77,6 +77,7 @@ import numpy as np
 from jaxdmp_envs import feedback as feedback_module
 from jaxdmp_envs import robustness, trained
 from jaxdmp_envs import task as gait_tasks
+from jaxdmp_envs.robot import Robot
 from mujoco import mjx
 
 ENVS = trained.ENVS
@@ -135,12 +136,12 @@ def parse_gains(items: list[str] | None) -> dict[str, float]:
 
 def run_suite(env_name: str, weights: np.ndarray, t_max: float = 10.0,
               feedback: str = "none", groups: set | None = None,
-              robot_file: str | None = None, gains: dict[str, float] | None = None,
+              robot_file: str | Robot | None = None, gains: dict[str, float] | None = None,
               start_speed: float = 0.0, walking_speed: float | None = None) -> dict:
     """Every gait of ``weights`` (G, ...) over the suite (or its ``groups``), open loop
     or closed loop (``feedback``): per condition (C,) the group, the label and, per gait
     (G, C), survived, walking, speed, distance and late speed (the second half's, m/s).
-    ``robot_file``: see :func:`robot`; ``gains``: learned gains set by hand
+    ``robot_file``: see :func:`jaxdmp_envs.trained.gait`; ``gains``: learned gains set by hand
     (:func:`with_gains`); ``start_speed``: the robot's forward speed at the start, m/s
     (0: from rest, as the suite runs); ``walking_speed``: m/s, the least late speed of a
     walking episode (None: half the robot's criterion speed), returned as
@@ -186,7 +187,7 @@ def walks(survived: np.ndarray, late_speed: np.ndarray, walking_speed: float) ->
 
 
 def criterion(env_name: str, weights, t_max: float = 10.0, feedback: str = "none",
-              robot_file: str | None = None, gains: dict[str, float] | None = None) -> dict:
+              robot_file: str | Robot | None = None, gains: dict[str, float] | None = None) -> dict:
     """Each gait of ``weights`` (G, ...) against the robot's walking criterion on its
     nominal model (``plan.ok`` of the nominal start's metrics and, for a robot with
     pushed starts, of the four from ``-push`` to ``+push`` m/s): per gait, ``met`` and
@@ -211,7 +212,7 @@ def criterion(env_name: str, weights, t_max: float = 10.0, feedback: str = "none
 
 
 def render_condition(env_name: str, weights, condition: str, out: str, t_max: float = 10.0,
-                     feedback: str = "none", robot_file: str | None = None,
+                     feedback: str = "none", robot_file: str | Robot | None = None,
                      gains: dict[str, float] | None = None, start_speed: float = 0.0) -> dict:
     """A video (MP4 or GIF by ``out``'s suffix) of one gait's episode under the suite's
     condition whose label is ``condition`` (as the table prints it, "+6 deg", "2 cm,
@@ -308,6 +309,9 @@ def main(argv=None) -> int:
     ap.add_argument("--env", default="walker", choices=ENVS)
     ap.add_argument("--robot", default=None, metavar="PATH.xml",
                     help="a legged robot from its MJCF file (as jaxdmp-train --robot)")
+    ap.add_argument("--contacts", default=None, choices=("file", "floor", "feet"),
+                    help="with --robot: what collides (as jaxdmp-train --contacts; default: "
+                         "what the --params runs were trained with)")
     ap.add_argument("--params", nargs="+", required=True,
                     help="best_params.npz files, run directories or .npy weights")
     ap.add_argument("--out", default="robustness.json")
@@ -357,8 +361,13 @@ def main(argv=None) -> int:
     if args.walking_speed is not None and not np.isfinite(args.walking_speed):
         ap.error(f"--walking-speed must be a finite speed in m/s; got {args.walking_speed}")
     env_name = "robot" if args.robot else args.env
+    if args.contacts is not None and not args.robot:
+        ap.error("--contacts is a robot file's choice: give --robot")
     try:
         loaded = [trained.load_params(p, env_name) for p in args.params]
+        # the robot as the runs learned on it: their gait, feet, period and contacts
+        robot = trained.robot_of_runs(args.robot, args.params, args.contacts) \
+            if args.robot else None
     except ValueError as e:
         raise SystemExit(f"robustness.py: {e}") from None
     if feedback_module.gains_of(args.feedback) != () and not all(isinstance(x, dict)
@@ -379,7 +388,7 @@ def main(argv=None) -> int:
             print(f"scheduled with the specialists that met the criterion there: uphill "
                   f"{args.uphill}, downhill {args.downhill}")
         band = trained.dead_bands(args.dead_band, env_name, args.feedback, loaded,
-                                  args.t_max, args.robot)
+                                  args.t_max, robot)
         if args.dead_band == "nominal":  # per gait, from the nominal model alone
             args.dead_band = [float(np.rad2deg(b)) for b in band]
             print("dead bands from the nominal model, degrees: "
@@ -392,7 +401,7 @@ def main(argv=None) -> int:
         try:
             shown = render_condition(env_name, jax.tree.map(lambda a: a[0], weights),
                                      args.video[0], args.video[1], args.t_max, args.feedback,
-                                     args.robot, set_gains, args.start_speed)
+                                     robot, set_gains, args.start_speed)
         except GainError as exc:
             ap.error(str(exc))
         print(json.dumps(shown))
@@ -403,7 +412,7 @@ def main(argv=None) -> int:
     if groups is not None and not groups <= known:
         ap.error(f"unknown groups {sorted(groups - known)}; known: {', '.join(sorted(known))}")
     try:
-        r = run_suite(env_name, weights, args.t_max, args.feedback, groups, args.robot,
+        r = run_suite(env_name, weights, args.t_max, args.feedback, groups, robot,
                       set_gains, args.start_speed, args.walking_speed)
     except GainError as exc:
         ap.error(str(exc))
@@ -411,7 +420,7 @@ def main(argv=None) -> int:
     print(table(s, len(loaded)))
     checked = None
     if args.criterion:
-        checked = criterion(env_name, weights, args.t_max, args.feedback, args.robot, set_gains)
+        checked = criterion(env_name, weights, args.t_max, args.feedback, robot, set_gains)
         print(f"walking criterion on the nominal model: met by {sum(checked['met'])} of "
               f"{len(loaded)} gaits ({checked['met']})")
     result = dict(env=env_name, robot=args.robot, feedback=args.feedback, params=args.params,
@@ -419,6 +428,7 @@ def main(argv=None) -> int:
                   dead_band_deg=args.dead_band, criterion=checked,
                   t_max=args.t_max, gains_set=set_gains, start_speed_mps=args.start_speed,
                   wall_s=time.perf_counter() - t0, **s,
+                  **({} if robot is None else dict(gait=robot.gait, contacts=robot.contacts)),
                   per_gait=dict(survived=r["survived"].tolist(),
                                 walking=r["walking"].tolist(),
                                 speed_mps=r["speed_mps"].tolist(),

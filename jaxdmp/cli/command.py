@@ -65,7 +65,8 @@ OPTIONS = dict(init=(None, "initial parameters"), physics=("mjx", "physics backe
                speed_cap=(None, "random conditions"), friction_cap=(None, "random conditions"),
                condition_weights=(None, "random conditions"),
                robot=(None, "robot file"), gait=(None, "gait choice"),
-               feet=(None, "feet to name"), period=(None, "gait period"))
+               feet=(None, "feet to name"), period=(None, "gait period"),
+               contacts=("file", "contact choice"))
 ROBOT_ENV = "robot"  # the task that --robot PATH runs
 
 
@@ -87,6 +88,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--period", type=float, default=None, metavar="S",
                     help="with --robot: seconds per gait cycle (default: from the leg "
                          "length, by Froude similarity)")
+    ap.add_argument("--contacts", default="file", choices=("file", "floor", "feet"),
+                    help="with --robot: what collides; file (default): the file's "
+                         "collisions; floor: each collision geom with the floor, none between "
+                         "the robot's own bodies (far fewer contact pairs for MJX to check); "
+                         "feet: only the feet, with the floor")
     ap.add_argument("--popsize", type=int, default=None,
                     help="population size lambda (default: pycma's 4 + floor(3 ln n))")
     ap.add_argument("--generations", type=int, default=50, help="total generations")
@@ -330,6 +336,8 @@ def _run(args, t_start: float) -> int:
     if args.robot is not None:  # the file the run learned on, and its exact bytes
         config.update(robot=os.path.abspath(args.robot), robot_sha256=_sha256(args.robot),
                       gait=args.gait, feet=args.feet, period=args.period)
+        if args.contacts != "file":  # (older records have none: the file's)
+            config.update(contacts=args.contacts)
     ck_path = os.path.join(args.out, CHECKPOINT)
 
     if args.optimizer in EVEN_POPSIZE and popsize % 2:
