@@ -207,6 +207,29 @@ class GaitEnv(Env):
     def targets_from_action(self, a: jax.Array) -> jax.Array:
         return self._low + 0.5 * (jnp.clip(a, -1.0, 1.0) + 1.0) * (self._high - self._low)
 
+    # -- the MJX model ---------------------------------------------------------------
+    @functools.cached_property
+    def sys(self) -> mjx.Model:
+        """The MJX model (:func:`put_model`), made when first asked for: the native
+        backend never needs it. TaskFilesError where MJX cannot simulate the model."""
+        return put_model(self.mj_model, self.mjx_hint)
+
+    @functools.cached_property
+    def kinematics_sys(self) -> mjx.Model:
+        """An MJX model for the kinematics alone (the native backend's start poses):
+        :attr:`sys`, or, where MJX cannot simulate the model's contacts, the model with
+        no geom colliding by contype and conaffinity (the kinematics read neither)."""
+        try:
+            return self.sys
+        except TaskFilesError:
+            m = copy.deepcopy(self.mj_model)
+            m.geom_contype[:] = 0
+            m.geom_conaffinity[:] = 0
+            return put_model(m, self.mjx_hint)
+
+    #: what :attr:`sys`'s error suggests where MJX cannot simulate the model
+    mjx_hint = "run it on C MuJoCo (--physics native)"
+
     # -- reset -----------------------------------------------------------------------
     def reset(self, rng: jax.Array) -> State:
         q = jnp.asarray(self.stand, self.dtype) + jax.random.uniform(
@@ -264,28 +287,6 @@ class GaitEnv(Env):
         return jnp.concatenate([ps.qpos[self.height_qpos:], ps.qvel])
 
     # -- what an episode records ---------------------------------------------------
-    @functools.cached_property
-    def sys(self) -> mjx.Model:
-        """The MJX model (:func:`put_model`), made when first asked for: the native
-        backend never needs it. TaskFilesError where MJX cannot simulate the model."""
-        return put_model(self.mj_model, self.mjx_hint)
-
-    @functools.cached_property
-    def kinematics_sys(self) -> mjx.Model:
-        """An MJX model for the kinematics alone (the native backend's start poses):
-        :attr:`sys`, or, where MJX cannot simulate the model's contacts, the model with
-        no geom colliding by contype and conaffinity (the kinematics read neither)."""
-        try:
-            return self.sys
-        except TaskFilesError:
-            m = copy.deepcopy(self.mj_model)
-            m.geom_contype[:] = 0
-            m.geom_conaffinity[:] = 0
-            return put_model(m, self.mjx_hint)
-
-    #: what :attr:`sys`'s error suggests where MJX cannot simulate the model
-    mjx_hint = "run it on C MuJoCo (--physics native)"
-
     def sensor(self, sensordata: jax.Array, name: str) -> jax.Array:
         """The named MJCF sensor's values from ``sensordata`` (..., nsensordata)."""
         adr, dim = self._sensors[name]

@@ -703,10 +703,10 @@ def _foot_pairs(spec: mujoco.MjSpec, feet, floor: str) -> None:
 
 def _limit_contacts(spec: mujoco.MjSpec, contacts: str, feet) -> None:
     """Leave out the collisions that ``contacts`` does not keep (:data:`CONTACTS`):
-    for "floor" and "feet", an ``<exclude>`` of every two of the robot's bodies (those
-    below the root joint's body, which included) and no explicit pair between two of its
-    geoms; for "feet", also no contype or conaffinity on its other geoms, nor explicit
-    pairs of theirs. The world's geoms (the floor, terrain) keep theirs."""
+    for "floor" and "feet", an ``<exclude>`` of every two of the robot's bodies (the root
+    joint's body and those below it) and no explicit pair between two of its geoms; for
+    "feet", also no contype or conaffinity on its other geoms, nor explicit pairs of
+    theirs. The world's geoms (the floor, terrain) keep theirs."""
     if contacts == "file":
         return
     m = spec.compile()
@@ -720,7 +720,7 @@ def _limit_contacts(spec: mujoco.MjSpec, contacts: str, feet) -> None:
     for i, a in enumerate(names):
         for b in names[i + 1:]:
             spec.add_exclude(bodyname1=a, bodyname2=b)
-    own = {g for g in range(m.ngeom) if int(m.geom_bodyid[g]) in set(robot)}
+    own = set(np.flatnonzero(np.isin(m.geom_bodyid, robot)).tolist())
     keep = own if contacts == "floor" else {
         mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f) for f in feet}
     geoms = spec.geoms  # in the compiled model's order

@@ -33,13 +33,14 @@ import jax.numpy as jnp
 import numpy as np
 from jaxdmp_envs import feedback as feedback_module
 from jaxdmp_envs import friction, robustness, trained
+from jaxdmp_envs.robot import Robot
 from mujoco import mjx
 
 QUANTILES = (50, 95, 99)
 
 
 def friction_use(env_name: str, weights, condition: str = "nominal", t_max: float = 10.0,
-                 feedback: str = "none", robot_file: str | None = None,
+                 feedback: str = "none", robot_file: str | Robot | None = None,
                  start_speed: float = 0.0) -> dict:
     """Each gait of ``weights`` (G, ...) on the suite's ``condition``: per gait the
     required friction's percentiles (:data:`QUANTILES`) and maximum over its single-support
@@ -109,12 +110,14 @@ def main(argv=None) -> int:
     try:
         loaded = [trained.load_params(p, env_name) for p in args.params]
         loaded = trained.schedules(loaded, args.uphill, args.downhill, env_name)
+        # the robot as the runs learned on it (scripts/robustness.py reads it so too)
+        robot = trained.robot_of_runs(args.robot, args.params) if args.robot else None
     except ValueError as e:
         ap.error(str(e))
     weights = jax.tree.map(lambda *a: np.stack(a), *loaded)
     try:
         res = friction_use(env_name, weights, args.condition, args.t_max, args.feedback,
-                           args.robot, args.start_speed)
+                           robot, args.start_speed)
     except ValueError as e:
         ap.error(str(e))
     print(f"required friction |F_t| / F_n in single support, {args.condition}:")
