@@ -408,8 +408,8 @@ def read_csv(path: str | Path) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]
 
 def robot_task(robot: str = "", gait: str | None = None, feet: str | None = None,
                period: float | None = None, contacts: str = "file", physics: str = "mjx",
-               t_max: float = 10.0,
-               tuned: bool = False, feedback: str = "none", randomize: bool = False,
+               t_max: float = 10.0, tuned: bool = False, feedback: str = "none",
+               randomize: bool = False,
                init: str | None = None, conditions: int = 1, fall_penalty: float = 0.0,
                speed_cap: float | None = None, friction_cap: float | None = None,
                condition_weights: dict[str, float] | None = None) -> Task:

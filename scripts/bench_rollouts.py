@@ -82,7 +82,7 @@ import mujoco.rollout  # noqa: E402
 import numpy as np  # noqa: E402
 from jaxdmp_envs import common, native, quadruped, walker  # noqa: E402
 from jaxdmp_envs import task as gait_tasks  # noqa: E402
-from jaxdmp_envs.robot import Robot  # noqa: E402
+from jaxdmp_envs.robot import CONTACTS, Robot  # noqa: E402
 
 from jaxdmp import es  # noqa: E402
 from jaxdmp.cpu import fused, lapack  # noqa: E402
@@ -302,7 +302,7 @@ def main(argv=None) -> int:
     ap.add_argument("--robot", default=None, metavar="PATH.xml",
                     help="a legged robot from its MJCF file: instead of the default "
                          "robots, or after those that --envs names")
-    ap.add_argument("--contacts", default="file", choices=("file", "floor", "feet"),
+    ap.add_argument("--contacts", default="file", choices=CONTACTS,
                     help="with --robot: what collides (as jaxdmp-train --contacts)")
     ap.add_argument("--seconds", type=float, default=2.0, help="simulated seconds per episode")
     ap.add_argument("--repeats", type=int, default=3)

@@ -77,7 +77,7 @@ import numpy as np
 from jaxdmp_envs import feedback as feedback_module
 from jaxdmp_envs import robustness, trained
 from jaxdmp_envs import task as gait_tasks
-from jaxdmp_envs.robot import Robot
+from jaxdmp_envs.robot import CONTACTS, Robot
 from mujoco import mjx
 
 ENVS = trained.ENVS
@@ -309,7 +309,7 @@ def main(argv=None) -> int:
     ap.add_argument("--env", default="walker", choices=ENVS)
     ap.add_argument("--robot", default=None, metavar="PATH.xml",
                     help="a legged robot from its MJCF file (as jaxdmp-train --robot)")
-    ap.add_argument("--contacts", default=None, choices=("file", "floor", "feet"),
+    ap.add_argument("--contacts", default=None, choices=CONTACTS,
                     help="with --robot: what collides (as jaxdmp-train --contacts; default: "
                          "what the --params runs were trained with)")
     ap.add_argument("--params", nargs="+", required=True,

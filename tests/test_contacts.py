@@ -208,3 +208,10 @@ def test_the_video_draws_the_links_of_a_file_without_meshes(pups):
     assert on[d.geom_group[thigh]].all()  # a bare link
     dog = Robot.from_mjcf(DOG_XML).model()
     assert common.drawn(dog) is dog
+
+
+def test_the_command_offers_every_choice(tmp_path):
+    """The core package's flag lists the choices itself (it imports no robot code)."""
+    for c in CONTACTS:
+        assert cli.parse_args(["--robot", str(PUP), "--contacts", c, "--out",
+                               str(tmp_path)]).contacts == c
