@@ -161,3 +161,39 @@ def test_a_single_module_tasks_file_is_in_the_digest(tmp_path, monkeypatch):
     (tmp_path / "one_file_task.py").write_text("X = 2\n")
     programs.package_digest.cache_clear()
     assert programs.package_digest("one_file_task") != first
+
+
+class HeldPool:
+    """An executor whose jobs run only when the test releases them, in its order."""
+
+    def __init__(self):
+        self.jobs = []
+
+    def submit(self, fn):
+        from concurrent.futures import Future
+
+        self.jobs.append((fn, Future()))
+        return self.jobs[-1][1]
+
+    def release(self, i):
+        fn, fut = self.jobs[i]
+        fut.set_result(fn())
+
+
+def test_a_cold_check_alone_compiles_after_the_generation_with_the_check(cache, monkeypatch):
+    pool = HeldPool()
+    monkeypatch.setattr(programs, "_POOL", pool)
+    x = jnp.zeros(3)
+    progs = programs.ProgramCache("held", {"generation": "g", "check": "c"})
+    gen = progs.program(lambda x: x + 1.0, (x,), "generation")
+    checked = progs.program(lambda x: x * 2.0, (x,), "generation-checked")
+    check = progs.program(lambda x: x - 1.0, (x,), "check")
+    assert [p.source for p in (gen, checked, check)] == ["exported"] * 3
+    assert len(pool.jobs) == 2  # the generation's compiles; the check's waits
+    pool.release(0)
+    assert len(pool.jobs) == 2
+    pool.release(1)  # the generation with the check compiled: now the check alone
+    assert len(pool.jobs) == 3
+    pool.release(2)
+    np.testing.assert_array_equal(check(x), x - 1.0)
+    np.testing.assert_array_equal(checked(x), x * 2.0)

@@ -104,6 +104,32 @@ def test_generation_checked_is_a_generation_and_a_check_in_one_batch(mesh):
     np.testing.assert_allclose(metrics["cost"], want["cost"], rtol=1e-6)
 
 
+def test_the_programs_trace_an_episode_once_per_sharding_context(mesh):
+    traces = []
+
+    def run(x, c):  # a side effect at trace time: one entry per trace
+        traces.append(x.shape)
+        j = jnp.sum((x - 1.0 - c) ** 2)
+        return j, {"cost": j, "offset": c}
+
+    eps = es.Episodes(run, lambda key: 0.05 * jax.random.normal(key), jnp.zeros(3),
+                      lambda j, m: {"cost": jnp.max(j)}, batch_size=2)
+    task = tasks.Task(name="traced_once", x0=jnp.zeros(4), cost=eps.cost(),
+                      metrics=eps.metrics, sigma=0.5, final="mean",
+                      criterion=lambda m: m["cost"] < 0.1, episodes=eps)
+    opt = training.optimizer(task, popsize=6)
+    state = es.init(opt, task.x0, jax.random.key(0))
+    programs = loop.programs_for(task, opt, jax.random.key(1), state, mesh=mesh)
+    # the generation batches one candidate's episode over the population, and the
+    # generation with the check in its batch over candidates and conditions, in the
+    # same sharding context: one trace; the check alone, unsharded: another
+    for args in ((state, 0), (state, 1)):
+        jax.block_until_ready(programs.step(*args))
+        jax.block_until_ready(programs.checked(*args))
+    jax.block_until_ready(programs.check(state.mean))
+    assert traces == [(4,), (4,)]
+
+
 def test_checks_in_the_next_generations_batch_record_what_checks_after_each_do(checked_run,
                                                                              mesh):
     r, kept = checked_run

@@ -36,6 +36,7 @@ import os
 import pickle
 import sys
 import tempfile
+import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -133,7 +134,8 @@ class Program:
     Its compile (a load from the persistent compilation cache, when warm) starts in
     the background as soon as the program exists, so the caller goes on (makes its
     task, loads its next program) while it loads; with ``eager=False``, at its first
-    call (:meth:`start` starts it earlier).
+    call (:meth:`start` starts it earlier, :meth:`start_after` once another program has
+    compiled).
     """
 
     def __init__(self, name, exported, in_tree, out_tree, mesh, source, eager=True):
@@ -147,6 +149,7 @@ class Program:
         self._compile = lambda: run.lower(*avals).compile()
         self._out_avals = exported.out_avals
         self._compiled = None
+        self._lock = threading.Lock()
         if eager:
             self.start()
 
@@ -159,8 +162,15 @@ class Program:
 
     def start(self) -> None:
         """Start the compile in the background (if it has not started)."""
-        if self._compiled is None:
-            self._compiled = _POOL.submit(self._compile)
+        with self._lock:
+            if self._compiled is None:
+                self._compiled = _POOL.submit(self._compile)
+
+    def start_after(self, other: Program) -> None:
+        """Start the compile once ``other``'s has ended (or at the first call, if that
+        comes first): so that it takes no core from a compile the run needs sooner."""
+        other.start()
+        other._compiled.add_done_callback(lambda _: self.start())
 
     def __call__(self, *args):
         if jax.tree.structure(args) != self._in_tree:
@@ -202,9 +212,11 @@ def load(name: str, key, mesh=None, eager: bool = True, local: bool = False) -> 
     return Program(name, exported, in_tree, out_tree, mesh, "loaded", eager)
 
 
-def export(fn: Callable, args: tuple, *, name: str, key, mesh=None, local: bool = False):
+def export(fn: Callable, args: tuple, *, name: str, key, mesh=None, local: bool = False,
+           eager: bool = True):
     """Trace ``fn`` at ``args``, save it under (``name``, ``key``) and return it as a
-    :class:`Program`; where it can't be saved, ``jax.jit(fn)`` (source "traced")."""
+    :class:`Program` (its compile started now, or with ``eager=False`` at its first
+    call); where it can't be saved, ``jax.jit(fn)`` (source "traced")."""
     path = _path(name, key, local)
     if path is None:
         return tagged(jax.jit(fn), "traced")
@@ -222,11 +234,11 @@ def export(fn: Callable, args: tuple, *, name: str, key, mesh=None, local: bool 
         _write(path.with_suffix(".stablehlo"), exported.serialize())
     except Exception:  # no flatbuffers, an unserializable program, a read-only disk
         return tagged(jax.jit(fn), "traced")
-    return Program(name, exported, in_tree, trees[0], mesh, "exported")
+    return Program(name, exported, in_tree, trees[0], mesh, "exported", eager)
 
 
 def load_or_export(fn: Callable, args: tuple, *, name: str, key, mesh=None,
-                   local: bool = False):
+                   local: bool = False, eager: bool = True):
     """A callable equal to ``jax.jit(fn)`` for arguments shaped like ``args``: the
     cached program when there is one (:func:`load`), else :func:`export`.
 
@@ -239,9 +251,10 @@ def load_or_export(fn: Callable, args: tuple, *, name: str, key, mesh=None,
     mesh : the mesh ``fn`` runs on (``shard_map`` inside); arguments and results are
         replicated over it
     local : in a multi-process run, ``fn`` runs in this process alone (see :func:`_path`)
+    eager : start the compile now (else at the first call: :class:`Program`)
     """
-    return (load(name, key, mesh, local=local)
-            or export(fn, args, name=name, key=key, mesh=mesh, local=local))
+    return (load(name, key, mesh, eager, local=local)
+            or export(fn, args, name=name, key=key, mesh=mesh, local=local, eager=eager))
 
 
 def cached_value(fn: Callable, *, name: str, key):
@@ -352,9 +365,21 @@ class ProgramCache:
 
     def program(self, fn: Callable, args: tuple, part: str, mesh=None) -> Callable:
         """``jax.jit(fn)`` through the cache (:func:`load_or_export`), or the program
-        :meth:`load` started loading."""
-        return self.loaded.get(part) or load_or_export(fn, args, name=f"{part}-{self.name}",
-                                                       key=self.key(part), mesh=mesh)
+        :meth:`load` started loading. A check alone traced after the generation with
+        the check (a cold start) compiles once that one has: the run's second
+        generation needs the generation with the check, the check alone only its last
+        generation."""
+        if self.loaded.get(part) is not None:
+            return self.loaded[part]
+        before = self.loaded.get("generation-checked") if part == "check" else None
+        after = before if isinstance(before, Program) else None
+        made = load_or_export(fn, args, name=f"{part}-{self.name}", key=self.key(part),
+                              mesh=mesh, eager=after is None)
+        if after is not None and isinstance(made, Program):
+            made.start_after(after)
+        if part.startswith("generation"):
+            self.loaded[part] = made
+        return made
 
     def staged(self, stage, part: str) -> Callable:
         """A function with a host stage, its two programs through the cache."""

@@ -95,13 +95,24 @@ class Episodes(NamedTuple):
     summary: Callable
     batch_size: int | None = None
 
+    def episode(self) -> Callable:
+        """``run`` as one jitted function, which the programs that batch it call: JAX
+        traces it once for one episode's shapes (in each sharding context) and every
+        program reuses that trace, however it batches the episodes. Tracing an MJX
+        episode takes seconds, so the generation, the criterion check and the
+        generation with the check in its batch share one trace instead of making one
+        each; the compiled programs compute the same numbers as with ``run`` traced in
+        each."""
+        return jax.jit(self.run)
+
     def cost(self) -> Evaluator:
         """The generation's cost: ``run(x, drawn(key))``'s cost."""
-        return stochastic(lambda x, key: self.run(x, self.drawn(key))[0], self.batch_size)
+        run = self.episode()
+        return stochastic(lambda x, key: run(x, self.drawn(key))[0], self.batch_size)
 
     def metrics(self, x) -> dict:
         """The task's metrics of ``x``: its episodes under every checked condition."""
-        return self.summary(*jax.vmap(self.run, in_axes=(None, 0))(x, self.checked))
+        return self.summary(*jax.vmap(self.episode(), in_axes=(None, 0))(x, self.checked))
 
 POP_AXIS = "pop"
 

@@ -108,7 +108,8 @@ def generation_checked(opt: Optimizer, episodes: Episodes, state, key, reported:
     cs = jax.tree.map(lambda a, b: jnp.concatenate([jnp.broadcast_to(a, (n,) + a.shape), b]),
                       c, episodes.checked)
     # each (candidate, condition) pair is one episode, in the population's chunks
-    run = stochastic(lambda xc, _: episodes.run(*xc), episodes.batch_size)
+    one = episodes.episode()
+    run = stochastic(lambda xc, _: one(*xc), episodes.batch_size)
     costs, metrics = _over_mesh(functools.partial(_evaluate_local, run), (xs, cs), (key,), mesh)
     task_metrics = episodes.summary(costs[n:], jax.tree.map(lambda a: a[n:], metrics))
     state, gen = _update(opt, new_state, population, costs[:n], k_tell)

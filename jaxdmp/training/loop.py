@@ -328,9 +328,12 @@ def programs_for(task: Task, opt: Optimizer, key: jax.Array, state, *,
             return gen(state, key_data, g)
 
         step.source = gen.source
-    check = _check(task, opt, state, compiler)
+    # the generation with a check in its batch before the check alone: a run's second
+    # generation needs it, the check alone only its last (each starts compiling, in the
+    # background, as soon as it is traced)
     checked = None
-    if check is not None and task.episodes is not None and jax.process_count() == 1:
+    if (task.criterion is not None and task.episodes is not None
+            and jax.process_count() == 1):
         to_tree = es_optimizer.unravel(opt)
 
         def generation_checked(state, key_data, g):
@@ -346,7 +349,7 @@ def programs_for(task: Task, opt: Optimizer, key: jax.Array, state, *,
             return with_check(state, key_data, g)
 
         checked.source = with_check.source
-    return Programs(step, check, checked)
+    return Programs(step, _check(task, opt, state, compiler), checked)
 
 
 MEET_TIMEOUT_S = 3600.0
