@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+from concurrent.futures import Future
 
 import jax
 import jax.numpy as jnp
@@ -170,8 +171,6 @@ class HeldPool:
         self.jobs = []
 
     def submit(self, fn):
-        from concurrent.futures import Future
-
         self.jobs.append((fn, Future()))
         return self.jobs[-1][1]
 

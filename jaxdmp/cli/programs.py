@@ -299,6 +299,9 @@ def cached_jit(fn: Callable, *, name: str, key, mesh=None) -> Callable:
 
 
 PROGRAMS = ("generation", "generation-checked", "check")  # what a warm start loads, in order
+# the check alone waits for the generation with the check: a run's second generation
+# needs that one, the check alone only its last generation
+WAITS_FOR = {"check": "generation-checked"}
 OUTPUTS = ("metrics", "episode")  # what a run's end runs: result.json's metrics, the outputs' episode
 
 
@@ -330,7 +333,7 @@ class ProgramCache:
         if the run calls it (for its last generation): its compile would otherwise take
         cores from the first generations. Returns this cache."""
         for part in PROGRAMS:
-            eager = part != "check" or self.loaded.get("generation-checked") is None
+            eager = self._before(part) is None
             self.loaded[part] = load(f"{part}-{self.name}", self.key(part),
                                      self.mesh if part.startswith("generation") else None,
                                      eager)
@@ -371,15 +374,19 @@ class ProgramCache:
         generation."""
         if self.loaded.get(part) is not None:
             return self.loaded[part]
-        before = self.loaded.get("generation-checked") if part == "check" else None
-        after = before if isinstance(before, Program) else None
+        before = self._before(part)
         made = load_or_export(fn, args, name=f"{part}-{self.name}", key=self.key(part),
-                              mesh=mesh, eager=after is None)
-        if after is not None and isinstance(made, Program):
-            made.start_after(after)
-        if part.startswith("generation"):
-            self.loaded[part] = made
+                              mesh=mesh, eager=before is None)
+        if before is not None and isinstance(made, Program):
+            made.start_after(before)
+        self.loaded[part] = made
         return made
+
+    def _before(self, part: str) -> Program | None:
+        """The program of this run that ``part`` waits for (:data:`WAITS_FOR`), if
+        there is one."""
+        before = self.loaded.get(WAITS_FOR.get(part))
+        return before if isinstance(before, Program) else None
 
     def staged(self, stage, part: str) -> Callable:
         """A function with a host stage, its two programs through the cache."""
