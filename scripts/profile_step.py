@@ -59,6 +59,11 @@ matrix) instead of unrolled, so that the program stays small (row ``fused_rolled
 factorizations and triangular solves (row ``lapack``), instead of the small-matrix
 kernels; its states agree to float rounding, not bit for bit.
 
+``--sparse``: the full step, and the ``fused`` step, with MJX's sparse mass matrix
+(``opt.jacobian`` sparse: the mass matrix factored along the kinematic tree, as C MuJoCo
+factors it, instead of one dense Cholesky per member; rows ``sparse`` and
+``sparse_fused``). The Newton solver's Hessian stays dense either way.
+
 ``--cg N``: the step with MuJoCo's other solver, conjugate gradients (CG; no Hessian and
 no factorization in its loop), at most N iterations of the tuned line search's at most
 8 steps: rows ``cg_N`` (XLA's lowering), ``cg_N_fused`` (as the episodes lower it) and
@@ -111,7 +116,7 @@ FUSED_PARTS = {"fused_dots": "dots", "fused_sums": "sums", "small_kernels": None
 def _model(env_name: str, variant: str) -> mujoco.MjModel:
     """The environment's model: tuned (``full``), or as ``variant`` changes it
     (``reference``: the file's own solver options; ``cg_N``: the CG solver with at most
-    N iterations)."""
+    N iterations; ``sparse``: the sparse mass matrix)."""
     env_class = walker.Walker if env_name == "walker" else quadruped.Quadruped
     m = env_class(tuned=variant != "reference").mj_model
     if variant.startswith("cg_"):
@@ -121,6 +126,8 @@ def _model(env_name: str, variant: str) -> mujoco.MjModel:
         m.opt.iterations, m.opt.ls_iterations = 1, 1
     if variant == "no_constraints":
         m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+    if variant == "sparse":
+        m.opt.jacobian = mujoco.mjtJacobian.mjJAC_SPARSE
     return m
 
 
@@ -354,7 +361,7 @@ def _warp_fn(m: mujoco.MjModel, q0: np.ndarray, qd0: np.ndarray, ctrl: np.ndarra
 def profile(env_name: str, popsize: int, steps: int, repeats: int,
             loop_forms: bool = False, chunks=(), with_lapack: bool = False,
             with_fused: bool = False, dot_macs=(), rolled=(), cg=(),
-            with_warp: bool = False) -> list[dict]:
+            with_warp: bool = False, with_sparse: bool = False) -> list[dict]:
     rows = []
     chunk = gait_tasks.EVAL_BATCH
     cases = [(v, None, chunk) for v in ("full", "solver_1_1", "no_constraints", "kinematics")]
@@ -365,6 +372,7 @@ def profile(env_name: str, popsize: int, steps: int, repeats: int,
     cases += [("full", f"fused_macs_{n}", chunk) for n in dot_macs]
     cases += [("full", f"fused_rolled_{n}", chunk) for n in rolled]
     cases += [("full", None, c) for c in chunks if c != chunk]
+    cases += [("sparse", form, chunk) for form in (None, "fused")] if with_sparse else []
     inputs, (s0, ctrl64) = _population(env_name, popsize, steps)
     args = tuple(jnp.asarray(a) for a in inputs)
     runs = []  # (the row's name and chunk, the call, its final qpos (pop, nq))
@@ -438,6 +446,9 @@ def main(argv=None) -> int:
     ap.add_argument("--warp", action="store_true",
                     help="also time MuJoCo Warp's step on its CPU device (pip install "
                          "mujoco-warp)")
+    ap.add_argument("--sparse", action="store_true",
+                    help="also time the step with MJX's sparse mass matrix (rows sparse, "
+                         "sparse_fused)")
     ap.add_argument("--out", default="profile_step.json")
     args = ap.parse_args(argv)
     if args.small_order is not None:
@@ -450,7 +461,7 @@ def main(argv=None) -> int:
         ap.error(f"--cg must be at least 1; got {args.cg}")
     rows = profile(args.env, args.popsize, args.steps, args.repeats, args.loop_forms,
                    args.chunks, args.lapack, args.fused, args.dot_macs,
-                   args.rolled_order, args.cg, args.warp)
+                   args.rolled_order, args.cg, args.warp, args.sparse)
     full = rows[0]["us_per_step"]
     print(f"{args.env}, population {args.popsize}, {args.steps} steps, one CPU device")
     print("variant          steps/s   us/step   share of full   same states   qpos_dev")

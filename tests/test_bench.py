@@ -153,6 +153,23 @@ def test_the_step_profiles_cg_rows_run_mujocos_cg_solver(profile_step):
     assert np.abs(ours - _c_final_qpos(ps, newton, s0, ctrl)).max() > 1e-4
 
 
+def test_the_step_profiles_sparse_rows_factor_the_mass_matrix_along_the_tree(profile_step):
+    """``profile_step.py --sparse``: MJX takes its sparse mass-matrix path for the
+    ``sparse`` model, and its states follow the dense step's to float rounding."""
+    import jax.numpy as jnp
+    import mujoco
+    from mujoco.mjx._src import support
+
+    ps, (inputs, _) = profile_step
+    sparse, dense = ps._model("walker", "sparse"), ps._model("walker", "full")
+    assert sparse.opt.jacobian == mujoco.mjtJacobian.mjJAC_SPARSE
+    assert support.is_sparse(sparse) and not support.is_sparse(dense)
+    args = tuple(jnp.asarray(a) for a in inputs)
+    ours = np.asarray(ps._steps_fn(sparse, False, 32)(*args))
+    np.testing.assert_allclose(ours, np.asarray(ps._steps_fn(dense, False, 32)(*args)),
+                               atol=1e-5)
+
+
 def test_the_step_profiles_warp_row_follows_c_mujoco(profile_step):
     """``profile_step.py --warp``: MuJoCo Warp's steps on its CPU device start every call
     from the population's starts, and follow C MuJoCo's."""
