@@ -44,6 +44,11 @@ with neither (only the small Cholesky and triangular-solve kernels). ``--dot-mac
 adds the fused step with dots of up to 12,000 multiply-adds per member as loop code
 (row ``fused_macs_12000``; the default bound is ``jaxdmp.cpu.fused.SMALL_DOT_MACS``).
 
+``--minor-dots 12000``: the same, with those dots written batch-minor
+(:func:`dot_batch_minor`: the contracted axes first and the batch axes last, so that
+the broadcast product and its sum run along the population, the contiguous axis;
+row ``fused_minor_12000``).
+
 ``--small-order N``: every row traced inside the scope (``fused`` and the rows beside
 it) lowers Cholesky factorizations and triangular solves of order up to N to the
 small-matrix kernels, instead of up to ``jaxdmp.cpu.lapack.SMALL_ORDER`` (12): 18 puts
@@ -223,6 +228,25 @@ def _rolled_kernels(order: int):
         jax.clear_caches()
 
 
+def dot_batch_minor(lhs, rhs, dimension_numbers):
+    """``lax.dot_general(lhs, rhs, dimension_numbers)`` as
+    :func:`jaxdmp.cpu.fused.dot` writes it (a broadcast multiply and a sum), with the
+    operands laid out (contracted, free, batch) instead of (batch, free, contracted):
+    the sum runs over the leading axes, element-wise along the batch; the result is
+    transposed back to (batch, lhs free, rhs free)."""
+    (lc, rc), (lb, rb) = dimension_numbers
+    lf = [d for d in range(lhs.ndim) if d not in lc and d not in lb]
+    rf = [d for d in range(rhs.ndim) if d not in rc and d not in rb]
+    nb, nl, nr, nc = len(lb), len(lf), len(rf), len(lc)
+    a = jnp.transpose(lhs, list(lc) + lf + list(lb))  # (C, Lf, B)
+    b = jnp.transpose(rhs, list(rc) + rf + list(rb))  # (C, Rf, B)
+    a = a.reshape(a.shape[:nc + nl] + (1,) * nr + a.shape[nc + nl:])  # (C, Lf, 1, B)
+    b = b.reshape(b.shape[:nc] + (1,) * nl + b.shape[nc:])  # (C, 1, Rf, B)
+    prod = a * b
+    out = fused._sum(prod, tuple(range(nc))) if nc else prod  # (Lf, Rf, B)
+    return jnp.transpose(out, list(range(nl + nr, nl + nr + nb)) + list(range(nl + nr)))
+
+
 @contextlib.contextmanager
 def loop_form(form: str | None):
     """Trace MJX's solver with its loops written as ``form`` (None: as MJX has them)."""
@@ -238,14 +262,18 @@ def loop_form(form: str | None):
         with _rolled_kernels(int(form.split("_")[-1])):
             yield
         return
-    if form is not None and form.startswith("fused_macs_"):  # dots up to N as loop code
-        saved_macs, fused.SMALL_DOT_MACS = fused.SMALL_DOT_MACS, int(form.split("_")[-1])
-        jax.clear_caches()  # nothing lowered with another bound is reused
+    if form is not None and form.startswith(("fused_macs_", "fused_minor_")):
+        # dots up to N multiply-adds as loop code, batch-major or batch-minor
+        saved = fused.SMALL_DOT_MACS, fused.dot
+        fused.SMALL_DOT_MACS = int(form.split("_")[-1])
+        if form.startswith("fused_minor_"):
+            fused.dot = dot_batch_minor
+        jax.clear_caches()  # nothing lowered with another bound or form is reused
         try:
             with scope():
                 yield
         finally:
-            fused.SMALL_DOT_MACS = saved_macs
+            fused.SMALL_DOT_MACS, fused.dot = saved
             jax.clear_caches()
         return
     if form in FUSED_PARTS:
@@ -361,7 +389,7 @@ def _warp_fn(m: mujoco.MjModel, q0: np.ndarray, qd0: np.ndarray, ctrl: np.ndarra
 def profile(env_name: str, popsize: int, steps: int, repeats: int,
             loop_forms: bool = False, chunks=(), with_lapack: bool = False,
             with_fused: bool = False, dot_macs=(), rolled=(), cg=(),
-            with_warp: bool = False, with_sparse: bool = False) -> list[dict]:
+            with_warp: bool = False, with_sparse: bool = False, minor_dots=()) -> list[dict]:
     rows = []
     chunk = gait_tasks.EVAL_BATCH
     cases = [(v, None, chunk) for v in ("full", "solver_1_1", "no_constraints", "kinematics")]
@@ -370,6 +398,7 @@ def profile(env_name: str, popsize: int, steps: int, repeats: int,
     cases += [("full", "lapack", chunk)] if with_lapack else []
     cases += [("full", form, chunk) for form in ("fused", *FUSED_PARTS)] if with_fused else []
     cases += [("full", f"fused_macs_{n}", chunk) for n in dot_macs]
+    cases += [("full", f"fused_minor_{n}", chunk) for n in minor_dots]
     cases += [("full", f"fused_rolled_{n}", chunk) for n in rolled]
     cases += [("full", None, c) for c in chunks if c != chunk]
     cases += [("sparse", form, chunk) for form in (None, "fused")] if with_sparse else []
@@ -434,6 +463,10 @@ def main(argv=None) -> int:
     ap.add_argument("--dot-macs", type=int, nargs="*", default=[],
                     help="also time the fused step with dots of up to each of these many "
                          "multiply-adds per member as loop code (rows fused_macs_N)")
+    ap.add_argument("--minor-dots", type=int, nargs="*", default=[],
+                    help="also time the fused step with dots of up to each of these many "
+                         "multiply-adds per member as batch-minor loop code (rows "
+                         "fused_minor_N)")
     ap.add_argument("--rolled-order", type=int, nargs="*", default=[],
                     help="also time the fused step with factorizations and solves of order "
                          "up to each N as rolled loops (rows fused_rolled_N)")
@@ -461,7 +494,7 @@ def main(argv=None) -> int:
         ap.error(f"--cg must be at least 1; got {args.cg}")
     rows = profile(args.env, args.popsize, args.steps, args.repeats, args.loop_forms,
                    args.chunks, args.lapack, args.fused, args.dot_macs,
-                   args.rolled_order, args.cg, args.warp, args.sparse)
+                   args.rolled_order, args.cg, args.warp, args.sparse, args.minor_dots)
     full = rows[0]["us_per_step"]
     print(f"{args.env}, population {args.popsize}, {args.steps} steps, one CPU device")
     print("variant          steps/s   us/step   share of full   same states   qpos_dev")

@@ -180,3 +180,25 @@ def test_the_step_profiles_warp_row_follows_c_mujoco(profile_step):
     first = run()
     np.testing.assert_array_equal(run(), first)
     np.testing.assert_allclose(first, _c_final_qpos(ps, m, s0, ctrl), atol=2e-5)
+
+
+def test_the_step_profiles_batch_minor_dots_agree_with_dot_general(profile_step):
+    """``profile_step.py --minor-dots N``: each of MJX's dot patterns, written batch-minor,
+    agrees with XLA's ``dot_general``, and the row's lowering is undone after it."""
+    from jax import lax
+    from test_fused import DOTS, _operands
+
+    from jaxdmp.cpu import fused
+
+    ps, _ = profile_step
+    for lhs_shape, rhs_shape, dn in DOTS + [((32, 18, 28), (32, 28, 18),
+                                             (((2,), (1,)), ((0,), (0,))))]:
+        a, b = _operands(lhs_shape, rhs_shape)
+        want = np.asarray(lax.dot_general(a, b, dn, precision=lax.Precision.HIGHEST))
+        got = np.asarray(jax.jit(lambda a, b, dn=dn: ps.dot_batch_minor(a, b, dn))(a, b))
+        assert got.shape == want.shape
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
+    saved = fused.SMALL_DOT_MACS, fused.dot
+    with ps.loop_form("fused_minor_12000"):
+        assert (fused.SMALL_DOT_MACS, fused.dot) == (12000, ps.dot_batch_minor)
+    assert (fused.SMALL_DOT_MACS, fused.dot) == saved
