@@ -202,3 +202,29 @@ def test_the_step_profiles_batch_minor_dots_agree_with_dot_general(profile_step)
     with ps.loop_form("fused_minor_12000"):
         assert (fused.SMALL_DOT_MACS, fused.dot) == (12000, ps.dot_batch_minor)
     assert (fused.SMALL_DOT_MACS, fused.dot) == saved
+
+
+def test_the_solver_work_counts_each_members_newton_iterations(script):
+    """``scripts/solver_work.py``: MJX's solve with its iteration count gives ``mjx.step``'s
+    states bit for bit; each member's count is its own (chunks of 1 run what each member
+    needs), a chunk runs its slowest member's, and C MuJoCo's counts are within the
+    model's bounds, over fewer rows than MJX's."""
+    sys.path.insert(0, str(SCRIPT.parent))
+    try:
+        sw = script("solver_work")
+    finally:
+        sys.path.remove(str(SCRIPT.parent))
+    (row,) = sw.solver_work("walker", 4, 6, [1e-8], repeats=1, time_steps=False)
+    m = sw.model("walker", 1e-8)
+    c, mj = row["c"], row["mjx"]
+    assert 1 <= c["newton_iterations"] <= m.opt.iterations and c["line_search_evals"] >= 1
+    assert 0 < c["active_rows"] <= c["rows"] < mj["rows"] == 12  # 2 feet x 4 + 4 limits
+    assert 1 <= mj["newton_iterations"] <= mj["chunk_iterations"] <= m.opt.iterations
+    assert mj["chunk"] == 4 and mj["line_search_evals"] == pytest.approx(
+        mj["chunk_iterations"] * (2 + 3 * m.opt.ls_iterations))
+    inputs, _ = sw.profile_step._population("walker", 4, 6)
+    alone, counted_q = sw.mjx_counts(m, inputs, 1)
+    assert alone["chunk_iterations"] == alone["newton_iterations"] == mj["newton_iterations"]
+    plain, plain_q = sw.mjx_counts(m, inputs, 1, count=False)
+    np.testing.assert_array_equal(counted_q, plain_q)  # counting changes no state
+    assert plain["newton_iterations"] == 0  # MJX's own solve leaves the count at 0

@@ -1,0 +1,229 @@
+"""What the constraint solve does per physics step, in C MuJoCo and in MJX's vmapped step.
+
+    python scripts/solver_work.py --env quadruped --out solver_work.json
+    python scripts/solver_work.py --env quadruped --tolerances 1e-8 1e-6   # and a looser one
+
+For one robot's population (the task's initial gait plus noise, each member from its
+training episode's start with its own DMP servo targets, as ``bench_rollouts.py`` and
+``profile_step.py`` use), and for each solver tolerance (``opt.tolerance``; the first is
+the tuned model's, 1e-8), it counts, per physics step of ``--steps``:
+
+- C MuJoCo (``mj_step``, the tuned model, float64): Newton iterations
+  (``solver_niter``), line-search cost evaluations (the iterations' ``neval``), and the
+  constraint rows (``nefc``: only the contacts and limits that are there at that step)
+  and the active ones (``nactive``). Each step stops when it has converged.
+- MJX (``mjx.step``, float32, vmapped in the training chunks of ``EVAL_BATCH``): each
+  member's Newton iterations, and those its chunk runs (the largest of the chunk: under
+  ``vmap`` the ``while_loop`` runs until every member has converged). Under ``vmap`` the
+  line search runs all its ``ls_iterations`` (a fixed-length ``scan`` of ``cond``, a
+  select), each evaluating three points, after two to start: (2 + 3 ls_iterations)
+  evaluations per Newton iteration the chunk runs. Its rows are every row the model can
+  have, at every step.
+
+MJX's iterations are counted with :func:`counting_solve`, MJX's own ``solve`` whose
+result also carries the iteration count (the same source, one dict entry added; its
+states are bit for bit ``mjx.step``'s, tested). Then it times ``--steps`` steps of the
+population (best of ``--repeats``, in turn): MJX on one CPU device as the episodes lower
+it (inside :func:`jaxdmp.cpu.scope`), and ``mujoco.rollout`` with one thread per core,
+each at each tolerance, so that ``ratio_estimate`` (cores x C's microseconds over MJX's,
+per step and member) says what MJX on one device per core would reach. It prints a
+table and writes JSON.
+"""
+
+from __future__ import annotations
+
+if __name__ == "__main__":  # before anything starts JAX's backends, as jaxdmp-train does
+    from jaxdmp.cpu import accelerate_cpu
+
+    accelerate_cpu()
+
+import argparse
+import contextlib
+import functools
+import inspect
+import json
+import os
+import textwrap
+import time
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import mujoco.rollout
+import numpy as np
+import profile_step  # this folder's step profile: the same population and models
+from jaxdmp_envs import task as gait_tasks
+from mujoco import mjx
+from mujoco.mjx._src import solver
+
+_RESULT = "'_impl.efc_force': ctx.efc_force,"
+
+
+def counting_solve():
+    """MJX's ``solve`` that also writes its Newton iteration count into the data it
+    returns (``d._impl.solver_niter``, which MJX's leaves at 0)."""
+    src = textwrap.dedent(inspect.getsource(solver.solve))
+    assert _RESULT in src, "MJX's solve changed: update solver_work.counting_solve"
+    namespace = dict(vars(solver))
+    exec(compile(src.replace(_RESULT, _RESULT + " '_impl.solver_niter': ctx.solver_niter,"),
+                 solver.__file__, "exec"), namespace)
+    return namespace["solve"]
+
+
+@contextlib.contextmanager
+def counted():
+    """Trace ``mjx.step`` with :func:`counting_solve` in place of MJX's ``solve``."""
+    saved = solver.solve
+    solver.solve = counting_solve()
+    try:
+        yield
+    finally:
+        solver.solve = saved
+
+
+def model(env_name: str, tolerance: float) -> mujoco.MjModel:
+    """The tuned model of ``env_name`` with solver tolerance ``tolerance``."""
+    m = profile_step._model(env_name, "full")
+    m.opt.tolerance = tolerance
+    return m
+
+
+def c_counts(m: mujoco.MjModel, s0: np.ndarray, ctrl: np.ndarray) -> dict:
+    """C MuJoCo's solver work per step, mean over the members' steps, from the initial
+    states ``s0`` (pop, nstate) under the targets ``ctrl`` (pop, steps, nu)."""
+    d = mujoco.MjData(m)
+    iters, evals, rows, active = [], [], [], []
+    for start, u in zip(s0, ctrl, strict=True):
+        mujoco.mj_setState(m, d, start, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        for u_t in u:
+            d.ctrl[:] = u_t
+            mujoco.mj_step(m, d)
+            n = int(d.solver_niter[0])
+            iters.append(n)
+            evals.append(sum(int(d.solver[i].neval) for i in range(n)))
+            rows.append(d.nefc)
+            active.append(int(d.solver[n - 1].nactive) if n else 0)
+    return dict(newton_iterations=float(np.mean(iters)), line_search_evals=float(np.mean(evals)),
+                rows=float(np.mean(rows)), active_rows=float(np.mean(active)))
+
+
+def mjx_counts(m: mujoco.MjModel, inputs, chunk: int, count: bool = True
+               ) -> tuple[dict, np.ndarray]:
+    """MJX's solver work per step, and the final qpos (pop, nq), of the population
+    ``inputs`` (qpos0, qvel0, ctrl) vmapped in chunks of ``chunk``; ``count=False``
+    traces MJX's own ``solve`` (whose counts read 0) instead of :func:`counting_solve`."""
+    mx = mjx.put_model(m)
+    d0 = mjx.make_data(mx)
+
+    def one(q, qd, u):
+        def body(d, u_t):
+            d = mjx.step(mx, d.replace(ctrl=u_t))
+            return d, d._impl.solver_niter
+
+        d, n = jax.lax.scan(body, d0.replace(qpos=q, qvel=qd), u)
+        return d.qpos, n
+
+    def split(a):  # (pop, ...) -> (pop / chunk, chunk, ...)
+        return a.reshape((-1, chunk) + a.shape[1:])
+
+    def chunked(q, qd, u):
+        qpos, n = jax.lax.map(lambda a: jax.vmap(one)(*a), (split(q), split(qd), split(u)))
+        return qpos.reshape((-1,) + qpos.shape[2:]), n  # n: (chunks, chunk, steps)
+
+    with counted() if count else contextlib.nullcontext():
+        qpos, n = jax.jit(chunked)(*(jnp.asarray(a) for a in inputs))
+    n = np.asarray(n)
+    ran = n.max(axis=1)  # (chunks, steps): the iterations each chunk's loop ran
+    per_iteration = 2 + 3 * m.opt.ls_iterations
+    return dict(newton_iterations=float(n.mean()), chunk_iterations=float(ran.mean()),
+                line_search_evals=float(ran.mean() * per_iteration),
+                rows=int(d0._impl.efc_J.shape[0]), chunk=chunk), np.asarray(qpos)
+
+
+def timings(env_name: str, tolerances, inputs, s0, ctrl, chunk: int, repeats: int) -> dict:
+    """Microseconds per step and member: MJX on one device (as the episodes lower it)
+    and ``mujoco.rollout`` with a thread per core, at each tolerance, best of
+    ``repeats`` rounds that run every call in turn."""
+    args = tuple(jnp.asarray(a) for a in inputs)
+    threads = os.cpu_count() or 1
+    calls = {}
+    for tol in tolerances:
+        m = model(env_name, tol)
+        calls[("mjx", tol)] = functools.partial(
+            profile_step._steps_fn(m, False, chunk, "fused"), *args)
+        calls[("c", tol)] = functools.partial(
+            mujoco.rollout.rollout, m, [mujoco.MjData(m) for _ in range(threads)], s0, ctrl)
+    for fn in calls.values():
+        jax.block_until_ready(fn())  # compile, warm up
+    best = dict.fromkeys(calls, np.inf)
+    for _ in range(repeats):
+        for k, fn in calls.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn())
+            best[k] = min(best[k], time.perf_counter() - t0)
+    n = ctrl.shape[0] * ctrl.shape[1]
+    return {k: 1e6 * t / n for k, t in best.items()}
+
+
+def solver_work(env_name: str, popsize: int, steps: int, tolerances, repeats: int,
+                time_steps: bool = True) -> list[dict]:
+    """One row per tolerance: C MuJoCo's and MJX's counts (and times, with
+    ``time_steps``)."""
+    chunk = min(gait_tasks.EVAL_BATCH, popsize)
+    if popsize % chunk:
+        raise ValueError(f"the population ({popsize}) must be a multiple of {chunk}")
+    inputs, (s0, ctrl) = profile_step._population(env_name, popsize, steps)
+    times = (timings(env_name, tolerances, inputs, s0, ctrl, chunk, repeats) if time_steps
+             else {})
+    rows = []
+    for tol in tolerances:
+        m = model(env_name, tol)
+        mj, _ = mjx_counts(m, inputs, chunk)
+        row = dict(env=env_name, popsize=popsize, steps=steps, tolerance=tol,
+                   ls_iterations=m.opt.ls_iterations, iterations=m.opt.iterations,
+                   c=c_counts(m, s0, ctrl), mjx=mj)
+        if times:
+            cores = os.cpu_count() or 1
+            row.update(mjx_us=times[("mjx", tol)], c_us=times[("c", tol)],
+                       ratio_estimate=cores * times[("c", tol)] / times[("mjx", tol)])
+        rows.append(row)
+    return rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--env", default="quadruped", choices=["walker", "quadruped"])
+    ap.add_argument("--popsize", type=int, default=256)
+    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--tolerances", type=float, nargs="+", default=[1e-8],
+                    help="solver tolerances (opt.tolerance) to count and time; the tuned "
+                         "model's is 1e-8")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--no-timing", action="store_true", help="count only")
+    ap.add_argument("--out", default="solver_work.json")
+    args = ap.parse_args(argv)
+    if any(t <= 0 for t in args.tolerances):
+        ap.error(f"--tolerances must be positive; got {args.tolerances}")
+    try:
+        rows = solver_work(args.env, args.popsize, args.steps, args.tolerances, args.repeats,
+                           not args.no_timing)
+    except ValueError as exc:
+        ap.error(str(exc))
+    print(f"{args.env}, population {args.popsize}, {args.steps} steps: per physics step")
+    print("tolerance | C: Newton its  line-search evals  rows (active) | MJX: its per member"
+          "  its the chunk runs  line-search evals  rows | MJX us  C us  ratio estimate")
+    for r in rows:
+        c, mj = r["c"], r["mjx"]
+        timed = (f" | {r['mjx_us']:6.2f} {r['c_us']:5.2f} {r['ratio_estimate']:5.2f}"
+                 if "mjx_us" in r else "")
+        print(f"{r['tolerance']:9.0e} | {c['newton_iterations']:13.2f} "
+              f"{c['line_search_evals']:18.2f} {c['rows']:5.1f} ({c['active_rows']:.1f}) | "
+              f"{mj['newton_iterations']:19.2f} {mj['chunk_iterations']:19.2f} "
+              f"{mj['line_search_evals']:18.1f} {mj['rows']:5d}{timed}")
+    with open(args.out, "w") as f:
+        json.dump(dict(rows=rows), f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
