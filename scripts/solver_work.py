@@ -11,7 +11,8 @@ the tuned model's, 1e-8), it counts, per physics step of ``--steps``:
 - C MuJoCo (``mj_step``, the tuned model, float64): Newton iterations
   (``solver_niter``), line-search cost evaluations (the iterations' ``neval``), and the
   constraint rows (``nefc``: only the contacts and limits that are there at that step)
-  and the active ones (``nactive``). Each step stops when it has converged.
+  and the active ones (``nactive``), of the robot's one constraint island. Each step
+  stops when it has converged.
 - MJX (``mjx.step``, float32, vmapped in the training chunks of ``EVAL_BATCH``): each
   member's Newton iterations, and those its chunk runs (the largest of the chunk: under
   ``vmap`` the ``while_loop`` runs until every member has converged). Under ``vmap`` the
@@ -98,6 +99,9 @@ def c_counts(m: mujoco.MjModel, s0: np.ndarray, ctrl: np.ndarray) -> dict:
         for u_t in u:
             d.ctrl[:] = u_t
             mujoco.mj_step(m, d)
+            if d.nisland > 1:  # the stats below are island 0's
+                raise ValueError(f"a step with {d.nisland} constraint islands: the counts "
+                                 "are those of one robot's single island")
             n = int(d.solver_niter[0])
             iters.append(n)
             evals.append(sum(int(d.solver[i].neval) for i in range(n)))
