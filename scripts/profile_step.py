@@ -294,12 +294,14 @@ def loop_form(form: str | None):
         solver.solve, solver._while_loop_scan = saved
 
 
-def _population(env_name: str, popsize: int, steps: int):
+def _population(env_name, popsize: int, steps: int):
     """(qpos0 (pop, nq), qvel0 (pop, nv), ctrl (pop, steps, nu)) float32, and
     ``mujoco.rollout``'s (initial states, controls) for them: the starts and
     per-physics-step servo targets of the task's initial gait plus noise, as
-    ``bench_rollouts.py`` benchmarks them."""
-    robot = walker.ROBOT if env_name == "walker" else quadruped.ROBOT
+    ``bench_rollouts.py`` benchmarks them, for the robot ``env_name`` ("walker" or
+    "quadruped", or a :class:`jaxdmp_envs.robot.Robot`)."""
+    robot = ({"walker": walker.ROBOT, "quadruped": quadruped.ROBOT}[env_name]
+             if isinstance(env_name, str) else env_name)
     env = gait_tasks.plan_of(robot).env
     task = gait_tasks.gait_task(robot, t_max=-(-steps // env.n_frames) * float(env.dt),
                                 physics="native")

@@ -2,11 +2,13 @@
 
     python scripts/solver_work.py --env quadruped --out solver_work.json
     python scripts/solver_work.py --env quadruped --tolerances 1e-8 1e-6   # and a looser one
+    python scripts/solver_work.py --robot envs/assets/dog.xml [--tuned]
 
 For one robot's population (the task's initial gait plus noise, each member from its
 training episode's start with its own DMP servo targets, as ``bench_rollouts.py`` and
-``profile_step.py`` use), and for each solver tolerance (``opt.tolerance``; the first is
-the tuned model's, 1e-8), it counts, per physics step of ``--steps``:
+``profile_step.py`` use), and for each solver tolerance (``opt.tolerance``; default the
+model's own: the walker's and the quadruped's tuned models have 1e-8), it counts, per
+physics step of ``--steps``:
 
 - C MuJoCo (``mj_step``, the tuned model, float64): Newton iterations
   (``solver_niter``), line-search cost evaluations (the iterations' ``neval``), and the
@@ -40,6 +42,7 @@ if __name__ == "__main__":  # before anything starts JAX's backends, as jaxdmp-t
 
 import argparse
 import contextlib
+import copy
 import functools
 import inspect
 import json
@@ -53,7 +56,9 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 import profile_step  # this folder's step profile: the same population and models
+from jaxdmp_envs import common, quadruped, walker
 from jaxdmp_envs import task as gait_tasks
+from jaxdmp_envs.robot import Robot, RobotFileError
 from mujoco import mjx
 from mujoco.mjx._src import solver
 
@@ -82,10 +87,18 @@ def counted():
         solver.solve = saved
 
 
-def model(env_name: str, tolerance: float) -> mujoco.MjModel:
-    """The tuned model of ``env_name`` with solver tolerance ``tolerance``."""
-    m = profile_step._model(env_name, "full")
-    m.opt.tolerance = tolerance
+def model(robot, tolerance: float | None = None, tuned: bool = False) -> mujoco.MjModel:
+    """A copy of the model that ``robot`` ("walker" or "quadruped", or a
+    :class:`jaxdmp_envs.robot.Robot`) trains on (the walker's and the quadruped's are
+    tuned; a robot file's has its own solver options, or the tuned ones with ``tuned``),
+    with solver tolerance ``tolerance`` (None: the model's own)."""
+    if isinstance(robot, str):
+        robot = {"walker": walker.ROBOT, "quadruped": quadruped.ROBOT}[robot]
+    m = copy.deepcopy(gait_tasks.plan_of(robot).env.mj_model)
+    if tuned:
+        common.tune(m)
+    if tolerance is not None:
+        m.opt.tolerance = tolerance
     return m
 
 
@@ -144,15 +157,15 @@ def mjx_counts(m: mujoco.MjModel, inputs, chunk: int, count: bool = True
                 rows=int(d0._impl.efc_J.shape[0]), chunk=chunk), np.asarray(qpos)
 
 
-def timings(env_name: str, tolerances, inputs, s0, ctrl, chunk: int, repeats: int) -> dict:
+def timings(models: dict, inputs, s0, ctrl, chunk: int, repeats: int) -> dict:
     """Microseconds per step and member: MJX on one device (as the episodes lower it)
     and ``mujoco.rollout`` with a thread per core, at each tolerance, best of
-    ``repeats`` rounds that run every call in turn."""
+    ``repeats`` rounds that run every call in turn, for each of ``models`` (tolerance ->
+    model)."""
     args = tuple(jnp.asarray(a) for a in inputs)
     threads = os.cpu_count() or 1
     calls = {}
-    for tol in tolerances:
-        m = model(env_name, tol)
+    for tol, m in models.items():
         calls[("mjx", tol)] = functools.partial(
             profile_step._steps_fn(m, False, chunk, "fused"), *args)
         calls[("c", tol)] = functools.partial(
@@ -169,21 +182,24 @@ def timings(env_name: str, tolerances, inputs, s0, ctrl, chunk: int, repeats: in
     return {k: 1e6 * t / n for k, t in best.items()}
 
 
-def solver_work(env_name: str, popsize: int, steps: int, tolerances, repeats: int,
-                time_steps: bool = True) -> list[dict]:
-    """One row per tolerance: C MuJoCo's and MJX's counts (and times, with
-    ``time_steps``)."""
+def solver_work(robot, popsize: int, steps: int, tolerances=(None,), repeats: int = 3,
+                time_steps: bool = True, tuned: bool = False) -> list[dict]:
+    """One row per tolerance (None: the model's own) of :func:`model`'s ``robot`` and
+    ``tuned``: C MuJoCo's and MJX's counts (and times, with ``time_steps``)."""
     chunk = min(gait_tasks.EVAL_BATCH, popsize)
     if popsize % chunk:
         raise ValueError(f"the population ({popsize}) must be a multiple of {chunk}")
-    inputs, (s0, ctrl) = profile_step._population(env_name, popsize, steps)
-    times = (timings(env_name, tolerances, inputs, s0, ctrl, chunk, repeats) if time_steps
-             else {})
-    rows = []
+    models = {}
     for tol in tolerances:
-        m = model(env_name, tol)
+        m = model(robot, tol, tuned)
+        models[m.opt.tolerance] = m
+    inputs, (s0, ctrl) = profile_step._population(robot, popsize, steps)
+    times = timings(models, inputs, s0, ctrl, chunk, repeats) if time_steps else {}
+    name = robot if isinstance(robot, str) else robot.name
+    rows = []
+    for tol, m in models.items():
         mj, _ = mjx_counts(m, inputs, chunk)
-        row = dict(env=env_name, popsize=popsize, steps=steps, tolerance=tol,
+        row = dict(env=name, tuned=tuned, popsize=popsize, steps=steps, tolerance=tol,
                    ls_iterations=m.opt.ls_iterations, iterations=m.opt.iterations,
                    c=c_counts(m, s0, ctrl), mjx=mj)
         if times:
@@ -197,25 +213,37 @@ def solver_work(env_name: str, popsize: int, steps: int, tolerances, repeats: in
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--env", default="quadruped", choices=["walker", "quadruped"])
+    ap.add_argument("--robot", default=None, metavar="PATH.xml",
+                    help="a legged robot from its MJCF file, instead of --env (its own "
+                         "solver options, as jaxdmp-train --robot trains it)")
+    ap.add_argument("--tuned", action="store_true",
+                    help="with --robot: the tuned solver options (Newton, 4 iterations, 8 "
+                         "line-search steps) instead of the file's")
     ap.add_argument("--popsize", type=int, default=256)
     ap.add_argument("--steps", type=int, default=200)
-    ap.add_argument("--tolerances", type=float, nargs="+", default=[1e-8],
-                    help="solver tolerances (opt.tolerance) to count and time; the tuned "
-                         "model's is 1e-8")
+    ap.add_argument("--tolerances", type=float, nargs="+", default=[None],
+                    help="solver tolerances (opt.tolerance) to count and time (default the "
+                         "model's own; the tuned models' is 1e-8)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--no-timing", action="store_true", help="count only")
     ap.add_argument("--out", default="solver_work.json")
     args = ap.parse_args(argv)
-    if any(t <= 0 for t in args.tolerances):
+    if any(t is not None and t <= 0 for t in args.tolerances):
         ap.error(f"--tolerances must be positive; got {args.tolerances}")
+    if args.tuned and args.robot is None:
+        ap.error("--tuned is a robot file's choice (the built-in robots are tuned): give --robot")
     try:
-        rows = solver_work(args.env, args.popsize, args.steps, args.tolerances, args.repeats,
-                           not args.no_timing)
-    except ValueError as exc:
+        robot = args.env if args.robot is None else Robot.from_mjcf(args.robot)
+        rows = solver_work(robot, args.popsize, args.steps, args.tolerances, args.repeats,
+                           not args.no_timing, args.tuned)
+    except (ValueError, RobotFileError) as exc:
         ap.error(str(exc))
-    print(f"{args.env}, population {args.popsize}, {args.steps} steps: per physics step")
+    print(f"{rows[0]['env']}{' (tuned)' if args.tuned else ''}, population {args.popsize}, "
+          f"{args.steps} steps, {rows[0]['iterations']} iterations of at most "
+          f"{rows[0]['ls_iterations']} line-search steps: per physics step")
     print("tolerance | C: Newton its  line-search evals  rows (active) | MJX: its per member"
-          "  its the chunk runs  line-search evals  rows | MJX us  C us  ratio estimate")
+          "  its the chunk runs  line-search evals  rows"
+          + ("" if args.no_timing else " | MJX us  C us  ratio estimate"))
     for r in rows:
         c, mj = r["c"], r["mjx"]
         timed = (f" | {r['mjx_us']:6.2f} {r['c_us']:5.2f} {r['ratio_estimate']:5.2f}"

@@ -228,3 +228,12 @@ def test_the_solver_work_counts_each_members_newton_iterations(script):
     plain, plain_q = sw.mjx_counts(m, inputs, 1, count=False)
     np.testing.assert_array_equal(counted_q, plain_q)  # counting changes no state
     assert plain["newton_iterations"] == 0  # MJX's own solve leaves the count at 0
+    # a robot file's model has the file's solver options, or the tuned ones; copies
+    from jaxdmp_envs import task as gait_tasks
+    from jaxdmp_envs.robot import Robot
+
+    dog = Robot.from_mjcf(gait_tasks.DOG_XML)
+    own, fast = sw.model(dog), sw.model(dog, 1e-6, tuned=True)
+    assert (own.opt.iterations, own.opt.ls_iterations, own.opt.tolerance) == (100, 50, 1e-8)
+    assert (fast.opt.iterations, fast.opt.ls_iterations, fast.opt.tolerance) == (4, 8, 1e-6)
+    assert sw.model(dog).opt.iterations == 100  # the robot's own model is left as it was
