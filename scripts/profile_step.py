@@ -154,16 +154,22 @@ def _ls_unrolled(cond_fun, body_fun, init_val, max_iter):
                         unroll=True)[0][0]
 
 
+def solve_replacing(old: str, new: str):
+    """MJX's ``solve`` from its own source with the text ``old`` replaced by ``new``,
+    compiled in MJX's solver module's namespace (an error if MJX's source no longer
+    has ``old``)."""
+    src = textwrap.dedent(inspect.getsource(solver.solve))
+    assert old in src, f"MJX's solve changed (no {old!r}): update this variant"
+    namespace = dict(vars(solver))
+    exec(compile(src.replace(old, new), solver.__file__, "exec"), namespace)
+    return namespace["solve"]
+
+
 def _newton_scan_solve():
     """MJX's ``solve`` with its Newton ``while_loop`` as the fixed-length scan of its
     line search (the same source, one call replaced)."""
-    src = textwrap.dedent(inspect.getsource(solver.solve))
-    loop = "jax.lax.while_loop(cond, body, ctx)"
-    assert loop in src, "MJX's solve changed: update this variant"
-    namespace = dict(vars(solver))
-    exec(compile(src.replace(loop, "_while_loop_scan(cond, body, ctx, m.opt.iterations)"),
-                 solver.__file__, "exec"), namespace)
-    return namespace["solve"]
+    return solve_replacing("jax.lax.while_loop(cond, body, ctx)",
+                           "_while_loop_scan(cond, body, ctx, m.opt.iterations)")
 
 
 def _cholesky_rolled(a):
@@ -294,14 +300,21 @@ def loop_form(form: str | None):
         solver.solve, solver._while_loop_scan = saved
 
 
+def robot_of(robot):
+    """The :class:`jaxdmp_envs.robot.Robot` ``robot`` names ("walker" or "quadruped"), or
+    ``robot`` itself."""
+    if isinstance(robot, str):
+        return {"walker": walker.ROBOT, "quadruped": quadruped.ROBOT}[robot]
+    return robot
+
+
 def _population(env_name, popsize: int, steps: int):
     """(qpos0 (pop, nq), qvel0 (pop, nv), ctrl (pop, steps, nu)) float32, and
     ``mujoco.rollout``'s (initial states, controls) for them: the starts and
     per-physics-step servo targets of the task's initial gait plus noise, as
     ``bench_rollouts.py`` benchmarks them, for the robot ``env_name`` ("walker" or
     "quadruped", or a :class:`jaxdmp_envs.robot.Robot`)."""
-    robot = ({"walker": walker.ROBOT, "quadruped": quadruped.ROBOT}[env_name]
-             if isinstance(env_name, str) else env_name)
+    robot = robot_of(env_name)
     env = gait_tasks.plan_of(robot).env
     task = gait_tasks.gait_task(robot, t_max=-(-steps // env.n_frames) * float(env.dt),
                                 physics="native")

@@ -44,10 +44,8 @@ import argparse
 import contextlib
 import copy
 import functools
-import inspect
 import json
 import os
-import textwrap
 import time
 
 import jax
@@ -56,7 +54,7 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 import profile_step  # this folder's step profile: the same population and models
-from jaxdmp_envs import common, quadruped, walker
+from jaxdmp_envs import common
 from jaxdmp_envs import task as gait_tasks
 from jaxdmp_envs.robot import Robot, RobotFileError
 from mujoco import mjx
@@ -68,12 +66,8 @@ _RESULT = "'_impl.efc_force': ctx.efc_force,"
 def counting_solve():
     """MJX's ``solve`` that also writes its Newton iteration count into the data it
     returns (``d._impl.solver_niter``, which MJX's leaves at 0)."""
-    src = textwrap.dedent(inspect.getsource(solver.solve))
-    assert _RESULT in src, "MJX's solve changed: update solver_work.counting_solve"
-    namespace = dict(vars(solver))
-    exec(compile(src.replace(_RESULT, _RESULT + " '_impl.solver_niter': ctx.solver_niter,"),
-                 solver.__file__, "exec"), namespace)
-    return namespace["solve"]
+    return profile_step.solve_replacing(
+        _RESULT, _RESULT + " '_impl.solver_niter': ctx.solver_niter,")
 
 
 @contextlib.contextmanager
@@ -92,9 +86,7 @@ def model(robot, tolerance: float | None = None, tuned: bool = False) -> mujoco.
     :class:`jaxdmp_envs.robot.Robot`) trains on (the walker's and the quadruped's are
     tuned; a robot file's has its own solver options, or the tuned ones with ``tuned``),
     with solver tolerance ``tolerance`` (None: the model's own)."""
-    if isinstance(robot, str):
-        robot = {"walker": walker.ROBOT, "quadruped": quadruped.ROBOT}[robot]
-    m = copy.deepcopy(gait_tasks.plan_of(robot).env.mj_model)
+    m = copy.deepcopy(gait_tasks.plan_of(profile_step.robot_of(robot)).env.mj_model)
     if tuned:
         common.tune(m)
     if tolerance is not None:
@@ -140,16 +132,12 @@ def mjx_counts(m: mujoco.MjModel, inputs, chunk: int, count: bool = True
         d, n = jax.lax.scan(body, d0.replace(qpos=q, qvel=qd), u)
         return d.qpos, n
 
-    def split(a):  # (pop, ...) -> (pop / chunk, chunk, ...)
-        return a.reshape((-1, chunk) + a.shape[1:])
-
-    def chunked(q, qd, u):
-        qpos, n = jax.lax.map(lambda a: jax.vmap(one)(*a), (split(q), split(qd), split(u)))
-        return qpos.reshape((-1,) + qpos.shape[2:]), n  # n: (chunks, chunk, steps)
+    def chunked(q, qd, u):  # as training vmaps the population: consecutive chunks
+        return jax.lax.map(lambda a: one(*a), (q, qd, u), batch_size=chunk)
 
     with counted() if count else contextlib.nullcontext():
         qpos, n = jax.jit(chunked)(*(jnp.asarray(a) for a in inputs))
-    n = np.asarray(n)
+    n = np.asarray(n).reshape((-1, chunk) + n.shape[1:])  # (chunks, chunk, steps)
     ran = n.max(axis=1)  # (chunks, steps): the iterations each chunk's loop ran
     per_iteration = 2 + 3 * m.opt.ls_iterations
     return dict(newton_iterations=float(n.mean()), chunk_iterations=float(ran.mean()),
